@@ -1,0 +1,76 @@
+"""Eq. 12: the normalized, weighted ZMP deviation and joint torque, under the constraints.
+
+``C = sum_i beta_f N(f_i) + beta_g N(g_i)`` over the sample poses, with
+``f_i = 1/2 (x_zmp,i - x_zmp,i^d)^2`` (desired ZMP: the middle of the stable region) and
+``g_i = sum_j |tau_ij|`` (the paper writes the plain sum; a signed sum would let opposite torques
+cancel, so we sum magnitudes). The normalization operator N divides by the nominal gait's mean
+value over its samples and the sum over samples becomes a mean, so the nominal gait costs exactly
+``beta_f + beta_g = 1`` and the two terms are comparable whatever s_n and the number of steps.
+
+Constraint rule (feasibility first, documented in docs/objective.md): a gait with any violation
+gets ``INFEASIBLE + total violation``; a feasible gait gets ``min(C, INFEASIBLE / 2)``. Since
+``INFEASIBLE = 1e3``, an infeasible gait never ranks above a feasible one, and among infeasible
+gaits the smaller violation ranks first, which drives the search back to the feasible set.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax.numpy as jnp
+
+INFEASIBLE = 1.0e3
+UNSTABLE_VIOLATION = 1.0e3  # a simulator blow-up: worse than any fall
+
+
+@dataclasses.dataclass(frozen=True)
+class ObjectiveConfig:
+    """Weights, tolerances and constraint weights of the objective.
+
+    ``beta_f`` / ``beta_g`` are the defaults of eq. 12; the evaluator also takes ``beta_f`` as a
+    traced argument so a study can vmap over it.
+    """
+
+    beta_f: float = 0.5
+    beta_g: float = 0.5
+    zc_margin: float = 0.0  # metres the ZMP may leave the stable region before ZC counts
+    fall_height_ratio: float = 0.7  # fall: hip height below this fraction of the start height
+    fall_pitch: float = math.pi / 4  # fall: |torso pitch| above this (rad)
+    # Weights turning each violation (m, rad, rad/s, count) into one number.
+    w_gc1: float = 100.0
+    w_gc2: float = 10.0
+    w_vc: float = 1.0
+    w_zc: float = 100.0
+    w_fall: float = 10.0
+
+    def __post_init__(self):
+        for name in ("beta_f", "beta_g"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 0.0 <= v <= 1.0):
+                raise ValueError(f"ObjectiveConfig.{name} must lie in [0, 1], got {v!r}")
+        if abs(self.beta_f + self.beta_g - 1.0) > 1e-9:
+            raise ValueError(
+                f"ObjectiveConfig: beta_f + beta_g must equal 1 (eq. 12), got "
+                f"{self.beta_f} + {self.beta_g} = {self.beta_f + self.beta_g}"
+            )
+        if not 0.0 < self.fall_height_ratio < 1.0:
+            raise ValueError(
+                f"ObjectiveConfig.fall_height_ratio must lie in (0, 1), got {self.fall_height_ratio}"
+            )
+        if not 0.0 < self.fall_pitch < math.pi:
+            raise ValueError(f"ObjectiveConfig.fall_pitch must lie in (0, pi), got {self.fall_pitch}")
+        if self.zc_margin < 0:
+            raise ValueError(f"ObjectiveConfig.zc_margin must be >= 0, got {self.zc_margin}")
+
+    def replace(self, **changes) -> ObjectiveConfig:
+        return dataclasses.replace(self, **changes)
+
+
+def combine(zmp_dev, torque, violation, beta_f, f_ref, g_ref):
+    """Eq. 12 plus the feasibility-first rule, for one gait (all scalars, traced)."""
+    beta_g = 1.0 - beta_f
+    c = beta_f * zmp_dev / f_ref + beta_g * torque / g_ref
+    c = jnp.where(jnp.isfinite(c), c, INFEASIBLE / 2)
+    feasible = violation <= 0.0
+    return jnp.where(feasible, jnp.minimum(c, INFEASIBLE / 2), INFEASIBLE + violation), c

@@ -1,0 +1,216 @@
+"""The biped gait problem: decision vectors ``[P, D]`` -> simulated trajectories -> eq. 12.
+
+>>> problem = BipedProblem()                      # paper's robot, MJX backend
+>>> fitness, metrics = problem.evaluate(x)        # x [P, 18]; fitness [P], metrics: dict of [P]
+
+The metrics function (ZMP, constraints, eq. 12) is one piece of JAX code; only the rollout
+(:mod:`edagait_jax.sim`) depends on the backend.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from edagait_jax.biped.gait import (
+    DECISION_NAMES,
+    NUM_DIMS,
+    GaitConfig,
+    decision_bounds,
+    nominal_decision,
+)
+from edagait_jax.biped.model import build_mjcf, load_model
+from edagait_jax.biped.spec import BipedSpec
+from edagait_jax.objective import constraints as C
+from edagait_jax.objective.cost import UNSTABLE_VIOLATION, ObjectiveConfig, combine
+from edagait_jax.objective.zmp import (
+    GRAVITY,
+    centre_of_pressure,
+    link_mass_inertia,
+    stable_region,
+    support_schedule,
+    zmp_x,
+)
+from edagait_jax.sim.mjx import control_times
+from edagait_jax.sim.trajectory import Trajectory, make_trajectory_fn
+
+METRIC_NAMES = (
+    "cost_raw", "zmp_dev", "torque", "violation", "gc1", "gc2", "vc", "zc", "fall",
+    "steps_walked", "distance", "fc1", "fc2", "zmp_cop_gap", "unstable",
+)
+
+
+def sample_times(spec: BipedSpec, gait: GaitConfig) -> np.ndarray:
+    return control_times(spec, gait)[:: gait.sample_stride(spec.timestep)]
+
+
+def make_metrics_fn(spec: BipedSpec, gait: GaitConfig, objective: ObjectiveConfig):
+    """``metrics(decision [D], traj: Trajectory) -> dict[str, scalar]`` for one gait."""
+    masses, inertias = (jnp.asarray(a, jnp.float32) for a in link_mass_inertia(spec))
+    times = sample_times(spec, gait)
+    sched = support_schedule(gait, times)
+    single = jnp.asarray(sched.single)
+    stance_right = jnp.asarray(sched.stance_right)
+    step_index = jnp.asarray(sched.step_index)
+    lower, upper = (jnp.asarray(b, jnp.float32) for b in decision_bounds(spec))
+    gc1_fn = C.make_key_pose_gc1(spec, gait)
+    r = spec.contact_radius
+    weight = float(np.sum(masses)) * GRAVITY
+    n = times.shape[0]
+    o = objective
+
+    def metrics(decision, traj: Trajectory):
+        zmp, den = jax.vmap(lambda c, a, th: zmp_x(masses, inertias, c, a, th))(
+            traj.com, traj.com_acc, traj.theta_acc)
+        cop, fz = centre_of_pressure(traj.contact_force, traj.contact_pos)
+        lo, hi = jax.vmap(lambda p, s, sr: stable_region(p, r, s, sr))(
+            traj.foot_points, single, stance_right)
+        zmp = jnp.clip(jnp.where(jnp.isfinite(zmp), zmp, 1e3), -1e3, 1e3)
+        desired = 0.5 * (lo + hi)
+        dev = jnp.clip(zmp - desired, -1.0, 1.0)
+        f = 0.5 * dev**2  # f_i of eq. 12
+        g = jnp.sum(jnp.abs(traj.torque), axis=-1)  # g_i of eq. 12
+        outside = jnp.maximum(0.0, lo - zmp) + jnp.maximum(0.0, zmp - hi)
+        zc = jnp.mean(jnp.minimum(jnp.maximum(0.0, outside - o.zc_margin), 1.0))
+        h0 = traj.torso_height[0]
+        down = ((traj.torso_height < o.fall_height_ratio * h0)
+                | (jnp.abs(traj.torso_pitch) > o.fall_pitch)
+                | ~jnp.isfinite(traj.torso_height))
+        first = jnp.where(jnp.any(down), jnp.argmax(down), n)
+        fall = (n - first) / n  # share of the rollout spent fallen
+        steps_walked = jnp.where(jnp.any(down), step_index[jnp.minimum(first, n - 1)],
+                                 gait.num_steps)
+        vc = C.vc_violation(traj.qvel[:, 3:], spec.max_joint_speed)
+        clipped = jnp.clip(jnp.nan_to_num(decision), lower, upper)
+        gc1 = gc1_fn(clipped)
+        gc2 = C.gc2_violation(decision, lower, upper)
+        violation = (o.w_gc1 * gc1 + o.w_gc2 * gc2 + o.w_vc * vc + o.w_zc * zc
+                     + o.w_fall * fall + UNSTABLE_VIOLATION * traj.unstable)
+        violation = jnp.where(jnp.isfinite(violation), violation, UNSTABLE_VIOLATION)
+        fc1 = jnp.mean(C.fc1_residual(masses, traj.com_acc, traj.contact_force, GRAVITY)) / weight
+        ds = ~single
+        fc2 = jnp.sum(jnp.where(ds, C.fc2_internal_force(traj.contact_force), 0.0)) / jnp.maximum(
+            jnp.sum(ds), 1)
+        loaded = fz > 0.2 * weight
+        gap = jnp.sum(jnp.where(loaded, jnp.abs(zmp - cop), 0.0)) / jnp.maximum(jnp.sum(loaded), 1)
+        out = dict(
+            zmp_dev=jnp.mean(f), torque=jnp.mean(g), violation=violation, gc1=gc1, gc2=gc2,
+            vc=vc, zc=zc, fall=fall, steps_walked=steps_walked.astype(jnp.float32),
+            distance=traj.qpos[-1, 0] - traj.qpos[0, 0], fc1=fc1, fc2=fc2, zmp_cop_gap=gap,
+            unstable=traj.unstable.astype(jnp.float32),
+        )
+        return {k: jnp.where(jnp.isfinite(v), v, 1e3).astype(jnp.float32) for k, v in out.items()}
+
+    return metrics
+
+
+@dataclasses.dataclass
+class BipedProblem:
+    """Gait optimization of the sagittal Robo-Erectus biped.
+
+    Args:
+      spec: robot dimensions, masses, servo and simulator settings.
+      gait: timing, nominal geometry, number of steps simulated, sample poses s_n.
+      objective: eq. 12 weights and constraint tolerances.
+      backend: ``"mjx"`` (the only one implemented so far).
+      reference: ``(f_ref, g_ref)`` of the normalization N; ``None`` computes them from the
+        nominal gait on first use, so that the nominal gait costs ``beta_f + beta_g = 1``.
+    """
+
+    spec: BipedSpec = dataclasses.field(default_factory=BipedSpec)
+    gait: GaitConfig = dataclasses.field(default_factory=GaitConfig)
+    objective: ObjectiveConfig = dataclasses.field(default_factory=ObjectiveConfig)
+    backend: str = "mjx"
+    reference: tuple[float, float] | None = None
+
+    def __post_init__(self):
+        if self.backend not in ("mjx",):
+            raise ValueError(f"backend must be 'mjx', got {self.backend!r}")
+        self.lower, self.upper = decision_bounds(self.spec)
+        self._metrics = make_metrics_fn(self.spec, self.gait, self.objective)
+        self._batched: Callable | None = None
+
+    # Static facts ---------------------------------------------------------------------------
+    num_dims: int = NUM_DIMS
+    decision_names: tuple[str, ...] = DECISION_NAMES
+
+    @property
+    def mjcf(self) -> str:
+        return build_mjcf(self.spec)
+
+    def nominal(self) -> np.ndarray:
+        """The IK nominal gait ``[D]``."""
+        return nominal_decision(self.spec, self.gait)
+
+    # Evaluation -----------------------------------------------------------------------------
+    def rollout_fn(self) -> Callable:
+        """``rollout(decision [D]) -> Samples`` of the chosen backend (JAX, vmap-able)."""
+        from edagait_jax.sim.mjx import make_mjx_rollout
+
+        return make_mjx_rollout(self.spec, self.gait)
+
+    def trajectory_fn(self) -> Callable:
+        """``trajectory(decision [D]) -> Trajectory`` (JAX; vmap for a population)."""
+        rollout = self.rollout_fn()
+        to_traj = make_trajectory_fn(self.spec, load_model(self.spec))
+        lower, upper = jnp.asarray(self.lower), jnp.asarray(self.upper)
+
+        def trajectory(decision):
+            x = jnp.clip(jnp.nan_to_num(decision, nan=0.0), lower, upper).astype(jnp.float32)
+            return to_traj(rollout(x))
+
+        return trajectory
+
+    def metrics_fn(self) -> Callable:
+        """``metrics(decisions [P, D]) -> dict of [P]`` (pure JAX, un-jitted)."""
+        trajectory = self.trajectory_fn()
+
+        def one(decision):
+            return self._metrics(decision, trajectory(decision))
+
+        return jax.vmap(one)
+
+    def _ensure_batched(self):
+        if self._batched is None:
+            self._batched = jax.jit(self.metrics_fn())
+        return self._batched
+
+    def raw_metrics(self, decisions) -> dict[str, jax.Array]:
+        """Simulate ``decisions [P, D]``; return the un-normalized metrics, dict of ``[P]``."""
+        x = jnp.asarray(decisions, jnp.float32)
+        if x.ndim != 2 or x.shape[1] != self.num_dims:
+            raise ValueError(f"decisions must have shape [P, {self.num_dims}], got {x.shape}")
+        return self._ensure_batched()(x)
+
+    def ensure_reference(self, population_size: int = 1) -> tuple[float, float]:
+        """``(f_ref, g_ref)``: the nominal gait's mean ZMP deviation and torque (cached)."""
+        if self.reference is None:
+            x = np.tile(self.nominal(), (population_size, 1))
+            m = self.raw_metrics(x)
+            f_ref, g_ref = float(m["zmp_dev"][0]), float(m["torque"][0])
+            if not (f_ref > 0 and g_ref > 0):
+                raise RuntimeError(f"nominal gait gave degenerate references {f_ref}, {g_ref}")
+            self.reference = (f_ref, g_ref)
+        return self.reference
+
+    def cost(self, metrics, beta_f=None):
+        """Eq. 12 with the feasibility-first rule from raw metrics (traced ``beta_f`` allowed)."""
+        f_ref, g_ref = self.ensure_reference()
+        bf = self.objective.beta_f if beta_f is None else beta_f
+        fitness, c = jax.vmap(lambda z, t, v: combine(z, t, v, bf, f_ref, g_ref))(
+            metrics["zmp_dev"], metrics["torque"], metrics["violation"])
+        return fitness, c
+
+    def evaluate(self, decisions, beta_f=None):
+        """``decisions [P, D]`` -> ``(fitness [P], metrics dict of [P])``; lower is better."""
+        x = jnp.asarray(decisions, jnp.float32)
+        if self.reference is None and x.ndim == 2:
+            self.ensure_reference(x.shape[0])
+        m = self.raw_metrics(x)
+        fitness, c = self.cost(m, beta_f)
+        m = dict(m, cost_raw=c)
+        return fitness, m

@@ -1,0 +1,74 @@
+"""MJX backend: a ``lax.scan`` rollout of one gait, vmapped over the population.
+
+The scan is nested: the outer scan runs over the S sample poses and records one
+:class:`~edagait_jax.sim.trajectory.Samples` row each; the inner scan advances the physics the
+remaining ``stride - 1`` control steps between two samples without storing them. So memory grows
+with S, not with the number of physics steps, which keeps large populations cheap.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from mujoco import mjx
+
+from edagait_jax.biped.gait import GaitConfig, make_initial_state, make_target_fn
+from edagait_jax.biped.model import load_model
+from edagait_jax.biped.spec import BipedSpec
+from edagait_jax.sim.trajectory import Samples
+
+
+def control_times(spec: BipedSpec, gait: GaitConfig) -> np.ndarray:
+    """Start times of every control step of a rollout ``[N]`` (N = steps * steps per step)."""
+    n = gait.control_steps_per_step(spec.timestep) * gait.num_steps
+    return np.arange(n) * spec.timestep
+
+
+def make_controls_fn(spec: BipedSpec, gait: GaitConfig):
+    """``controls(decision [D]) -> [N, 6]`` servo targets at every control step (clipped to the
+    actuators' ctrlrange, i.e. the GC2 joint limits), and the consistent initial state."""
+    t = jnp.asarray(control_times(spec, gait))
+    targets = make_target_fn(gait)
+    init = make_initial_state(spec, gait)
+    lo = np.array([r[0] for r in spec.joint_ranges] * 2)
+    hi = np.array([r[1] for r in spec.joint_ranges] * 2)
+
+    def controls(decision):
+        q, _ = targets(decision, t)
+        qpos, qvel = init(decision)
+        return jnp.clip(q, lo, hi), qpos, qvel
+
+    return controls
+
+
+def make_mjx_rollout(spec: BipedSpec, gait: GaitConfig):
+    """Return ``rollout(decision [D]) -> Samples`` (jit/vmap-able) simulated by MJX."""
+    mjm = load_model(spec)
+    m = mjx.put_model(mjm)
+    d0 = mjx.make_data(m)
+    dt = spec.timestep
+    stride = gait.sample_stride(dt)
+    controls = make_controls_fn(spec, gait)
+    n_total = len(control_times(spec, gait))
+    n_samples = n_total // stride
+
+    def step(d, ctrl):
+        return mjx.step(m, d.replace(ctrl=ctrl))
+
+    def rollout(decision) -> Samples:
+        ctrl, qpos, qvel = controls(decision)
+        d = d0.replace(qpos=qpos.astype(d0.qpos.dtype), qvel=qvel.astype(d0.qvel.dtype))
+
+        def interval(d, ctrl_k):
+            d1 = step(d, ctrl_k[0])
+            rec = (d.time, d.qpos, d.qvel, (d1.qvel - d.qvel) / dt, d1.sensordata)
+            d2, _ = jax.lax.scan(lambda d, c: (step(d, c), None), d1, ctrl_k[1:])
+            return d2, rec
+
+        _, (time, qp, qv, qa, sd) = jax.lax.scan(
+            interval, d, ctrl.reshape(n_samples, stride, ctrl.shape[-1]))
+        finite = jnp.all(jnp.isfinite(qp)) & jnp.all(jnp.isfinite(qv)) & jnp.all(jnp.isfinite(qa))
+        return Samples(time=time, qpos=qp, qvel=qv, qacc=qa, sensordata=sd, unstable=~finite)
+
+    return rollout
