@@ -35,9 +35,11 @@ from edagait_jax.objective.zmp import (
     support_schedule,
     zmp_x,
 )
-from edagait_jax.sim.mjx import control_times
+from edagait_jax.sim.mjx import control_times, make_controls_fn, make_mjx_rollout
+from edagait_jax.sim.native import NativeRollout
 from edagait_jax.sim.trajectory import Trajectory, make_trajectory_fn
 
+BACKENDS = ("auto", "mjx", "mujoco")
 METRIC_NAMES = (
     "cost_raw", "zmp_dev", "torque", "violation", "gc1", "gc2", "vc", "zc", "fall",
     "steps_walked", "distance", "fc1", "fc2", "zmp_cop_gap", "unstable",
@@ -116,7 +118,9 @@ class BipedProblem:
       spec: robot dimensions, masses, servo and simulator settings.
       gait: timing, nominal geometry, number of steps simulated, sample poses s_n.
       objective: eq. 12 weights and constraint tolerances.
-      backend: ``"mjx"`` (the only one implemented so far).
+      backend: ``"mjx"`` (MJX, vmap + ``lax.scan``; the choice on GPUs), ``"mujoco"`` (native
+        MuJoCo through ``mujoco.rollout`` on every CPU thread; the choice on CPUs) or ``"auto"``
+        (``"mujoco"`` when JAX's default device is a CPU, else ``"mjx"``).
       reference: ``(f_ref, g_ref)`` of the normalization N; ``None`` computes them from the
         nominal gait on first use, so that the nominal gait costs ``beta_f + beta_g = 1``.
     """
@@ -124,15 +128,18 @@ class BipedProblem:
     spec: BipedSpec = dataclasses.field(default_factory=BipedSpec)
     gait: GaitConfig = dataclasses.field(default_factory=GaitConfig)
     objective: ObjectiveConfig = dataclasses.field(default_factory=ObjectiveConfig)
-    backend: str = "mjx"
+    backend: str = "auto"
     reference: tuple[float, float] | None = None
 
     def __post_init__(self):
-        if self.backend not in ("mjx",):
-            raise ValueError(f"backend must be 'mjx', got {self.backend!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        if self.backend == "auto":
+            self.backend = "mujoco" if jax.default_backend() == "cpu" else "mjx"
         self.lower, self.upper = decision_bounds(self.spec)
         self._metrics = make_metrics_fn(self.spec, self.gait, self.objective)
         self._batched: Callable | None = None
+        self._native = None
 
     # Static facts ---------------------------------------------------------------------------
     num_dims: int = NUM_DIMS
@@ -146,45 +153,55 @@ class BipedProblem:
         """The IK nominal gait ``[D]``."""
         return nominal_decision(self.spec, self.gait)
 
-    # Evaluation -----------------------------------------------------------------------------
-    def rollout_fn(self) -> Callable:
-        """``rollout(decision [D]) -> Samples`` of the chosen backend (JAX, vmap-able)."""
-        from edagait_jax.sim.mjx import make_mjx_rollout
-
-        return make_mjx_rollout(self.spec, self.gait)
-
-    def trajectory_fn(self) -> Callable:
-        """``trajectory(decision [D]) -> Trajectory`` (JAX; vmap for a population)."""
-        rollout = self.rollout_fn()
-        to_traj = make_trajectory_fn(self.spec, load_model(self.spec))
+    def _clip(self, decision):
         lower, upper = jnp.asarray(self.lower), jnp.asarray(self.upper)
+        return jnp.clip(jnp.nan_to_num(decision, nan=0.0), lower, upper).astype(jnp.float32)
 
-        def trajectory(decision):
-            x = jnp.clip(jnp.nan_to_num(decision, nan=0.0), lower, upper).astype(jnp.float32)
-            return to_traj(rollout(x))
-
-        return trajectory
+    # Evaluation -----------------------------------------------------------------------------
+    def trajectory_fn(self) -> Callable:
+        """``trajectory(decision [D]) -> Trajectory`` simulated by MJX (JAX; vmap-able)."""
+        rollout = make_mjx_rollout(self.spec, self.gait)
+        to_traj = make_trajectory_fn(self.spec, load_model(self.spec))
+        return lambda decision: to_traj(rollout(self._clip(decision)))
 
     def metrics_fn(self) -> Callable:
-        """``metrics(decisions [P, D]) -> dict of [P]`` (pure JAX, un-jitted)."""
+        """``metrics(decisions [P, D]) -> dict of [P]``: pure JAX through MJX (un-jitted)."""
         trajectory = self.trajectory_fn()
+        return jax.vmap(lambda d: self._metrics(d, trajectory(d)))
 
-        def one(decision):
-            return self._metrics(decision, trajectory(decision))
+    def native_trajectories(self, decisions):
+        """Simulate ``decisions [P, D]`` with native MuJoCo; return a batched Trajectory."""
+        _, _, traj = self._native_pipeline(decisions)
+        return traj
 
-        return jax.vmap(one)
-
-    def _ensure_batched(self):
-        if self._batched is None:
-            self._batched = jax.jit(self.metrics_fn())
-        return self._batched
+    def _native_pipeline(self, decisions):
+        if self._native is None:
+            controls = make_controls_fn(self.spec, self.gait)
+            to_traj = make_trajectory_fn(self.spec, load_model(self.spec))
+            self._native = dict(
+                rollout=NativeRollout(self.spec, self.gait),
+                prepare=jax.jit(jax.vmap(lambda d: controls(self._clip(d)))),
+                to_traj=jax.jit(jax.vmap(to_traj)),
+                metrics=jax.jit(jax.vmap(self._metrics)),
+            )
+        nat = self._native
+        x = jnp.asarray(decisions, jnp.float32)
+        ctrl, qpos, qvel = nat["prepare"](x)
+        samples = nat["rollout"](np.asarray(ctrl), np.asarray(qpos), np.asarray(qvel))
+        traj = nat["to_traj"](samples)
+        return nat, x, traj
 
     def raw_metrics(self, decisions) -> dict[str, jax.Array]:
         """Simulate ``decisions [P, D]``; return the un-normalized metrics, dict of ``[P]``."""
         x = jnp.asarray(decisions, jnp.float32)
         if x.ndim != 2 or x.shape[1] != self.num_dims:
             raise ValueError(f"decisions must have shape [P, {self.num_dims}], got {x.shape}")
-        return self._ensure_batched()(x)
+        if self.backend == "mujoco":
+            nat, x, traj = self._native_pipeline(x)
+            return nat["metrics"](x, traj)
+        if self._batched is None:
+            self._batched = jax.jit(self.metrics_fn())
+        return self._batched(x)
 
     def ensure_reference(self, population_size: int = 1) -> tuple[float, float]:
         """``(f_ref, g_ref)``: the nominal gait's mean ZMP deviation and torque (cached)."""
