@@ -1,0 +1,285 @@
+"""Run configuration: one frozen dataclass tree for everything a gait optimization run needs.
+
+``RunConfig(spec=BipedSpec, gait=GaitConfig, objective=ObjectiveConfig, eda=EDAConfig)``.
+
+* :meth:`RunConfig.to_dict` / :meth:`RunConfig.from_dict` round-trip through JSON (tuples become
+  lists and come back as tuples; unknown keys are a ``ValueError``).
+* :meth:`RunConfig.with_overrides` applies ``{"spec.total_mass": "4.6", "eda.population": 80}``:
+  string values are parsed by the field's declared type (``float``, ``int``, ``str``,
+  ``float | None`` with ``none``/``null``, ``tuple[float, float]`` as ``"a,b"`` or ``"[a, b]"``).
+  Setting only one of ``objective.beta_f`` / ``objective.beta_g`` sets the other to one minus it
+  (eq. 12 needs them to sum to 1).
+* :data:`PRESETS`: ``paper`` is Hu, Zhou & Sun's section VI setting. The paper writes
+  "Q=40, P=20, alpha=0.01, 200 iterations"; Q selected out of P cannot exceed P, so we read it as
+  *sample 40 individuals per generation, keep the 20 best* (``population=40, selected=20``).
+  sigma0 (not given in the paper) is 0.05 rad around the nominal IK gait.
+
+This module does no I/O and imports no simulator.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import typing
+from typing import Any
+
+from edagait_jax.biped.gait import GaitConfig
+from edagait_jax.biped.spec import BipedSpec
+from edagait_jax.objective.cost import ObjectiveConfig
+
+__all__ = ["BACKENDS", "PRESETS", "STRATEGY_NAMES", "ConfigError", "EDAConfig", "RunConfig",
+           "preset"]
+
+BACKENDS = ("auto", "mjx", "mujoco")
+STRATEGY_NAMES = ("pbilc", "umda", "emna", "cma_es", "ga")  # edagait_jax.eda.STRATEGIES
+
+
+class ConfigError(ValueError):
+    """A configuration key or value that is not allowed (always names the key and the rule)."""
+
+
+def _check(cond: bool, name: str, value: Any, allowed: str) -> None:
+    if not cond:
+        raise ConfigError(f"{name} = {value!r} is out of range: must be {allowed}")
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_num(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
+@dataclasses.dataclass(frozen=True)
+class EDAConfig:
+    """Search settings.
+
+    Attributes:
+      strategy: EDA name (``pbilc`` as in the paper; ``umda``, ``emna``, ``cma_es``, ``ga``).
+      population: individuals sampled per generation (the paper's 40), >= 2.
+      selected: best individuals kept for eq. 14 (the paper's 20), in [2, population].
+      learning_rate: alpha of eqs. 13-14, in (0, 1].
+      sigma0: initial standard deviation (rad) of every key-pose angle around the nominal, > 0.
+      generations: total generations of the run (the paper's 200), >= 1.
+      seed: PRNG seed, >= 0.
+      checkpoint_every: orbax checkpoint every this many generations (and at the end), >= 1.
+      backend: simulator, ``auto`` (native MuJoCo on CPU, MJX on GPU), ``mjx`` or ``mujoco``.
+      min_std: floor on sigma, >= 0.
+    """
+
+    strategy: str = "pbilc"
+    population: int = 40
+    selected: int = 20
+    learning_rate: float = 0.01
+    sigma0: float = 0.05
+    generations: int = 200
+    seed: int = 0
+    checkpoint_every: int = 10
+    backend: str = "auto"
+    min_std: float = 0.0
+
+    def __post_init__(self):
+        _check(self.strategy in STRATEGY_NAMES, "eda.strategy", self.strategy,
+               f"one of {', '.join(STRATEGY_NAMES)}")
+        _check(_is_int(self.population) and self.population >= 2, "eda.population",
+               self.population, "an integer >= 2")
+        _check(_is_int(self.selected) and 2 <= self.selected <= self.population, "eda.selected",
+               self.selected, f"an integer in [2, population={self.population}]")
+        _check(_is_num(self.learning_rate) and 0 < self.learning_rate <= 1,
+               "eda.learning_rate", self.learning_rate, "a number in (0, 1]")
+        _check(_is_num(self.sigma0) and self.sigma0 > 0, "eda.sigma0", self.sigma0,
+               "a finite number > 0 (radians)")
+        _check(_is_int(self.generations) and self.generations >= 1, "eda.generations",
+               self.generations, "an integer >= 1")
+        _check(_is_int(self.seed) and self.seed >= 0, "eda.seed", self.seed, "an integer >= 0")
+        _check(_is_int(self.checkpoint_every) and self.checkpoint_every >= 1,
+               "eda.checkpoint_every", self.checkpoint_every, "an integer >= 1")
+        _check(self.backend in BACKENDS, "eda.backend", self.backend,
+               f"one of {', '.join(BACKENDS)}")
+        _check(_is_num(self.min_std) and self.min_std >= 0, "eda.min_std", self.min_std,
+               "a finite number >= 0")
+
+
+SECTIONS: dict[str, type] = {
+    "spec": BipedSpec, "gait": GaitConfig, "objective": ObjectiveConfig, "eda": EDAConfig,
+}
+
+
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _parse_value(key: str, tp: Any, value: Any) -> Any:
+    """Parse ``value`` (a string from the command line, or a JSON value) as type ``tp``."""
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)) and args:
+        non_none = [a for a in args if a is not type(None)]
+        if value is None or (isinstance(value, str) and value.strip().lower() in ("none", "null")):
+            if type(None) in args:
+                return None
+        return _parse_value(key, non_none[0], value)
+    if origin is tuple:
+        if isinstance(value, str):
+            text = value.strip()
+            try:
+                items = json.loads(text) if text.startswith("[") else text.split(",")
+            except json.JSONDecodeError as e:
+                raise ConfigError(f"{key}: cannot parse {value!r} as a list ({e.msg})") from e
+        else:
+            items = value
+        if not isinstance(items, list | tuple):
+            raise ConfigError(f"{key}: expected a pair like 'a,b', got {value!r}")
+        elem = [a for a in args if a is not Ellipsis]
+        if Ellipsis not in args and len(items) != len(args):
+            raise ConfigError(f"{key}: expected {len(args)} values, got {len(items)} ({value!r})")
+        return tuple(_parse_value(key, elem[min(i, len(elem) - 1)], v)
+                     for i, v in enumerate(items))
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+        text = str(value).strip().lower()
+        if text in ("1", "true", "yes", "on"):
+            return True
+        if text in ("0", "false", "no", "off"):
+            return False
+        raise ConfigError(f"{key}: expected true/false, got {value!r}")
+    if tp is int:
+        if _is_int(value):
+            return value
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        try:
+            return int(str(value).strip())
+        except ValueError:
+            raise ConfigError(f"{key}: expected an integer, got {value!r}") from None
+    if tp is float:
+        if _is_num(value) or (isinstance(value, float)):
+            return float(value)
+        try:
+            out = float(str(value).strip())
+        except ValueError:
+            raise ConfigError(f"{key}: expected a number, got {value!r}") from None
+        return out
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: expected a string, got {value!r}")
+        return value
+    return value
+
+
+def _build(section: str, cls: type, values: dict[str, Any]) -> Any:
+    try:
+        return cls(**values)
+    except ConfigError:
+        raise
+    except (ValueError, TypeError) as e:
+        raise ConfigError(f"{section}: {e}") from None
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+    """Everything one run needs: robot, gait, objective and search settings."""
+
+    spec: BipedSpec = dataclasses.field(default_factory=BipedSpec)
+    gait: GaitConfig = dataclasses.field(default_factory=GaitConfig)
+    objective: ObjectiveConfig = dataclasses.field(default_factory=ObjectiveConfig)
+    eda: EDAConfig = dataclasses.field(default_factory=EDAConfig)
+
+    def __post_init__(self):
+        try:
+            self.gait.control_steps_per_step(self.spec.timestep)
+            self.gait.sample_stride(self.spec.timestep)
+        except ValueError as e:
+            raise ConfigError(f"gait/spec: {e}") from None
+
+    # Introspection ---------------------------------------------------------------------------
+    @staticmethod
+    def keys() -> list[str]:
+        """Every settable dotted key, e.g. ``spec.total_mass``."""
+        return [f"{s}.{f.name}" for s, cls in SECTIONS.items() for f in dataclasses.fields(cls)]
+
+    # JSON ------------------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        out = {}
+        for s in SECTIONS:
+            d = dataclasses.asdict(getattr(self, s))
+            out[s] = {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+        return out
+
+    def to_json(self, **kw: Any) -> str:
+        return json.dumps(self.to_dict(), **kw)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> RunConfig:
+        """Builds a config from :meth:`to_dict` output; missing fields keep their defaults."""
+        if not isinstance(data, dict):
+            raise ConfigError(f"config must be a JSON object, got {type(data).__name__}")
+        flat = {}
+        for section, values in data.items():
+            if section not in SECTIONS:
+                raise ConfigError(f"unknown config section {section!r}; valid sections: "
+                                  f"{', '.join(SECTIONS)}")
+            if not isinstance(values, dict):
+                raise ConfigError(f"config section {section!r} must be an object")
+            for k, v in values.items():
+                flat[f"{section}.{k}"] = v
+        return cls().with_overrides(flat)
+
+    @classmethod
+    def from_json(cls, text: str) -> RunConfig:
+        return cls.from_dict(json.loads(text))
+
+    # Overrides -------------------------------------------------------------------------------
+    def with_overrides(self, overrides: dict[str, Any] | None = None) -> RunConfig:
+        """A copy with dotted keys replaced; string values are parsed by the field's type.
+
+        Raises:
+          ConfigError: on an unknown key (the message lists the valid keys), a value that does
+            not parse, or a value out of range (the message names field, value and range).
+        """
+        overrides = dict(overrides or {})
+        valid = self.keys()
+        per_section: dict[str, dict[str, Any]] = {s: {} for s in SECTIONS}
+        for key, raw in overrides.items():
+            if key not in valid:
+                raise ConfigError(f"unknown config key {key!r}; valid keys: {', '.join(valid)}")
+            section, name = key.split(".", 1)
+            tp = _hints(SECTIONS[section])[name]
+            per_section[section][name] = _parse_value(key, tp, raw)
+        obj = per_section["objective"]
+        if "beta_f" in obj and "beta_g" not in obj:
+            obj["beta_g"] = 1.0 - float(obj["beta_f"])
+        elif "beta_g" in obj and "beta_f" not in obj:
+            obj["beta_f"] = 1.0 - float(obj["beta_g"])
+        parts = {}
+        for section, cls in SECTIONS.items():
+            current = dataclasses.asdict(getattr(self, section))
+            current = {k: tuple(v) if isinstance(v, list) else v for k, v in current.items()}
+            current.update(per_section[section])
+            parts[section] = _build(section, cls, current)
+        return RunConfig(**parts)
+
+
+def _quick() -> RunConfig:
+    return RunConfig(eda=EDAConfig(population=16, selected=8, generations=20,
+                                   checkpoint_every=5))
+
+
+PRESETS: dict[str, RunConfig] = {
+    # Section VI of the paper: sample 40 keep 20, alpha 0.01, 200 generations, paper's masses.
+    "paper": RunConfig(),
+    # The same robot at the real Robo-Erectus weight of 4.6 kg (links scaled).
+    "paper-4.6kg": RunConfig(spec=BipedSpec(total_mass=4.6)),
+    # A smoke test: 16 samples, keep 8, 20 generations.
+    "quick": _quick(),
+}
+
+
+def preset(name: str) -> RunConfig:
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r}; valid presets: {', '.join(PRESETS)}")
+    return PRESETS[name]
