@@ -41,7 +41,7 @@ from edagait_jax.sim.trajectory import Trajectory, make_trajectory_fn
 
 BACKENDS = ("auto", "mjx", "mujoco")
 METRIC_NAMES = (
-    "cost_raw", "zmp_dev", "torque", "violation", "gc1", "gc2", "vc", "zc", "fall",
+    "cost_raw", "zmp_dev", "torque", "violation", "gc1", "gc2", "vc", "zc", "fall", "progress",
     "steps_walked", "distance", "fc1", "fc2", "zmp_cop_gap", "unstable",
 )
 
@@ -59,7 +59,8 @@ def make_metrics_fn(spec: BipedSpec, gait: GaitConfig, objective: ObjectiveConfi
     stance_right = jnp.asarray(sched.stance_right)
     step_index = jnp.asarray(sched.step_index)
     lower, upper = (jnp.asarray(b, jnp.float32) for b in decision_bounds(spec))
-    gc1_fn = C.make_key_pose_gc1(spec, gait)
+    gc1_fn = C.make_key_pose_gc1(spec, gait, objective.min_step_ratio)
+    nominal_distance = gait.num_steps * gait.step_length
     r = spec.contact_radius
     weight = float(np.sum(masses)) * GRAVITY
     n = times.shape[0]
@@ -90,8 +91,12 @@ def make_metrics_fn(spec: BipedSpec, gait: GaitConfig, objective: ObjectiveConfi
         clipped = jnp.clip(jnp.nan_to_num(decision), lower, upper)
         gc1 = gc1_fn(clipped)
         gc2 = C.gc2_violation(decision, lower, upper)
+        distance = traj.qpos[-1, 0] - traj.qpos[0, 0]
+        progress = jnp.maximum(0.0, o.min_progress_ratio * nominal_distance - distance) / (
+            gait.step_length)
         violation = (o.w_gc1 * gc1 + o.w_gc2 * gc2 + o.w_vc * vc + o.w_zc * zc
-                     + o.w_fall * fall + UNSTABLE_VIOLATION * traj.unstable)
+                     + o.w_fall * fall + o.w_progress * progress
+                     + UNSTABLE_VIOLATION * traj.unstable)
         violation = jnp.where(jnp.isfinite(violation), violation, UNSTABLE_VIOLATION)
         fc1 = jnp.mean(C.fc1_residual(masses, traj.com_acc, traj.contact_force, GRAVITY)) / weight
         ds = ~single
@@ -102,7 +107,7 @@ def make_metrics_fn(spec: BipedSpec, gait: GaitConfig, objective: ObjectiveConfi
         out = dict(
             zmp_dev=jnp.mean(f), torque=jnp.mean(g), violation=violation, gc1=gc1, gc2=gc2,
             vc=vc, zc=zc, fall=fall, steps_walked=steps_walked.astype(jnp.float32),
-            distance=traj.qpos[-1, 0] - traj.qpos[0, 0], fc1=fc1, fc2=fc2, zmp_cop_gap=gap,
+            progress=progress, distance=distance, fc1=fc1, fc2=fc2, zmp_cop_gap=gap,
             unstable=traj.unstable.astype(jnp.float32),
         )
         return {k: jnp.where(jnp.isfinite(v), v, 1e3).astype(jnp.float32) for k, v in out.items()}

@@ -3,7 +3,11 @@
 * GC1 (eq. 4), link positions at the key poses, checked kinematically as the paper does (stance
   foot flat on the floor at the origin): the swing foot's lowest point is not below the floor at
   any key pose and not above D_h at the apex; every link centre of mass is above the floor and
-  within ``L0 + L1 + L2`` of the stance ankle along x.
+  within ``L0 + L1 + L2`` of the stance ankle along x; and the swing ankle is at least
+  ``min_step_ratio * step_length`` behind the stance ankle at toe-off and that far ahead of it at
+  heel strike (the bounds ``A_p6``/``B_p6`` that make the key poses a step, not a stance: without
+  them, standing still is the cheapest "gait").
+* Progress: the simulated robot covers at least ``min_progress_ratio`` of its nominal distance.
 * GC2 (eq. 5), joint limits of the decision vector (the simulator is given clipped targets).
 * VC (eq. 8), joint speeds of the simulated motion at the sample poses.
 * ZC (eq. 11), the ZMP of eq. 9 inside the stable region at the sample poses.
@@ -25,13 +29,14 @@ from edagait_jax.biped.kinematics import make_forward_kinematics
 from edagait_jax.biped.spec import BipedSpec
 
 
-def make_key_pose_gc1(spec: BipedSpec, gait: GaitConfig):
+def make_key_pose_gc1(spec: BipedSpec, gait: GaitConfig, min_step_ratio: float = 0.8):
     """Return ``gc1(decision [D]) -> violation`` (metres, summed over the key poses)."""
     fk = make_forward_kinematics(spec)
+    min_step = min_step_ratio * gait.step_length
     r = spec.contact_radius
     reach = spec.leg_length
 
-    def pose_violation(angles, apex):
+    def pose_violation(angles, apex, direction):
         # angles [6] = swing (hip, knee, ankle), stance (hip, knee, ankle); the swing leg is put
         # in the left slots, the stance leg in the right ones.
         pitch = angles[3] - angles[4] + angles[5]  # stance foot flat
@@ -44,14 +49,20 @@ def make_key_pose_gc1(spec: BipedSpec, gait: GaitConfig):
         above = jnp.where(apex, jnp.maximum(0.0, swing_low - gait.max_clearance), 0.0)
         com_z = k.com[:, 1] - base
         com_x = k.com[:, 0] - ankle_x
-        links = jnp.sum(jnp.maximum(0.0, -com_z)) + jnp.sum(jnp.maximum(0.0, jnp.abs(com_x) - reach))
-        return below + above + links
+        links = jnp.sum(jnp.maximum(0.0, -com_z))
+        links += jnp.sum(jnp.maximum(0.0, jnp.abs(com_x) - reach))
+        # Step geometry: direction -1 at toe-off (swing foot behind), +1 at heel strike.
+        swing_ankle_x = k.foot_points[0, 0] + spec.heel_length - r
+        ahead = direction * (swing_ankle_x - ankle_x)
+        step = jnp.where(direction != 0, jnp.maximum(0.0, min_step - ahead), 0.0)
+        return below + above + links + step
 
     apex = jnp.array([False, True, False])
+    direction = jnp.array([-1.0, 0.0, 1.0])
 
     def gc1(decision):
         poses = decision.reshape(3, 6)
-        return jnp.sum(jax.vmap(pose_violation)(poses, apex))
+        return jnp.sum(jax.vmap(pose_violation)(poses, apex, direction))
 
     return gc1
 

@@ -37,12 +37,15 @@ class ObjectiveConfig:
     zc_margin: float = 0.0  # metres the ZMP may leave the stable region before ZC counts
     fall_height_ratio: float = 0.7  # fall: hip height below this fraction of the start height
     fall_pitch: float = math.pi / 4  # fall: |torso pitch| above this (rad)
+    min_step_ratio: float = 0.8  # GC1: feet at least this share of a step apart at 0 and Ta+Tb
+    min_progress_ratio: float = 0.5  # the robot covers at least this share of its nominal path
     # Weights turning each violation (m, rad, rad/s, count) into one number.
     w_gc1: float = 100.0
     w_gc2: float = 10.0
     w_vc: float = 1.0
     w_zc: float = 100.0
     w_fall: float = 10.0
+    w_progress: float = 10.0
 
     def __post_init__(self):
         for name in ("beta_f", "beta_g"):
@@ -56,10 +59,16 @@ class ObjectiveConfig:
             )
         if not 0.0 < self.fall_height_ratio < 1.0:
             raise ValueError(
-                f"ObjectiveConfig.fall_height_ratio must lie in (0, 1), got {self.fall_height_ratio}"
+                "ObjectiveConfig.fall_height_ratio must lie in (0, 1), got "
+                f"{self.fall_height_ratio}"
             )
         if not 0.0 < self.fall_pitch < math.pi:
-            raise ValueError(f"ObjectiveConfig.fall_pitch must lie in (0, pi), got {self.fall_pitch}")
+            raise ValueError(
+                f"ObjectiveConfig.fall_pitch must lie in (0, pi), got {self.fall_pitch}")
+        for name in ("min_step_ratio", "min_progress_ratio"):
+            v = getattr(self, name)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"ObjectiveConfig.{name} must lie in [0, 1], got {v}")
         if self.zc_margin < 0:
             raise ValueError(f"ObjectiveConfig.zc_margin must be >= 0, got {self.zc_margin}")
 

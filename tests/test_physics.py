@@ -1,0 +1,153 @@
+"""Physics of the simulated biped, in both backends (native MuJoCo in float64, MJX in float32).
+
+Laws checked: a robot standing still has its ZMP (eqs. 9-10, from link accelerations) and its
+centre of pressure (from the floor's contact forces) at its centre of mass projected on the
+floor; while walking, ZMP = CoP whenever the feet are the only contacts (Newton-Euler for the
+whole robot); the force balance FC1 (eq. 6) holds; the nominal gait walks 10 steps; absurd gaits
+get finite costs ranked behind the nominal; both backends agree on the nominal and on ranking.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.stats import spearmanr
+
+from edagait_jax.biped.gait import GaitConfig
+from edagait_jax.objective import constraints as C
+from edagait_jax.objective.cost import INFEASIBLE
+from edagait_jax.objective.zmp import centre_of_pressure, link_mass_inertia, zmp_x
+from edagait_jax.problem import BipedProblem
+
+STEPS = 10
+GAIT10 = GaitConfig(num_steps=STEPS)
+# Standing: every key pose the same symmetric crouch with flat feet (ankle = knee - hip).
+STAND = np.tile([0.3, 0.6, 0.3], 6)
+NAMES = ["nominal", "standing", "all_lower", "all_upper", "huge", "nan"]
+NUM_PERTURBED = 10
+
+
+def _population(problem):
+    x = [problem.nominal(), STAND, problem.lower, problem.upper, np.full(18, 1e6),
+         np.full(18, np.nan)]
+    rng = np.random.default_rng(0)
+    x += list(problem.nominal() + rng.normal(0.0, 0.03, (NUM_PERTURBED, 18)))
+    return np.asarray(x, np.float32)
+
+
+def _run(backend):
+    problem = BipedProblem(gait=GAIT10, backend=backend)
+    x = _population(problem)
+    if backend == "mjx":
+        traj = jax.jit(jax.vmap(problem.trajectory_fn()))(jnp.asarray(x))
+    else:
+        traj = problem.native_trajectories(x)
+    metrics = jax.jit(jax.vmap(problem._metrics))(jnp.asarray(x), traj)
+    return problem, x, jax.device_get(traj), jax.device_get(metrics)
+
+
+@pytest.fixture(scope="module", params=["mujoco", "mjx"])
+def sim(request):
+    return _run(request.param)
+
+
+@pytest.fixture(scope="module")
+def both():
+    return _run("mujoco"), _run("mjx")
+
+
+def _zmp_cop_com(problem, traj, i):
+    masses, inertias = link_mass_inertia(problem.spec)
+    zmp, _ = jax.vmap(lambda c, a, t: zmp_x(masses, inertias, c, a, t))(
+        traj.com[i], traj.com_acc[i], traj.theta_acc[i])
+    cop, fz = centre_of_pressure(traj.contact_force[i], traj.contact_pos[i])
+    com_x = np.sum(masses[None] * traj.com[i][..., 0], axis=1) / masses.sum()
+    return np.asarray(zmp), np.asarray(cop), com_x, np.asarray(fz)
+
+
+def test_standing_robot_zmp_and_cop_at_the_com_projection(sim):
+    problem, _, traj, _ = sim
+    zmp, cop, com_x, fz = _zmp_cop_com(problem, traj, NAMES.index("standing"))
+    settled = traj.time[1] > 2.0  # after 2 s of standing (the servos ring down first)
+    weight = np.sum(link_mass_inertia(problem.spec)[0]) * 9.81
+    np.testing.assert_allclose(fz[settled], weight, rtol=1e-2)  # the floor carries the weight
+    assert np.max(np.abs(zmp[settled] - com_x[settled])) < 1e-3  # 1 mm
+    assert np.max(np.abs(cop[settled] - com_x[settled])) < 1e-3
+    assert np.max(np.abs(traj.qvel[1][settled])) < 1e-2  # it really stands still
+
+
+def test_nominal_gait_walks_ten_steps(sim):
+    problem, _, traj, metrics = sim
+    i = NAMES.index("nominal")
+    h = traj.torso_height[i]
+    assert np.all(h > 0.7 * h[0]), "torso fell below 70% of its standing height"
+    assert np.max(np.abs(traj.torso_pitch[i])) < np.pi / 4, "torso pitched beyond 45 degrees"
+    distance = traj.qpos[i, -1, 0] - traj.qpos[i, 0, 0]
+    assert distance > 0.5 * STEPS * problem.gait.step_length
+    assert metrics["steps_walked"][i] == STEPS
+    assert metrics["violation"][i] == 0.0, "the nominal gait must be feasible"
+
+
+def test_zmp_equals_cop_while_the_stance_foot_is_flat(sim):
+    """Measured: max |ZMP - CoP| about 0.3 mm (native) and 2 mm (MJX) over flat-foot samples."""
+    problem, _, traj, _ = sim
+    i = NAMES.index("nominal")
+    zmp, cop, _, fz = _zmp_cop_com(problem, traj, i)
+    found = traj.contact_found[i]
+    left_flat, right_flat = found[:, :2].all(1), found[:, 2:].all(1)
+    left_off, right_off = ~found[:, :2].any(1), ~found[:, 2:].any(1)
+    flat_single = (left_flat & right_off) | (right_flat & left_off)
+    assert flat_single.sum() >= 20
+    gap = np.abs(zmp - cop)[flat_single]
+    tol = 1e-3 if problem.backend == "mujoco" else 5e-3
+    assert np.max(gap) < tol, f"max |ZMP - CoP| = {np.max(gap):.2e} m"
+
+
+def test_force_balance_fc1():
+    """Eq. 6: sum m_i a_i = f_R + f_L + sum m_i g (native MuJoCo, float64 physics)."""
+    problem, _, traj, _ = _run_native_cached()
+    masses = jnp.asarray(link_mass_inertia(problem.spec)[0])
+    i = NAMES.index("nominal")
+    r = np.asarray(C.fc1_residual(masses, traj.com_acc[i], traj.contact_force[i], 9.81))
+    weight = float(masses.sum()) * 9.81
+    assert np.median(r) / weight < 1e-4
+    assert np.mean(r) / weight < 5e-3
+
+
+_NATIVE = {}
+
+
+def _run_native_cached():
+    if "r" not in _NATIVE:
+        _NATIVE["r"] = _run("mujoco")
+    return _NATIVE["r"]
+
+
+def test_absurd_decisions_get_finite_costs_behind_the_nominal(sim):
+    problem, x, _, metrics = sim
+    problem.reference = (float(metrics["zmp_dev"][0]), float(metrics["torque"][0]))
+    fitness, _ = problem.cost({k: jnp.asarray(v) for k, v in metrics.items()})
+    fitness = np.asarray(fitness)
+    assert np.all(np.isfinite(fitness)), fitness
+    assert fitness[0] == pytest.approx(1.0)  # nominal: beta_f + beta_g
+    for name in ("all_lower", "all_upper", "huge", "nan"):
+        assert fitness[NAMES.index(name)] > fitness[0], name
+    assert fitness[NAMES.index("huge")] >= INFEASIBLE  # outside the joint limits: infeasible
+
+
+def test_backends_agree_on_the_nominal_and_on_ranking(both):
+    (p_nat, _, _, m_nat), (p_mjx, _, _, m_mjx) = both
+    i = NAMES.index("nominal")
+    # Raw eq. 12 terms of the nominal gait, float64 native vs float32 MJX.
+    assert m_mjx["torque"][i] == pytest.approx(m_nat["torque"][i], rel=0.03)
+    assert m_mjx["zmp_dev"][i] == pytest.approx(m_nat["zmp_dev"][i], rel=0.15)
+    # One normalization (the native one) for both, then compare costs of the population.
+    ref = (float(m_nat["zmp_dev"][i]), float(m_nat["torque"][i]))
+    costs = []
+    for p, m in ((p_nat, m_nat), (p_mjx, m_mjx)):
+        p.reference = ref
+        costs.append(np.asarray(p.cost({k: jnp.asarray(v) for k, v in m.items()})[1]))
+    assert costs[1][i] == pytest.approx(costs[0][i], rel=0.1)
+    perturbed = slice(len(NAMES), None)
+    rho = spearmanr(costs[0][perturbed], costs[1][perturbed]).statistic
+    assert rho > 0.8, f"rank correlation of the raw costs {rho:.2f}"
