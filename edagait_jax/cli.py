@@ -1,0 +1,447 @@
+"""``edagait``: the command line of edagait_jax (optimize, resume, evaluate, sweep, render).
+
+Every bad input (unknown option or config key, value out of range, missing or malformed gait
+file, an ``--out`` that already holds a run) prints one line ``edagait: error: ...`` on stderr
+and exits with status 2, before anything is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from edagait_jax.config import BACKENDS, PRESETS, STRATEGY_NAMES, ConfigError, RunConfig, preset
+
+PROG = "edagait"
+
+
+class UsageError(Exception):
+    """A bad command line or input; reported as one line and exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, no usage block
+        raise UsageError(message)
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+    pass
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
+    return v
+
+
+def _list_of(kind):
+    def parse(text: str):
+        try:
+            return [kind(t) for t in text.split(",") if t.strip()]
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected a comma-separated list of {kind.__name__}, got {text!r}") from None
+
+    return parse
+
+
+# ----------------------------------------------------------------------------------------------
+# The parser.
+
+MAIN_EPILOG = """\
+examples:
+  edagait optimize --preset paper --out runs/paper      # the paper's setting (~1-2 min on CPU)
+  edagait optimize --generations 50 --population 80 --selected 40 --set spec.total_mass=4.6
+  edagait resume runs/paper --generations 300           # continue to 300 generations in all
+  edagait evaluate runs/paper/best_gait.json --json
+  edagait render runs/paper/best_gait.json --out sticks.png
+  edagait sweep --seeds 0,1 --learning-rates 0.01,0.05 --generations 30
+
+Run `edagait COMMAND --help` for each command's options; docs/cli.md has the reference.
+"""
+
+OPT_EPILOG = """\
+Config precedence: --preset, then the named options (--population, ...), then --set.
+--set takes any dotted config key, e.g. --set spec.total_mass=4.6 --set gait.num_steps=6
+--set spec.hip_range=-1.0,1.0 --set objective.w_zc=50 (beta_g follows beta_f).
+Sections: spec (robot), gait (timing), objective (eq. 12), eda (search).
+
+The paper's "Q=40, P=20" is read as: sample 40 gaits per generation, keep the best 20.
+
+RUN_DIR receives config.json, metrics.csv, distribution.csv, checkpoints/<gen>/, model.xml,
+best_gait.json (and best_gait_degrees.json with --degrees), figures/*.png.
+
+example:
+  edagait optimize --preset paper --out runs/paper --seed 1
+"""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(
+        prog=PROG, formatter_class=_Formatter,
+        description="Biped gait optimization with PBILc, an Estimation of Distribution "
+                    "Algorithm (after Hu, Zhou & Sun), on a MuJoCo model of the 7-link "
+                    "Robo-Erectus biped.",
+        epilog=MAIN_EPILOG,
+    )
+    from edagait_jax import __version__
+
+    p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    o = sub.add_parser(
+        "optimize", formatter_class=_Formatter, epilog=OPT_EPILOG,
+        help="optimize a gait into a run directory",
+        description="Optimize the 18 key-pose angles of the gait with the EDA, starting from "
+                    "the nominal inverse-kinematics gait; writes a run directory.",
+    )
+    o.add_argument("--preset", choices=sorted(PRESETS), default="paper",
+                   help="base settings (paper: sample 40 keep 20, alpha 0.01, 200 generations)")
+    _search_options(o)
+    o.add_argument("--out", metavar="RUN_DIR", default=None,
+                   help="run directory (default: runs/<timestamp>)")
+    o.add_argument("--overwrite", action="store_true",
+                   help="replace an existing run in RUN_DIR")
+    o.add_argument("--degrees", action="store_true",
+                   help="also write best_gait_degrees.json and a targets_deg field")
+    o.add_argument("--no-progress", action="store_true", help="no progress bar")
+    o.add_argument("--no-figures", action="store_true", help="skip the figures")
+
+    r = sub.add_parser(
+        "resume", formatter_class=_Formatter,
+        help="continue a run from its newest checkpoint",
+        description="Continue RUN_DIR from its newest checkpoint with its saved config and "
+                    "normalization reference, then rewrite metrics.csv (no duplicated rows), "
+                    "best_gait.json and the figures. A resumed run ends where a straight run of "
+                    "the same total length ends.",
+        epilog="example:\n  edagait resume runs/paper --generations 300\n",
+    )
+    r.add_argument("run_dir", metavar="RUN_DIR", help="a run directory written by optimize")
+    r.add_argument("--generations", type=_positive_int, default=None,
+                   help="total generations (default: the saved config's)")
+    r.add_argument("--degrees", action="store_true", help="also write best_gait_degrees.json")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--no-figures", action="store_true", help="skip the figures")
+
+    e = sub.add_parser(
+        "evaluate", formatter_class=_Formatter,
+        help="simulate a gait file and print its metrics",
+        description="Simulate the key poses of GAIT.json (a best_gait.json) on its robot "
+                    "(the config stored in the file; the default robot otherwise) and print "
+                    "its metrics. The cost uses the file's normalization reference when it has "
+                    "one, else the nominal gait of that robot (cost 1).",
+        epilog="example:\n  edagait evaluate runs/paper/best_gait.json --json\n",
+    )
+    e.add_argument("gait", metavar="GAIT.json")
+    e.add_argument("--backend", choices=BACKENDS, default="mujoco",
+                   help="simulator (mujoco: native; mjx compiles for ~30 s on CPU)")
+    e.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+    s = sub.add_parser(
+        "sweep", formatter_class=_Formatter,
+        help="grid of seeds x learning rates x populations",
+        description="Run one optimization per combination of --seeds, --learning-rates and "
+                    "--populations (selected = population/2), in this process, without "
+                    "checkpoints; print a table and write OUT/sweep.csv.",
+        epilog="example:\n  edagait sweep --seeds 0,1,2 --learning-rates 0.01,0.05 "
+               "--populations 20,40 --generations 50\n",
+    )
+    s.add_argument("--preset", choices=sorted(PRESETS), default="paper")
+    s.add_argument("--seeds", type=_list_of(int), default=[0, 1], help="comma-separated")
+    s.add_argument("--learning-rates", type=_list_of(float), default=[0.01, 0.05],
+                   help="comma-separated alphas")
+    s.add_argument("--populations", type=_list_of(int), default=None,
+                   help="comma-separated P (default: the preset's)")
+    s.add_argument("--generations", type=_positive_int, default=None)
+    s.add_argument("--beta-f", type=float, default=None, help="beta_f (beta_g = 1 - beta_f)")
+    s.add_argument("--sigma0", type=float, default=None)
+    s.add_argument("--backend", choices=BACKENDS, default=None)
+    s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    s.add_argument("--out", metavar="DIR", default=None,
+                   help="where sweep.csv goes (default: runs/sweep-<timestamp>)")
+    s.add_argument("--no-progress", action="store_true")
+
+    d = sub.add_parser(
+        "render", formatter_class=_Formatter,
+        help="stick-figure strip of a gait file",
+        description="Simulate GAIT.json natively and draw sagittal stick figures at ten "
+                    "instants of its last full two-step cycle into a PNG. (No MuJoCo-rendered "
+                    "video: offscreen OpenGL is not assumed to exist.)",
+        epilog="example:\n  edagait render runs/paper/best_gait.json --out sticks.png\n",
+    )
+    d.add_argument("gait", metavar="GAIT.json")
+    d.add_argument("--out", metavar="FILE", default=None,
+                   help="PNG path (default: next to the gait file, <name>_sticks.png)")
+    d.add_argument("--frames", type=_positive_int, default=10, help="stick figures in the strip")
+    return p
+
+
+def _search_options(o: argparse.ArgumentParser) -> None:
+    g = o.add_argument_group("search (default: the preset's value)")
+    g.add_argument("--generations", type=_positive_int, default=None, help="total generations")
+    g.add_argument("--population", type=int, default=None,
+                   help="gaits sampled per generation (paper: 40)")
+    g.add_argument("--selected", type=int, default=None,
+                   help="best gaits kept for the sigma update, eq. 14 (paper: 20)")
+    g.add_argument("--learning-rate", type=float, default=None, help="alpha (paper: 0.01)")
+    g.add_argument("--sigma0", type=float, default=None,
+                   help="initial std (rad) around the nominal gait (0.05)")
+    g.add_argument("--beta-f", type=float, default=None,
+                   help="weight of the ZMP term of eq. 12; beta_g = 1 - beta_f (0.5)")
+    g.add_argument("--seed", type=int, default=None, help="PRNG seed (0)")
+    g.add_argument("--backend", choices=BACKENDS, default=None,
+                   help="simulator: auto = native mujoco on CPU, mjx on GPU")
+    g.add_argument("--strategy", choices=STRATEGY_NAMES, default=None, help="EDA (pbilc)")
+    g.add_argument("--checkpoint-every", type=_positive_int, default=None,
+                   help="checkpoint every N generations (10)")
+    g.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="any config field by dotted key (repeatable)")
+
+
+# ----------------------------------------------------------------------------------------------
+# Config from arguments.
+
+FLAG_KEYS = {
+    "generations": "eda.generations", "population": "eda.population", "selected": "eda.selected",
+    "learning_rate": "eda.learning_rate", "sigma0": "eda.sigma0", "beta_f": "objective.beta_f",
+    "seed": "eda.seed", "backend": "eda.backend", "strategy": "eda.strategy",
+    "checkpoint_every": "eda.checkpoint_every",
+}
+
+
+def _parse_sets(items: list[str]) -> dict[str, str]:
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise UsageError(f"--set expects KEY=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        out[k.strip()] = v.strip()
+    return out
+
+
+def config_from_args(args: argparse.Namespace) -> RunConfig:
+    cfg = preset(args.preset)
+    flags = {}
+    for name, key in FLAG_KEYS.items():
+        v = getattr(args, name, None)
+        if v is not None:
+            flags[key] = v
+    if "eda.population" in flags and "eda.selected" not in flags:
+        flags["eda.selected"] = max(2, flags["eda.population"] // 2)
+    cfg = cfg.with_overrides(flags)
+    return cfg.with_overrides(_parse_sets(args.set))
+
+
+# ----------------------------------------------------------------------------------------------
+# Commands.
+
+
+def _print(*a: Any) -> None:
+    print(*a, flush=True)
+
+
+def cmd_optimize(args: argparse.Namespace, argv: list[str]) -> int:
+    from edagait_jax import runs
+
+    cfg = config_from_args(args)
+    out = Path(args.out) if args.out else Path("runs") / time.strftime("%Y%m%d-%H%M%S")
+    try:
+        runs.check_out_dir(out, args.overwrite)
+    except runs.RunError as e:
+        raise UsageError(str(e)) from None
+    prob = runs.make_problem(cfg)  # validates the robot before anything is written
+    runs.make_strategy(cfg, prob)
+    out = runs.prepare_out_dir(out, args.overwrite)
+    _print(f"edagait: optimizing into {out} ({cfg.eda.strategy}, P={cfg.eda.population}, "
+           f"Q={cfg.eda.selected}, alpha={cfg.eda.learning_rate}, sigma0={cfg.eda.sigma0}, "
+           f"{cfg.eda.generations} generations, backend {prob.backend})")
+    summary = runs.run_optimization(cfg, out, prob=prob, progress=not args.no_progress,
+                                    degrees=args.degrees, figures=not args.no_figures,
+                                    command=[PROG, *argv])
+    _print(summary.text())
+    return 0
+
+
+def cmd_resume(args: argparse.Namespace, argv: list[str]) -> int:
+    from edagait_jax import runs
+
+    run_dir = Path(args.run_dir)
+    try:
+        cfg, doc = runs.read_config(run_dir)
+    except runs.RunError as e:
+        raise UsageError(str(e)) from None
+    done = runs.latest_checkpoint(run_dir)
+    if done is None:
+        raise UsageError(f"{run_dir} has no checkpoint to resume from")
+    if args.generations is not None:
+        if args.generations < done:
+            raise UsageError(f"--generations {args.generations} is below the {done} generations "
+                             f"already done in {run_dir}")
+        cfg = cfg.with_overrides({"eda.generations": args.generations})
+    ref = doc.get("reference")
+    prob = runs.make_problem(cfg, reference=ref, backend=doc.get("backend"))
+    _print(f"edagait: resuming {run_dir} from generation {done} to {cfg.eda.generations} "
+           f"(backend {prob.backend})")
+    summary = runs.run_optimization(cfg, run_dir, prob=prob, resume=True,
+                                    progress=not args.no_progress, degrees=args.degrees,
+                                    figures=not args.no_figures, command=[PROG, *argv])
+    _print(summary.text())
+    return 0
+
+
+def _load_gait(path: str):
+    from edagait_jax import runs
+
+    try:
+        return runs.load_gait(Path(path))
+    except runs.RunError as e:
+        raise UsageError(str(e)) from None
+
+
+def cmd_evaluate(args: argparse.Namespace, argv: list[str]) -> int:
+    from edagait_jax import runs
+
+    decision, cfg, ref, _ = _load_gait(args.gait)
+    prob = runs.make_problem(cfg, reference=ref, backend=args.backend)
+    (m,) = runs.evaluate_gaits(prob, decision[None])
+    if args.json:
+        _print(json.dumps({"gait": str(args.gait), "backend": prob.backend,
+                           "reference": list(prob.reference), "metrics": m}, indent=2))
+        return 0
+    units = dict(cost="(eq. 12, normalized)", cost_raw="(eq. 12 before the feasibility rule)",
+                 zmp_dev="m^2 (mean 1/2 dx^2)", torque="N*m (mean sum |tau|)",
+                 violation="(0 = feasible)", steps_walked=f"of {cfg.gait.num_steps}",
+                 distance="m", fall="(share of the rollout fallen)")
+    _print(f"{args.gait} on the {prob.backend} backend ({cfg.gait.num_steps} steps simulated):")
+    for k, v in m.items():
+        _print(f"  {k:<14} {v:>12.6g}  {units.get(k, '')}")
+    return 0
+
+
+def cmd_render(args: argparse.Namespace, argv: list[str]) -> int:
+    from edagait_jax import plots
+
+    decision, cfg, _, _ = _load_gait(args.gait)
+    gait_path = Path(args.gait)
+    out = Path(args.out) if args.out else gait_path.with_name(gait_path.stem + "_sticks.png")
+    if out.suffix.lower() != ".png":
+        raise UsageError(f"--out {out}: only PNG output is supported")
+    if not out.parent.exists() and str(out.parent) not in ("", "."):
+        raise UsageError(f"--out {out}: directory {out.parent} does not exist")
+    path = plots.fig_sticks(cfg, decision, out, count=args.frames,
+                            title=f"{gait_path.name}: last full cycle")
+    _print(f"edagait: wrote {path}")
+    return 0
+
+
+SWEEP_COLUMNS = ("population", "selected", "learning_rate", "seed", "best_cost", "zmp_dev",
+                 "torque", "steps_walked", "distance", "evaluations", "wall_s", "evals_per_s")
+
+
+def cmd_sweep(args: argparse.Namespace, argv: list[str]) -> int:
+    import jax
+    import numpy as np
+
+    from edagait_jax import runs
+    from edagait_jax.optimize import optimize
+
+    base = config_from_args(argparse.Namespace(
+        preset=args.preset, set=args.set, generations=args.generations, beta_f=args.beta_f,
+        sigma0=args.sigma0, backend=args.backend, population=None, selected=None,
+        learning_rate=None, seed=None, strategy=None, checkpoint_every=None))
+    pops = args.populations or [base.eda.population]
+    grid = []
+    for p, a, s in itertools.product(pops, args.learning_rates, args.seeds):
+        grid.append(base.with_overrides({"eda.population": p, "eda.selected": max(2, p // 2),
+                                         "eda.learning_rate": a, "eda.seed": s}))
+    out = Path(args.out) if args.out else Path("runs") / time.strftime("sweep-%Y%m%d-%H%M%S")
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out} exists and is not a directory")
+    if (out / "sweep.csv").exists():
+        raise UsageError(f"--out {out} already holds a sweep.csv")
+    prob = runs.make_problem(base)
+    prob.ensure_reference()
+    out.mkdir(parents=True, exist_ok=True)
+    nominal = np.asarray(prob.nominal(), np.float32)
+    rows = []
+    _print(f"edagait: sweep of {len(grid)} runs x {base.eda.generations} generations "
+           f"(backend {prob.backend}) -> {out / 'sweep.csv'}")
+    for i, cfg in enumerate(grid):
+        strategy = runs.make_strategy(cfg, prob)
+        t0 = time.perf_counter()
+        res = optimize(runs.host_objective(prob), strategy, jax.random.key(cfg.eda.seed),
+                       nominal, cfg.eda.sigma0, cfg.eda.generations, progress=False,
+                       jit_objective=False)
+        wall = time.perf_counter() - t0
+        (m,) = runs.evaluate_gaits(prob, np.asarray(res.state.best_solution)[None])
+        evals = cfg.eda.generations * cfg.eda.population
+        row = dict(population=cfg.eda.population, selected=cfg.eda.selected,
+                   learning_rate=cfg.eda.learning_rate, seed=cfg.eda.seed, best_cost=m["cost"],
+                   zmp_dev=m["zmp_dev"], torque=m["torque"], steps_walked=m["steps_walked"],
+                   distance=m["distance"], evaluations=evals, wall_s=round(wall, 3),
+                   evals_per_s=round(evals / wall, 1))
+        rows.append(row)
+        if not args.no_progress:
+            _print(f"  [{i + 1}/{len(grid)}] P={row['population']} alpha={row['learning_rate']} "
+                   f"seed={row['seed']}: best cost {row['best_cost']:.4f} ({wall:.1f} s)")
+    runs.write_csv(out / "sweep.csv", SWEEP_COLUMNS, rows)
+    _print(format_table(rows, SWEEP_COLUMNS))
+    _print(f"edagait: wrote {out / 'sweep.csv'}")
+    return 0
+
+
+def format_table(rows: list[dict], columns) -> str:
+    def cell(v):
+        if isinstance(v, float):
+            return f"{v:.4g}" if math.isfinite(v) else str(v)
+        return str(v)
+
+    cells = [[cell(r[c]) for c in columns] for r in rows]
+    widths = [max(len(c), *(len(r[i]) for r in cells)) if cells else len(c)
+              for i, c in enumerate(columns)]
+    lines = ["  ".join(c.rjust(w) for c, w in zip(columns, widths, strict=True))]
+    lines += ["  ".join(v.rjust(w) for v, w in zip(r, widths, strict=True)) for r in cells]
+    return "\n".join(lines)
+
+
+COMMANDS = {"optimize": cmd_optimize, "resume": cmd_resume, "evaluate": cmd_evaluate,
+            "sweep": cmd_sweep, "render": cmd_render}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``edagait`` console script; returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if args.command is None:
+            parser.print_help()
+            return 2
+        return COMMANDS[args.command](args, argv)
+    except SystemExit as e:  # --help, --version
+        return e.code if isinstance(e.code, int) else 0
+    except (UsageError, ConfigError) as e:
+        print(f"{PROG}: error: {_one_line(e)}", file=sys.stderr, flush=True)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted (resume a run with `{PROG} resume RUN_DIR`)",
+              file=sys.stderr, flush=True)
+        return 130
+
+
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split())
+
+
+if __name__ == "__main__":
+    sys.exit(main())

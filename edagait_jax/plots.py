@@ -1,0 +1,291 @@
+"""Figures of a run: the paper's Figs. 4-6, a stick-figure strip and the convergence curve.
+
+* fig4_q1_distribution.png: the Gaussian N(mu_1, sigma_1^2) of q1 (decision dimension 0,
+  ``toe_off.swing.hip``) at about ten generations, as the paper's Fig. 4.
+* fig5_torque.png: the mean summed |joint torque| of each generation's best gait (Fig. 5).
+* fig6_zmp.png: the ZMP x of the learned gait over one two-step cycle, with the stable region,
+  the desired ZMP (its middle line) and the measured centre of pressure (Fig. 6).
+* sticks.png: sagittal stick figures of the learned gait at ten instants of one cycle.
+* convergence.png: best so far, generation best and mean cost per generation (log scale).
+
+Everything is drawn with matplotlib's Agg backend from numpy data; the gait is re-simulated with
+the native MuJoCo backend at every control step (not only the sample poses) for Figs. 6 and the
+strip. The ZMP helpers recompute eqs. 9-11 the way :func:`edagait_jax.problem.make_metrics_fn`
+does.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from edagait_jax.biped.gait import DECISION_NAMES  # noqa: E402
+
+FIGURE_FILES = {
+    "fig4": "fig4_q1_distribution.png",
+    "fig5": "fig5_torque.png",
+    "fig6": "fig6_zmp.png",
+    "sticks": "sticks.png",
+    "convergence": "convergence.png",
+}
+DPI = 120
+_DENSE: dict = {}
+
+
+def _save(fig, path: Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=DPI, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+# ----------------------------------------------------------------------------------------------
+# Dense re-simulation and the ZMP of one gait.
+
+
+def simulate_dense(cfg, decision: np.ndarray):
+    """Native MuJoCo rollout of one gait recorded at every control step (a Trajectory, no P)."""
+    import jax
+
+    from edagait_jax.problem import BipedProblem
+
+    key = (cfg.spec, cfg.gait, cfg.objective)
+    if key not in _DENSE:
+        if len(_DENSE) >= 4:
+            _DENSE.pop(next(iter(_DENSE)))
+        _DENSE[key] = BipedProblem(spec=cfg.spec, gait=cfg.gait.replace(samples_per_step=0),
+                                   objective=cfg.objective, backend="mujoco",
+                                   reference=(1.0, 1.0))
+    prob = _DENSE[key]
+    traj = prob.native_trajectories(np.asarray(decision, np.float32)[None])
+    return jax.tree.map(lambda a: np.asarray(a)[0], traj)
+
+
+def zmp_series(cfg, traj) -> dict[str, np.ndarray]:
+    """ZMP x (eq. 9), stable region (eq. 11), desired ZMP and CoP at every sample of ``traj``."""
+    import jax
+    import jax.numpy as jnp
+
+    from edagait_jax.objective.zmp import (
+        centre_of_pressure,
+        link_mass_inertia,
+        stable_region,
+        support_schedule,
+        zmp_x,
+    )
+
+    masses, inertias = (jnp.asarray(a, jnp.float32) for a in link_mass_inertia(cfg.spec))
+    times = np.asarray(traj.time, np.float64)
+    sched = support_schedule(cfg.gait, times)
+    zmp, _ = jax.vmap(lambda c, a, th: zmp_x(masses, inertias, c, a, th))(
+        jnp.asarray(traj.com), jnp.asarray(traj.com_acc), jnp.asarray(traj.theta_acc))
+    cop, fz = centre_of_pressure(jnp.asarray(traj.contact_force), jnp.asarray(traj.contact_pos))
+    lo, hi = jax.vmap(lambda p, s, sr: stable_region(p, cfg.spec.contact_radius, s, sr))(
+        jnp.asarray(traj.foot_points), jnp.asarray(sched.single),
+        jnp.asarray(sched.stance_right))
+    lo, hi = np.asarray(lo), np.asarray(hi)
+    return dict(time=times, zmp=np.asarray(zmp), lo=lo, hi=hi, desired=0.5 * (lo + hi),
+                cop=np.asarray(cop), fz=np.asarray(fz), single=sched.single,
+                step=sched.step_index)
+
+
+def cycle_window(cfg, times: np.ndarray) -> tuple[np.ndarray, float]:
+    """Indices of the last full two-step cycle of a rollout, and its start time."""
+    T = cfg.gait.step_time
+    n_steps = cfg.gait.num_steps
+    first_step = max(0, n_steps - 2)
+    t0 = first_step * T
+    t1 = t0 + 2 * T
+    idx = np.flatnonzero((times >= t0 - 1e-9) & (times < t1 - 1e-9))
+    return idx, t0
+
+
+def joint_positions(spec, qpos: np.ndarray) -> dict[str, np.ndarray]:
+    """Sagittal (x, z) of the hip, torso top, knees, ankles, heels and toes for ``qpos [..., 9]``.
+
+    Same conventions as :mod:`edagait_jax.biped.kinematics` (hip and ankle about -y, knee +y).
+    """
+    from edagait_jax.biped.model import foot_contact_points
+
+    q = np.asarray(qpos, np.float64)
+    heel, toe = (np.asarray(p) for p in foot_contact_points(spec))
+    r = spec.contact_radius
+
+    def rot(theta, p):
+        c, s = np.cos(theta), np.sin(theta)
+        return np.stack([c * p[0] + s * p[1], -s * p[0] + c * p[1]], axis=-1)
+
+    root = q[..., 0:2]
+    pitch = q[..., 2]
+    out = {"hip": root, "head": root + rot(pitch, np.array([0.0, spec.torso_length]))}
+    for leg, side in ((0, "l"), (1, "r")):
+        hip, knee, ankle = q[..., 3 + 3 * leg], q[..., 4 + 3 * leg], q[..., 5 + 3 * leg]
+        th_t = pitch - hip
+        th_s = th_t + knee
+        th_f = th_s - ankle
+        k = root + rot(th_t, np.array([0.0, -spec.thigh_length]))
+        a = k + rot(th_s, np.array([0.0, -spec.shank_length]))
+        out[f"knee_{side}"] = k
+        out[f"ankle_{side}"] = a
+        out[f"heel_{side}"] = a + rot(th_f, heel + np.array([-r, -r]))
+        out[f"toe_{side}"] = a + rot(th_f, toe + np.array([r, -r]))
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# The figures.
+
+
+def fig_q1_distribution(dist_rows: list[dict[str, float]], path: Path, dim: int = 0,
+                        count: int = 10) -> Path:
+    """Fig. 4: Gaussian pdf of decision dimension ``dim`` at ~``count`` generations."""
+    gens = np.asarray([r["generation"] for r in dist_rows])
+    mean = np.asarray([r[f"mean_{dim}"] for r in dist_rows])
+    std = np.asarray([r[f"std_{dim}"] for r in dist_rows])
+    order = np.argsort(gens)
+    gens, mean, std = gens[order], mean[order], std[order]
+    picks = np.unique(np.round(np.linspace(0, len(gens) - 1, min(count, len(gens)))).astype(int))
+    lo = np.min(mean[picks] - 4 * std[picks])
+    hi = np.max(mean[picks] + 4 * std[picks])
+    x = np.linspace(lo, hi, 600)
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    cmap = plt.get_cmap("viridis")
+    for j, i in enumerate(picks):
+        s = max(std[i], 1e-12)
+        pdf = np.exp(-0.5 * ((x - mean[i]) / s) ** 2) / (s * np.sqrt(2 * np.pi))
+        ax.plot(x, pdf, color=cmap(j / max(len(picks) - 1, 1)), lw=1.6,
+                label=f"gen {int(gens[i])}: mu={mean[i]:.3f}, sigma={std[i]:.3f}")
+    ax.set_xlabel(f"q1 = {DECISION_NAMES[dim]} (rad)")
+    ax.set_ylabel("probability density Pro(q1) (1/rad)")
+    ax.set_title("Fig. 4: probability model of q1 over the generations (PBILc)")
+    ax.legend(fontsize=7, loc="upper left", frameon=False)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def fig_torque(history: dict[str, np.ndarray], path: Path,
+               nominal_torque: float | None = None) -> Path:
+    """Fig. 5: torque (mean over samples of sum_j |tau_j|) of each generation's best gait."""
+    g = np.asarray(history["generation"])
+    tq = np.asarray(history["aux_torque"], np.float64)
+    fig, ax = plt.subplots(figsize=(7.5, 4.0))
+    ax.plot(g, tq, lw=1.4, label="best gait of the generation")
+    if len(tq) >= 5:
+        w = max(3, len(tq) // 20)
+        smooth = np.convolve(tq, np.ones(w) / w, mode="valid")
+        ax.plot(g[w - 1:], smooth, lw=2.0, color="C3", label=f"running mean ({w} generations)")
+    if nominal_torque is not None:
+        ax.axhline(nominal_torque, color="k", ls="--", lw=1, label="nominal (IK) gait")
+    ax.set_xlabel("generation")
+    ax.set_ylabel("mean sum_j |tau_j| (N*m)")
+    ax.set_title("Fig. 5: joint torque of the best gait during learning")
+    ax.legend(fontsize=8, frameon=False)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def fig_zmp(cfg, decision: np.ndarray, path: Path, traj=None) -> Path:
+    """Fig. 6: ZMP x of a gait over its last full two-step cycle, stable region, CoP."""
+    traj = simulate_dense(cfg, decision) if traj is None else traj
+    z = zmp_series(cfg, traj)
+    idx, t0 = cycle_window(cfg, z["time"])
+    t = z["time"][idx] - t0
+    weight = float(np.sum(cfg.spec.link_masses)) * 9.81
+    fig, ax = plt.subplots(figsize=(8.0, 4.5))
+    ax.fill_between(t, z["lo"][idx], z["hi"][idx], step="post", color="C2", alpha=0.2,
+                    label="stable region (support polygon)")
+    ax.plot(t, z["desired"][idx], color="C2", ls="--", lw=1.4, label="desired ZMP (middle line)")
+    zmp = np.clip(z["zmp"][idx], z["lo"][idx].min() - 0.1, z["hi"][idx].max() + 0.1)
+    ax.plot(t, zmp, color="C0", lw=1.3, label="ZMP x (eq. 9)")
+    cop = np.where(z["fz"][idx] > 0.2 * weight, z["cop"][idx], np.nan)
+    ax.plot(t, cop, color="C1", lw=1.0, alpha=0.8, label="centre of pressure (contacts)")
+    T = cfg.gait.step_time
+    for k in range(2):
+        ax.axvspan(k * T + cfg.gait.t_a + cfg.gait.t_b, (k + 1) * T, color="0.85", alpha=0.5,
+                   lw=0, label="double support" if k == 0 else None)
+    ax.set_xlabel(f"time in the cycle (s), from t = {t0:.2f} s of the rollout")
+    ax.set_ylabel("x (m)")
+    ax.set_xlim(0, 2 * T)
+    ax.set_title("Fig. 6: ZMP trajectory of the learned gait in one cycle (two steps)")
+    ax.legend(fontsize=8, loc="upper left", frameon=False)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def fig_sticks(cfg, decision: np.ndarray, path: Path, traj=None, count: int = 10,
+               title: str = "Learned gait: one cycle (two steps), sagittal view") -> Path:
+    """Stick figures at ``count`` instants of the last full cycle, one panel each."""
+    traj = simulate_dense(cfg, decision) if traj is None else traj
+    times = np.asarray(traj.time)
+    idx, t0 = cycle_window(cfg, times)
+    picks = idx[np.round(np.linspace(0, len(idx) - 1, count)).astype(int)]
+    pts = joint_positions(cfg.spec, np.asarray(traj.qpos)[picks])
+    half = 0.16
+    height = cfg.spec.torso_length + cfg.spec.leg_length + 0.03
+    fig, axes = plt.subplots(1, count, figsize=(1.5 * count, 3.4), sharey=True)
+    axes = np.atleast_1d(axes)
+    for j, ax in enumerate(axes):
+        p = {k: v[j] for k, v in pts.items()}
+        cx = p["hip"][0]
+        ax.axhline(0.0, color="0.4", lw=1)
+        for side, color in (("l", "C0"), ("r", "C3")):
+            chain = np.stack([p["hip"], p[f"knee_{side}"], p[f"ankle_{side}"]])
+            ax.plot(chain[:, 0], chain[:, 1], "-o", color=color, lw=2.2, ms=3)
+            foot = np.stack([p[f"ankle_{side}"], p[f"heel_{side}"], p[f"toe_{side}"],
+                             p[f"ankle_{side}"]])
+            ax.plot(foot[:, 0], foot[:, 1], "-", color=color, lw=1.8)
+        torso = np.stack([p["hip"], p["head"]])
+        ax.plot(torso[:, 0], torso[:, 1], "-", color="k", lw=4)
+        ax.set_xlim(cx - half, cx + half)
+        ax.set_ylim(-0.01, height)
+        ax.set_aspect("equal")
+        ax.set_title(f"t={times[picks[j]] - t0:.2f} s", fontsize=8)
+        ax.tick_params(labelsize=6)
+        ax.set_xlabel("x (m)", fontsize=7)
+    axes[0].set_ylabel("z (m)")
+    fig.suptitle(f"{title}; blue = left leg, red = right leg", fontsize=10)
+    return _save(fig, path)
+
+
+def fig_convergence(history: dict[str, np.ndarray], path: Path) -> Path:
+    g = np.asarray(history["generation"])
+    fig, ax = plt.subplots(figsize=(7.5, 4.0))
+    ax.plot(g, history["mean_cost"], color="0.6", lw=1, label="mean cost of the generation")
+    ax.plot(g, history["best_cost"], color="C0", lw=1, alpha=0.8, label="best of the generation")
+    ax.plot(g, history["best_so_far"], color="C3", lw=2, label="best so far")
+    ax.axhline(1.0, color="k", ls="--", lw=1, label="nominal gait (cost 1 by normalization)")
+    ax.set_yscale("log")
+    ax.set_xlabel("generation")
+    ax.set_ylabel("cost, eq. 12 (normalized; >= 1000: infeasible)")
+    ax.set_title("Convergence of PBILc")
+    ax.legend(fontsize=8, frameon=False)
+    ax.grid(alpha=0.3, which="both")
+    return _save(fig, path)
+
+
+def run_figures(run_dir: Path, cfg, prob, history: dict[str, Any],
+                dist_rows: list[dict[str, float]], best: np.ndarray,
+                nominal: np.ndarray) -> list[Path]:
+    """All figures of a run into ``RUN_DIR/figures``; returns their paths."""
+    out = Path(run_dir) / "figures"
+    paths = []
+    if dist_rows:
+        paths.append(fig_q1_distribution(dist_rows, out / FIGURE_FILES["fig4"]))
+    nominal_torque = None
+    if prob.reference is not None:
+        nominal_torque = float(prob.reference[1])
+    if history and "aux_torque" in history:
+        paths.append(fig_torque(history, out / FIGURE_FILES["fig5"], nominal_torque))
+    traj = simulate_dense(cfg, best)
+    paths.append(fig_zmp(cfg, best, out / FIGURE_FILES["fig6"], traj=traj))
+    paths.append(fig_sticks(cfg, best, out / FIGURE_FILES["sticks"], traj=traj))
+    if history:
+        paths.append(fig_convergence(history, out / FIGURE_FILES["convergence"]))
+    return paths
