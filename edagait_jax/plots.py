@@ -214,7 +214,7 @@ def fig_zmp(cfg, decision: np.ndarray, path: Path, traj=None) -> Path:
     ax.set_ylabel("x (m)")
     ax.set_xlim(0, 2 * T)
     ax.set_title("Fig. 6: ZMP trajectory of the learned gait in one cycle (two steps)")
-    ax.legend(fontsize=8, loc="upper left", frameon=False)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     ax.grid(alpha=0.3)
     return _save(fig, path)
 
@@ -229,7 +229,9 @@ def fig_sticks(cfg, decision: np.ndarray, path: Path, traj=None, count: int = 10
     pts = joint_positions(cfg.spec, np.asarray(traj.qpos)[picks])
     half = 0.16
     height = cfg.spec.torso_length + cfg.spec.leg_length + 0.03
-    fig, axes = plt.subplots(1, count, figsize=(1.5 * count, 3.4), sharey=True)
+    panel = 1.5
+    fig, axes = plt.subplots(1, count, sharey=True,
+                             figsize=(panel * count, panel * height / (2 * half) * 0.8 + 0.8))
     axes = np.atleast_1d(axes)
     for j, ax in enumerate(axes):
         p = {k: v[j] for k, v in pts.items()}

@@ -1,0 +1,275 @@
+"""Tests of the ``edagait`` command line (edagait_jax.cli), run directories and gait files.
+
+Tiny real runs on the native MuJoCo backend (a few generations of 8-16 gaits); the compiled
+functions are shared between runs of one process, so only the first run pays for compilation.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from edagait_jax.cli import main
+from edagait_jax.config import PRESETS, ConfigError, EDAConfig, RunConfig
+
+TINY = ["--population", "8", "--selected", "4", "--checkpoint-every", "1", "--backend",
+        "mujoco", "--no-progress", "--sigma0", "0.02"]
+RUN_FILES = ("config.json", "metrics.csv", "distribution.csv", "model.xml", "best_gait.json")
+FIGURES = ("fig4_q1_distribution.png", "fig5_torque.png", "fig6_zmp.png", "sticks.png",
+           "convergence.png")
+
+
+def _metrics(run_dir: Path) -> list[dict[str, str]]:
+    with (run_dir / "metrics.csv").open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _optimize(out: Path, generations: int, *extra: str) -> int:
+    return main(["optimize", *TINY, "--generations", str(generations), "--out", str(out),
+                 *extra])
+
+
+@pytest.fixture(scope="module")
+def run3(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("runs") / "run3"
+    assert _optimize(out, 3, "--degrees") == 0
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# Config.
+
+
+def test_config_roundtrip_and_overrides():
+    cfg = RunConfig().with_overrides({"spec.total_mass": "4.6", "eda.population": "80",
+                                      "spec.hip_range": "-1,1", "objective.beta_f": "0.3"})
+    assert cfg.spec.total_mass == 4.6 and cfg.eda.population == 80
+    assert cfg.spec.hip_range == (-1.0, 1.0)
+    assert cfg.objective.beta_g == pytest.approx(0.7)
+    assert RunConfig.from_dict(json.loads(cfg.to_json())) == cfg
+    paper = PRESETS["paper"].eda
+    assert (paper.population, paper.selected, paper.learning_rate, paper.generations) == (
+        40, 20, 0.01, 200)
+
+
+@pytest.mark.parametrize("overrides, needle", [
+    ({"eda.nope": "1"}, "eda.nope"),
+    ({"eda.selected": "41"}, "eda.selected"),
+    ({"eda.selected": "1"}, "eda.selected"),
+    ({"eda.learning_rate": "0"}, "eda.learning_rate"),
+    ({"eda.learning_rate": "1.5"}, "eda.learning_rate"),
+    ({"eda.sigma0": "-0.1"}, "eda.sigma0"),
+    ({"eda.generations": "0"}, "eda.generations"),
+    ({"eda.population": "1"}, "eda.population"),
+    ({"eda.population": "many"}, "eda.population"),
+    ({"spec.total_mass": "-3"}, "total_mass"),
+    ({"gait.samples_per_step": "7"}, "samples_per_step"),
+])
+def test_config_rejects(overrides, needle):
+    with pytest.raises(ConfigError, match=needle.replace(".", r"\.")):
+        RunConfig().with_overrides(overrides)
+
+
+def test_unknown_key_lists_valid_keys():
+    with pytest.raises(ConfigError) as e:
+        RunConfig().with_overrides({"spec.mass_total": "1"})
+    assert "spec.total_mass" in str(e.value) and "eda.population" in str(e.value)
+    with pytest.raises(ConfigError):
+        EDAConfig(population=10, selected=11)
+
+
+# ----------------------------------------------------------------------------------------------
+# optimize: the run directory.
+
+
+def test_run_dir_files(run3: Path):
+    for name in RUN_FILES + ("best_gait_degrees.json",):
+        assert (run3 / name).is_file(), name
+    for name in FIGURES:
+        p = run3 / "figures" / name
+        assert p.is_file() and p.stat().st_size > 5000, name
+    assert sorted(int(p.name) for p in (run3 / "checkpoints").iterdir() if p.name.isdigit())
+    cfg_doc = json.loads((run3 / "config.json").read_text())
+    assert cfg_doc["backend"] == "mujoco" and cfg_doc["edagait_version"]
+    assert cfg_doc["device"] and len(cfg_doc["reference"]) == 2
+    cfg = RunConfig.from_dict(cfg_doc["config"])
+    assert cfg.eda.population == 8 and cfg.eda.generations == 3
+    rows = _metrics(run3)
+    assert [int(r["generation"]) for r in rows] == [1, 2, 3]
+    for col in ("evaluations", "best_cost", "best_so_far", "mean_cost", "mean_sigma",
+                "best_zmp_dev", "best_torque", "elapsed_s"):
+        assert np.isfinite(float(rows[-1][col])), col
+    with (run3 / "distribution.csv").open(newline="") as f:
+        dist = list(csv.DictReader(f))
+    assert [int(float(r["generation"])) for r in dist] == [0, 1, 2, 3]
+    mujoco.MjModel.from_xml_path(str(run3 / "model.xml"))
+
+
+def test_best_gait_schema(run3: Path):
+    g = json.loads((run3 / "best_gait.json").read_text())
+    assert g["joint_names"] == ["hip_l", "knee_l", "ankle_l", "hip_r", "knee_r", "ankle_r"]
+    assert g["cycle_time"] == pytest.approx(2 * g["step_time"])
+    targets = np.asarray(g["targets"])
+    assert targets.shape == (round(g["cycle_time"] / g["dt"]), 6)
+    assert len(g["key_poses"]["values"]) == 18
+    assert np.asarray(g["key_poses"]["nested"]).shape == (3, 2, 3)
+    assert len(g["initial_qpos"]) == 9 and len(g["initial_qvel"]) == 9
+    for k in ("cost", "zmp_dev", "torque", "steps_walked", "distance"):
+        assert k in g["metrics"] and k in g["nominal_metrics"]
+    assert g["nominal_metrics"]["cost"] == pytest.approx(1.0, abs=1e-4)
+    assert np.allclose(np.degrees(targets), np.asarray(g["targets_deg"]))
+    deg = json.loads((run3 / "best_gait_degrees.json").read_text())
+    assert np.allclose(np.asarray(deg["targets"]), np.degrees(targets))
+
+
+def test_resume_matches_straight_run(run3: Path, tmp_path: Path):
+    resumed = tmp_path / "resumed"
+    shutil.copytree(run3, resumed)
+    assert main(["resume", str(resumed), "--generations", "5", "--no-progress",
+                 "--no-figures"]) == 0
+    straight = tmp_path / "straight"
+    assert _optimize(straight, 5, "--no-figures") == 0
+    a, b = _metrics(resumed), _metrics(straight)
+    assert [int(r["generation"]) for r in a] == [1, 2, 3, 4, 5]
+    assert [r["best_cost"] for r in a] == [r["best_cost"] for r in b]
+    assert [r["mean_cost"] for r in a] == [r["mean_cost"] for r in b]
+    with (resumed / "distribution.csv").open(newline="") as f:
+        gens = [int(float(r["generation"])) for r in csv.DictReader(f)]
+    assert gens == [0, 1, 2, 3, 4, 5]
+    ga = json.loads((resumed / "best_gait.json").read_text())
+    gb = json.loads((straight / "best_gait.json").read_text())
+    assert ga["decision"] == gb["decision"]
+    assert json.loads((resumed / "config.json").read_text())["config"]["eda"][
+        "generations"] == 5
+
+
+def test_evaluate_and_render(run3: Path, tmp_path: Path, capsys):
+    capsys.readouterr()
+    assert main(["evaluate", str(run3 / "best_gait.json"), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    saved = json.loads((run3 / "best_gait.json").read_text())["metrics"]
+    assert out["metrics"]["cost"] == pytest.approx(saved["cost"], rel=1e-5)
+    assert main(["evaluate", str(run3 / "best_gait.json")]) == 0
+    assert "steps_walked" in capsys.readouterr().out
+    png = tmp_path / "strip.png"
+    assert main(["render", str(run3 / "best_gait.json"), "--out", str(png)]) == 0
+    assert png.is_file() and png.stat().st_size > 5000
+
+
+def test_sweep(tmp_path: Path, capsys):
+    out = tmp_path / "sweep"
+    assert main(["sweep", "--seeds", "0", "--learning-rates", "0.01,0.1", "--populations", "8",
+                 "--generations", "2", "--backend", "mujoco", "--out", str(out)]) == 0
+    with (out / "sweep.csv").open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 2 and {r["learning_rate"] for r in rows} == {"0.01", "0.1"}
+    assert "best_cost" in capsys.readouterr().out
+
+
+# ----------------------------------------------------------------------------------------------
+# Bad input: one line on stderr, exit status 2, nothing written.
+
+
+def _bad_cases(tmp: Path) -> list[list[str]]:
+    out = str(tmp / "never")
+    bad_json = tmp / "bad.json"
+    bad_json.write_text("{not json")
+    short = tmp / "short.json"
+    short.write_text(json.dumps({"decision": [0.1, 0.2]}))
+    nan = tmp / "nan.json"
+    nan.write_text('{"decision": [' + ", ".join(["NaN"] * 18) + "]}")
+    return [
+        ["optimize", "--bogus", "--out", out],
+        ["optimize", "--set", "eda.nope=1", "--out", out],
+        ["optimize", "--set", "nokey", "--out", out],
+        ["optimize", "--selected", "50", "--out", out],
+        ["optimize", "--population", "1", "--out", out],
+        ["optimize", "--learning-rate", "0", "--out", out],
+        ["optimize", "--sigma0", "-1", "--out", out],
+        ["optimize", "--beta-f", "1.5", "--out", out],
+        ["optimize", "--generations", "0", "--out", out],
+        ["optimize", "--generations", "ten", "--out", out],
+        ["optimize", "--backend", "gpu", "--out", out],
+        ["optimize", "--set", "spec.timestep=0.007", "--out", out],
+        ["optimize", "--set", "spec.total_mass=heavy", "--out", out],
+        ["frobnicate"],
+        ["evaluate", str(tmp / "missing.json")],
+        ["evaluate", str(bad_json)],
+        ["evaluate", str(short)],
+        ["evaluate", str(nan)],
+        ["evaluate", str(tmp)],
+        ["render", str(tmp / "missing.json"), "--out", str(tmp / "never.png")],
+        ["resume", str(tmp / "no_run")],
+    ]
+
+
+def test_bad_inputs(tmp_path: Path, capsys):
+    for argv in _bad_cases(tmp_path):
+        before = sorted(p.name for p in tmp_path.iterdir())
+        capsys.readouterr()
+        rc = main(argv)
+        err = capsys.readouterr().err
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert rc == 2, (argv, rc, err)
+        assert len(lines) == 1 and lines[0].startswith("edagait: error: "), (argv, err)
+        assert "Traceback" not in err
+        assert sorted(p.name for p in tmp_path.iterdir()) == before, argv
+
+
+def test_out_holding_a_run(run3: Path, capsys):
+    stamp = (run3 / "config.json").stat().st_mtime_ns
+    capsys.readouterr()
+    assert main(["optimize", *TINY, "--generations", "1", "--out", str(run3)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("edagait: error: ") and "--overwrite" in err and "\n" not in err
+    assert (run3 / "config.json").stat().st_mtime_ns == stamp
+    assert main(["resume", str(run3), "--generations", "2", "--no-progress"]) == 2
+
+
+@pytest.mark.parametrize("cmd", [[], ["optimize"], ["resume"], ["evaluate"], ["sweep"],
+                                 ["render"]])
+def test_help(cmd, capsys):
+    assert main([*cmd, "--help"]) == 0
+    out = capsys.readouterr().out
+    assert "usage: edagait" in out and "example" in out
+
+
+# ----------------------------------------------------------------------------------------------
+# Acceptance: best_gait.json replays on model.xml with plain mujoco only.
+
+
+def replay(run_dir: Path, num_steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Plain-mujoco playback (no edagait import): returns qpos before and after each step."""
+    gait = json.loads((run_dir / "best_gait.json").read_text())
+    model = mujoco.MjModel.from_xml_path(str(run_dir / "model.xml"))
+    data = mujoco.MjData(model)
+    data.qpos[:] = gait["initial_qpos"]
+    data.qvel[:] = gait["initial_qvel"]
+    targets = np.asarray(gait["targets"])
+    n = round(num_steps * gait["step_time"] / gait["dt"])
+    qpos = [data.qpos.copy()]
+    for k in range(n):
+        data.ctrl[:] = targets[k % len(targets)]
+        mujoco.mj_step(model, data)
+        qpos.append(data.qpos.copy())
+    return np.asarray(qpos), targets
+
+
+def test_best_gait_replays_without_falling(tmp_path: Path):
+    out = tmp_path / "walk"
+    assert main(["optimize", "--population", "16", "--selected", "8", "--generations", "3",
+                 "--sigma0", "0.01", "--backend", "mujoco", "--no-progress", "--no-figures",
+                 "--out", str(out)]) == 0
+    gait = json.loads((out / "best_gait.json").read_text())
+    assert gait["metrics"]["cost"] < 1.0  # feasible and better than the nominal
+    qpos, _ = replay(out, 10)
+    z0 = qpos[0, 1]
+    assert np.all(qpos[:, 1] > 0.7 * z0), qpos[:, 1].min() / z0
+    assert np.all(np.abs(qpos[:, 2]) < np.radians(45)), np.degrees(np.abs(qpos[:, 2]).max())
+    assert qpos[-1, 0] - qpos[0, 0] > 0.25
