@@ -16,8 +16,10 @@ experiments do.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
+import io
 import json
 import math
 import os
@@ -127,7 +129,8 @@ def make_problem(cfg: RunConfig, reference: tuple[float, float] | None = None,
     repeated runs (sweeps, resume, tests) reuse the compiled JAX functions. The normalization
     reference is a deterministic function of that key; a given ``reference`` replaces it.
     """
-    from edagait_jax.problem import BipedProblem
+    with contextlib.redirect_stdout(io.StringIO()):  # mujoco.mjx prints "Failed to import warp"
+        from edagait_jax.problem import BipedProblem
 
     key = (cfg.spec, cfg.gait, cfg.objective, backend or cfg.eda.backend)
     if key in _PROBLEMS:
