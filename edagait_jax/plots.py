@@ -176,11 +176,20 @@ def fig_torque(history: dict[str, np.ndarray], path: Path,
     g = np.asarray(history["generation"])
     tq = np.asarray(history["aux_torque"], np.float64)
     fig, ax = plt.subplots(figsize=(7.5, 4.0))
-    ax.plot(g, tq, lw=1.4, label="best gait of the generation")
+    ax.plot(g, tq, lw=1.0, alpha=0.6, label="best gait of the generation")
     if len(tq) >= 5:
         w = max(3, len(tq) // 20)
         smooth = np.convolve(tq, np.ones(w) / w, mode="valid")
-        ax.plot(g[w - 1:], smooth, lw=2.0, color="C3", label=f"running mean ({w} generations)")
+        ax.plot(g[w - 1:], smooth, lw=1.6, color="C0", label=f"running mean ({w} generations)")
+    if "best_cost" in history:
+        cost = np.asarray(history["best_cost"], np.float64)
+        best_tq, best_c, cur = np.empty_like(tq), np.inf, np.nan
+        for i, (c, v) in enumerate(zip(cost, tq, strict=True)):
+            if c < best_c:
+                best_c, cur = c, v
+            best_tq[i] = cur
+        ax.plot(g, best_tq, lw=2.2, color="C3", drawstyle="steps-post",
+                label="best gait so far (lowest cost)")
     if nominal_torque is not None:
         ax.axhline(nominal_torque, color="k", ls="--", lw=1, label="nominal (IK) gait")
     ax.set_xlabel("generation")
@@ -203,9 +212,9 @@ def fig_zmp(cfg, decision: np.ndarray, path: Path, traj=None) -> Path:
                     label="stable region (support polygon)")
     ax.plot(t, z["desired"][idx], color="C2", ls="--", lw=1.4, label="desired ZMP (middle line)")
     zmp = np.clip(z["zmp"][idx], z["lo"][idx].min() - 0.1, z["hi"][idx].max() + 0.1)
-    ax.plot(t, zmp, color="C0", lw=1.3, label="ZMP x (eq. 9)")
+    ax.plot(t, zmp, color="C0", lw=2.6, label="ZMP x (eq. 9)")
     cop = np.where(z["fz"][idx] > 0.2 * weight, z["cop"][idx], np.nan)
-    ax.plot(t, cop, color="C1", lw=1.0, alpha=0.8, label="centre of pressure (contacts)")
+    ax.plot(t, cop, color="C1", lw=1.2, ls=":", label="centre of pressure (contact forces)")
     T = cfg.gait.step_time
     for k in range(2):
         ax.axvspan(k * T + cfg.gait.t_a + cfg.gait.t_b, (k + 1) * T, color="0.85", alpha=0.5,

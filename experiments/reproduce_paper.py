@@ -27,6 +27,11 @@ FIGS = ("fig4_q1_distribution.png", "fig5_torque.png", "fig6_zmp.png", "sticks.p
         "convergence.png")
 
 
+def _pct(new: float, old: float) -> str:
+    change = 100 * (new / old - 1)
+    return f"{abs(change):.1f} % {'lower' if change <= 0 else 'higher'}"
+
+
 def table(run: Path) -> str:
     gait = json.loads((run / "best_gait.json").read_text())
     cfg = json.loads((run / "config.json").read_text())
@@ -55,9 +60,8 @@ def table(run: Path) -> str:
                      f"{m['violation']:.3g} |")
     lines += [
         "",
-        f"ZMP deviation: {100 * (1 - b['zmp_dev'] / n['zmp_dev']):+.1f} % lower; torque: "
-        f"{100 * (1 - b['torque'] / n['torque']):+.1f} % lower; cost "
-        f"{100 * (1 - b['cost'] / n['cost']):+.1f} % lower than the nominal gait.",
+        f"Change against the nominal gait: ZMP deviation {_pct(b['zmp_dev'], n['zmp_dev'])}, "
+        f"torque {_pct(b['torque'], n['torque'])}, cost {_pct(b['cost'], n['cost'])}.",
         "",
         "Figures: [Fig. 4](figures/fig4_q1_distribution.png), [Fig. 5](figures/fig5_torque.png),"
         " [Fig. 6](figures/fig6_zmp.png), [sticks](figures/sticks.png), "
