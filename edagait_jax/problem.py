@@ -128,6 +128,11 @@ class BipedProblem:
         (``"mujoco"`` when JAX's default device is a CPU, else ``"mjx"``).
       reference: ``(f_ref, g_ref)`` of the normalization N; ``None`` computes them from the
         nominal gait on first use, so that the nominal gait costs ``beta_f + beta_g = 1``.
+      chunk_size: MJX evaluates at most this many gaits at once and loops (``lax.map``) over
+        chunks, so memory stays bounded whatever P (about 40 kB of device memory per gait in a
+        chunk); ``None`` evaluates the whole population in one vmap.
+      shard: with several local devices, split the population over all of them (a 1-D
+        ``Mesh`` named ``"pop"``; decisions and metrics sharded, everything else replicated).
     """
 
     spec: BipedSpec = dataclasses.field(default_factory=BipedSpec)
@@ -135,8 +140,14 @@ class BipedProblem:
     objective: ObjectiveConfig = dataclasses.field(default_factory=ObjectiveConfig)
     backend: str = "auto"
     reference: tuple[float, float] | None = None
+    chunk_size: int | None = 32768
+    shard: bool = True
 
     def __post_init__(self):
+        if self.chunk_size is not None and not (
+            isinstance(self.chunk_size, int) and self.chunk_size >= 1
+        ):
+            raise ValueError(f"chunk_size must be None or an int >= 1, got {self.chunk_size!r}")
         if self.backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
         if self.backend == "auto":
@@ -204,9 +215,33 @@ class BipedProblem:
         if self.backend == "mujoco":
             nat, x, traj = self._native_pipeline(x)
             return nat["metrics"](x, traj)
+        return self._mjx_metrics(x)
+
+    def _devices(self):
+        devices = jax.local_devices()
+        return devices if (self.shard and len(devices) > 1) else devices[:1]
+
+    def _mjx_metrics(self, x):
+        """Chunked (``lax.map``) and, with several devices, sharded MJX evaluation."""
+        p, d = x.shape
+        devices = self._devices()
+        ndev = len(devices)
+        chunk = p if self.chunk_size is None else min(self.chunk_size, p)
+        chunk = -(-chunk // ndev) * ndev  # a multiple of the device count
+        n = -(-p // chunk)
+        pad = n * chunk - p
+        if pad:  # pad with copies of the last gait; their results are dropped
+            x = jnp.concatenate([x, jnp.broadcast_to(x[-1:], (pad, d))])
+        xs = x.reshape(n, chunk, d)
+        if ndev > 1:
+            mesh = jax.sharding.Mesh(np.asarray(devices), ("pop",))
+            xs = jax.device_put(xs, jax.sharding.NamedSharding(
+                mesh, jax.sharding.PartitionSpec(None, "pop")))
         if self._batched is None:
-            self._batched = jax.jit(self.metrics_fn())
-        return self._batched(x)
+            batched = self.metrics_fn()
+            self._batched = jax.jit(lambda xs: jax.lax.map(batched, xs))
+        out = self._batched(xs)
+        return {k: v.reshape(n * chunk)[:p] for k, v in out.items()}
 
     def ensure_reference(self, population_size: int = 1) -> tuple[float, float]:
         """``(f_ref, g_ref)``: the nominal gait's mean ZMP deviation and torque (cached)."""

@@ -2,8 +2,9 @@
 
 The scan is nested: the outer scan runs over the S sample poses and records one
 :class:`~edagait_jax.sim.trajectory.Samples` row each; the inner scan advances the physics the
-remaining ``stride - 1`` control steps between two samples without storing them. So memory grows
-with S, not with the number of physics steps, which keeps large populations cheap.
+``stride`` control steps between two samples, keeping only the first step's record in its carry
+(so ``mjx.step`` is traced once, which halves compile time against a separate first step).
+Memory grows with S, not with the number of physics steps, which keeps large populations cheap.
 """
 
 from __future__ import annotations
@@ -61,9 +62,18 @@ def make_mjx_rollout(spec: BipedSpec, gait: GaitConfig):
         d = d0.replace(qpos=qpos.astype(d0.qpos.dtype), qvel=qvel.astype(d0.qvel.dtype))
 
         def interval(d, ctrl_k):
-            d1 = step(d, ctrl_k[0])
-            rec = (d.time, d.qpos, d.qvel, (d1.qvel - d.qvel) / dt, d1.sensordata)
-            d2, _ = jax.lax.scan(lambda d, c: (step(d, c), None), d1, ctrl_k[1:])
+            # One scan over the stride's control steps; the first step's state, realized
+            # acceleration and sensors are kept in the carry (mjx.step is traced only once).
+            def body(carry, inp):
+                d, rec = carry
+                i, c = inp
+                d1 = step(d, c)
+                new = (d.time, d.qpos, d.qvel, (d1.qvel - d.qvel) / dt, d1.sensordata)
+                rec = jax.tree.map(lambda a, b: jnp.where(i == 0, a, b), new, rec)
+                return (d1, rec), None
+
+            blank = (d.time, d.qpos, d.qvel, d.qvel, d.sensordata)
+            (d2, rec), _ = jax.lax.scan(body, (d, blank), (jnp.arange(stride), ctrl_k))
             return d2, rec
 
         _, (time, qp, qv, qa, sd) = jax.lax.scan(

@@ -1,0 +1,264 @@
+"""Throughput of the gait evaluation on the current machine: MJX against native MuJoCo.
+
+Everything is measured in one process, so the ratios compare like with like:
+
+* ``mjx``: the full evaluation (MJX rollout + trajectory + ZMP/constraints/eq. 12 metrics),
+  jitted, vmapped over the population (chunked with ``lax.map`` beyond ``chunk_size``);
+* ``mujoco``: the full evaluation through the native backend (``mujoco.rollout`` on every CPU
+  thread, then the same JAX metrics);
+* ``raw``: ``mujoco.rollout`` alone on the same model, controls and initial states: the ceiling
+  the native backend is measured against.
+
+Reported per row: physics steps/s, gait evaluations/s, seconds per EDA generation (evaluation +
+ask/tell), the ask/tell time and its share, compile time (first call minus a steady call), peak
+device memory where the device reports it, and simulated robot-seconds per wall-second.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import os
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from edagait_jax.biped.gait import GaitConfig
+from edagait_jax.biped.spec import BipedSpec
+from edagait_jax.problem import BipedProblem
+
+FIELDS = (
+    "backend", "solver", "population", "physics_steps_per_s", "evals_per_s", "s_per_generation",
+    "eda_ms", "eda_share", "compile_s", "peak_mem_mb", "robot_s_per_wall_s", "wall_s", "device",
+)
+
+
+def _block(tree):
+    return jax.block_until_ready(tree)
+
+
+def _population(problem: BipedProblem, p: int, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return (problem.nominal() + rng.normal(0.0, 0.03, (p, problem.num_dims))).astype(np.float32)
+
+
+def _peak_mb() -> float:
+    try:
+        stats = jax.local_devices()[0].memory_stats() or {}
+    except Exception:  # noqa: BLE001 - not every backend reports memory
+        return float("nan")
+    peak = stats.get("peak_bytes_in_use")
+    return float("nan") if peak is None else peak / 2**20
+
+
+def eda_update_ms(p: int, d: int = 18, reps: int = 5) -> float:
+    """Median milliseconds of one jitted PBILc ask + tell at population ``p``."""
+    from edagait_jax.eda import pbilc
+
+    eda = pbilc(num_dims=d, population_size=p, num_selected=max(2, p // 2), learning_rate=0.01)
+    state = eda.init(jax.random.key(0), jnp.zeros(d), 0.05)
+
+    @jax.jit
+    def step(key, state):
+        pop, state = eda.ask(key, state)
+        return eda.tell(state, pop, jnp.sum(pop**2, axis=1))
+
+    key = jax.random.key(1)
+    _block(step(key, state))
+    times = []
+    for i in range(reps):
+        t0 = time.perf_counter()
+        _block(step(jax.random.fold_in(key, i), state))
+        times.append(time.perf_counter() - t0)
+    return 1e3 * float(np.median(times))
+
+
+def _row(backend, solver, p, steps, wall, compile_s, eda_ms, sim_seconds, peak=float("nan")):
+    gen = wall + eda_ms / 1e3
+    return dict(
+        backend=backend, solver=solver, population=p, physics_steps_per_s=p * steps / wall,
+        evals_per_s=p / wall, s_per_generation=gen, eda_ms=eda_ms,
+        eda_share=(eda_ms / 1e3) / gen, compile_s=compile_s, peak_mem_mb=peak,
+        robot_s_per_wall_s=p * sim_seconds / wall, wall_s=wall,
+        device=str(jax.local_devices()[0].device_kind),
+    )
+
+
+def bench_mjx(problem: BipedProblem, p: int, reps: int = 3) -> dict:
+    x = jnp.asarray(_population(problem, p))
+    t0 = time.perf_counter()
+    _block(problem.raw_metrics(x))
+    first = time.perf_counter() - t0
+    times = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        _block(problem.raw_metrics(x))
+        times.append(time.perf_counter() - t0)
+    wall = float(np.median(times))
+    steps = problem.gait.control_steps_per_step(problem.spec.timestep) * problem.gait.num_steps
+    problem._batched = None  # a new P compiles anyway; keep nothing alive between sizes
+    return _row("mjx", problem.spec.solver, p, steps, wall, first - wall, eda_update_ms(p),
+                steps * problem.spec.timestep, _peak_mb())
+
+
+def bench_native(problem: BipedProblem, p: int, reps: int = 3) -> list[dict]:
+    """Full native evaluation and raw ``mujoco.rollout`` on identical inputs."""
+    from mujoco import rollout as mj_rollout
+
+    x = _population(problem, p)
+    _block(problem.raw_metrics(x))  # compiles the JAX pre/post-processing for this P
+    nat = problem._native
+    ctrl, qpos, qvel = (np.asarray(a, np.float64) for a in nat["prepare"](jnp.asarray(x)))
+    init = nat["rollout"].initial_states(qpos, qvel)
+    roll = nat["rollout"]
+    full, raw = [], []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        _block(problem.raw_metrics(x))
+        full.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        mj_rollout.rollout(roll.model, roll._datas, init, ctrl)
+        raw.append(time.perf_counter() - t0)
+    steps = ctrl.shape[1]
+    sim_s = steps * problem.spec.timestep
+    eda = eda_update_ms(p)
+    label = f"{problem.spec.solver}"
+    return [
+        _row("mujoco", label, p, steps, float(np.median(full)), 0.0, eda, sim_s),
+        _row("raw", label, p, steps, float(np.median(raw)), 0.0, 0.0, sim_s),
+    ]
+
+
+def physics_check(spec: BipedSpec, backend: str, num_steps: int = 10) -> dict:
+    """Does the nominal gait still walk at these solver settings? (10 steps by default)."""
+    problem = BipedProblem(spec=spec, gait=GaitConfig(num_steps=num_steps), backend=backend)
+    m = jax.device_get(problem.raw_metrics(problem.nominal()[None]))
+    return dict(backend=backend, solver=f"{spec.solver} {spec.iterations}/{spec.ls_iterations}",
+                steps_walked=float(m["steps_walked"][0]), distance=float(m["distance"][0]),
+                fall=float(m["fall"][0]), zmp_cop_gap_mm=1e3 * float(m["zmp_cop_gap"][0]),
+                feasible=bool(m["violation"][0] == 0))
+
+
+def solver_spec(name: str) -> BipedSpec:
+    """``"Newton2/4"`` -> BipedSpec(solver="Newton", iterations=2, ls_iterations=4)."""
+    solver = "CG" if name.upper().startswith("CG") else "Newton"
+    its, ls = name[len(solver):].split("/")
+    return BipedSpec(solver=solver, iterations=int(its), ls_iterations=int(ls))
+
+
+def run(populations, backends=("mjx", "mujoco"), solvers=("Newton2/4",), out_dir="runs/bench",
+        time_budget_s: float = 1e9, native_max_population: int = 16384, reps: int = 3,
+        check_physics: bool = True, million: bool = False, chunk_size: int = 32768,
+        log=print) -> list[dict]:
+    """Run the benchmark grid; write ``bench_throughput.csv`` and a log-log plot to ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+    rows, checks = [], []
+    csv_path = out / "bench_throughput.csv"
+    log(f"device: {jax.local_devices()[0].device_kind} ({jax.default_backend()}), "
+        f"jax {jax.__version__}, CPU threads {os.cpu_count()}")
+    for solver in solvers:
+        spec = solver_spec(solver)
+        if check_physics:
+            for backend in backends:
+                c = physics_check(spec, backend)
+                checks.append(c)
+                log(f"physics {c}")
+        for backend in backends:
+            problem = BipedProblem(spec=spec, backend=backend, chunk_size=chunk_size)
+            for p in populations:
+                if time.perf_counter() - t_start > time_budget_s:
+                    log(f"time budget spent: skipping {backend} {solver} P={p}")
+                    continue
+                if backend == "mujoco":
+                    if p > native_max_population:
+                        continue
+                    new = bench_native(problem, p, reps)
+                else:
+                    new = [bench_mjx(problem, p, reps)]
+                for r in new:
+                    r["solver"] = solver
+                    rows.append(r)
+                    log(format_row(r))
+                _write_csv(csv_path, rows)
+    if million and "mjx" in backends:
+        if time.perf_counter() - t_start > time_budget_s:
+            log("time budget spent: skipping P = 1,000,000")
+        else:
+            problem = BipedProblem(spec=solver_spec(solvers[0]), backend="mjx",
+                                   chunk_size=chunk_size)
+            r = bench_mjx(problem, 1_000_000, reps=1)
+            r["solver"] = solvers[0] + " chunked"
+            rows.append(r)
+            log(format_row(r))
+            _write_csv(csv_path, rows)
+    if checks:
+        with open(out / "physics_checks.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(checks[0]))
+            w.writeheader()
+            w.writerows(checks)
+    if rows:
+        plot(rows, out / "bench_throughput.png")
+    log(f"wrote {csv_path} and {out / 'bench_throughput.png'}")
+    return rows
+
+
+def _write_csv(path, rows):
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=FIELDS)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: r[k] for k in FIELDS})
+
+
+def format_row(r: dict) -> str:
+    return (f"{r['backend']:>6} {r['solver']:>9} P={r['population']:>7}  "
+            f"{r['physics_steps_per_s'] / 1e6:8.3f} M steps/s  {r['evals_per_s']:10.1f} evals/s  "
+            f"{r['s_per_generation']:8.4f} s/gen  eda {r['eda_ms']:7.2f} ms "
+            f"({100 * r['eda_share']:.2f} %)  compile {r['compile_s']:6.1f} s  "
+            f"peak {r['peak_mem_mb']:8.0f} MB  {r['robot_s_per_wall_s']:10.0f} robot-s/s")
+
+
+def plot(rows, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    series = sorted({(r["backend"], r["solver"]) for r in rows})
+    for backend, solver in series:
+        rs = sorted((r for r in rows if (r["backend"], r["solver"]) == (backend, solver)),
+                    key=lambda r: r["population"])
+        ps = [r["population"] for r in rs]
+        label = f"{backend} ({solver})"
+        axes[0].loglog(ps, [r["physics_steps_per_s"] for r in rs], "o-", label=label)
+        axes[1].loglog(ps, [r["s_per_generation"] for r in rs], "o-", label=label)
+    axes[0].set(xlabel="population P", ylabel="physics steps / s", title="Throughput")
+    axes[1].set(xlabel="population P", ylabel="seconds per generation",
+                title="Time per EDA generation")
+    for ax in axes:
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(f"edagait_jax on {rows[0]['device']}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+@dataclasses.dataclass(frozen=True)
+class Preset:
+    populations: tuple[int, ...]
+    solvers: tuple[str, ...]
+
+
+PRESETS = {
+    "quick": Preset((64, 256, 1024), ("Newton2/4",)),
+    "cpu": Preset((64, 256, 1024, 4096), ("Newton2/4",)),
+    # Largest first where it matters: the 32,768 target is measured before the budget runs out.
+    "gpu": Preset((32768, 1024, 8192, 65536, 256), ("Newton2/4", "CG2/4")),
+}
