@@ -27,6 +27,7 @@ An objective returns ``fitness [P]`` (a cost) or ``(fitness [P], aux)`` with ``a
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -142,6 +143,20 @@ def make_step(strategy: Strategy, objective: Objective) -> Callable:
       ``step(carry) -> (carry, metrics)`` with ``carry = (state, key)``.
     """
     return jax.jit(_step_fn(strategy, objective))
+
+
+@functools.lru_cache(maxsize=16)
+def _cached_step(strategy: Strategy, objective: Objective) -> Callable:
+    return make_step(strategy, objective)
+
+
+def _jitted_step(strategy: Strategy, objective: Objective) -> Callable:
+    """:func:`make_step`, reused across calls with the same strategy and objective (a resume in
+    the same process then compiles nothing new)."""
+    try:
+        return _cached_step(strategy, objective)
+    except TypeError:  # unhashable strategy or objective
+        return make_step(strategy, objective)
 
 
 def run_scan(
@@ -511,7 +526,7 @@ def optimize(
     records = _history_to_records(history)
 
     if jit_objective:
-        step = make_step(strategy, objective)
+        step = _jitted_step(strategy, objective)
     else:
         metrics_fn = jax.jit(generation_metrics)
         split = jax.jit(jax.random.split)

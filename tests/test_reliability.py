@@ -1,0 +1,427 @@
+"""Reliability of the optimize loop: crash/resume, corrupt checkpoints, SIGKILL, determinism.
+
+Counts (kept in docs/reliability.md): 5 corruption modes of the newest checkpoint plus a
+two-deep and an all-corrupt case, a stale half-written orbax directory, 1 trial of 3 SIGKILLs
+(more with EDAGAIT_KILL_TRIALS=N) on a host-objective run at random times (many inside a
+checkpoint write), and 1 SIGKILL through the CLI (``edagait optimize`` killed, then resumed).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+import warnings
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from edagait_jax import eda
+from edagait_jax.optimize import (
+    MANIFEST_FILE,
+    CheckpointError,
+    CorruptCheckpointWarning,
+    checkpoint_steps,
+    optimize,
+    resume,
+    verify_checkpoint,
+)
+
+REPO = Path(__file__).resolve().parents[1]
+D, P, Q = 4, 8, 4
+MEAN0 = np.full(D, 2.0, np.float32)
+G = 8
+
+
+def sphere_aux(x):
+    return jnp.sum((x - 0.5) ** 2, axis=-1), {"l1": jnp.sum(jnp.abs(x), axis=-1)}
+
+
+STRATEGY = eda.pbilc(D, P, Q, learning_rate=0.2)
+
+
+def _strategy():
+    return STRATEGY  # one object, so the jitted step is compiled once for the whole module
+
+
+def _assert_same_tree(a, b):
+    la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
+    assert len(la) == len(lb)
+    for x, y in zip(la, lb, strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def _assert_same_run(a, b):
+    """Same final state, carried key and history (every metric except 'elapsed'), bit for bit."""
+    _assert_same_tree(a.state, b.state)
+    np.testing.assert_array_equal(jax.random.key_data(a.key), jax.random.key_data(b.key))
+    ka = sorted(k for k in a.history if k != "elapsed")
+    kb = sorted(k for k in b.history if k != "elapsed")
+    assert ka == kb
+    for k in ka:
+        np.testing.assert_array_equal(a.history[k], b.history[k], err_msg=k)
+    gens = a.history["generation"]
+    np.testing.assert_array_equal(gens, np.arange(1, len(gens) + 1))  # none lost or doubled
+
+
+@pytest.fixture(scope="module")
+def straight(tmp_path_factory):
+    """An uninterrupted G-generation run with a checkpoint every generation (keeps 6, 7, 8)."""
+    run = tmp_path_factory.mktemp("straight")
+    res = optimize(sphere_aux, _strategy(), jax.random.key(5), MEAN0, 1.0, G, run_dir=run,
+                   checkpoint_every=1, progress=False)
+    return run, res
+
+
+def _copy(run: Path, dest: Path) -> Path:
+    shutil.copytree(run, dest)
+    return dest
+
+
+def _data_files(step_dir: Path) -> list[Path]:
+    """The array chunks of a checkpoint's state item, largest first."""
+    files = [p for p in (step_dir / "state").rglob("*") if p.is_file() and "/d/" in p.as_posix()]
+    return sorted(files, key=lambda p: -p.stat().st_size)
+
+
+def _truncate(step_dir: Path) -> None:
+    f = _data_files(step_dir)[0]
+    f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
+
+
+def _flip(step_dir: Path) -> None:
+    f = _data_files(step_dir)[0]
+    b = bytearray(f.read_bytes())
+    for i in (len(b) // 3, len(b) // 2, len(b) - 1):
+        b[i] ^= 0xFF
+    f.write_bytes(bytes(b))
+
+
+def _delete(step_dir: Path) -> None:
+    (step_dir / "state" / "_METADATA").unlink()
+
+
+def _garble_manifest(step_dir: Path) -> None:
+    (step_dir / MANIFEST_FILE).write_text("{not json")
+
+
+def _no_manifest_and_delete(step_dir: Path) -> None:
+    (step_dir / MANIFEST_FILE).unlink()
+    shutil.rmtree(step_dir / "state")
+
+
+CORRUPTIONS = {
+    "truncate": (_truncate, "size mismatch"),
+    "flip_bytes": (_flip, "sha256 mismatch"),
+    "delete_file": (_delete, "missing file state/_METADATA"),
+    "garbled_manifest": (_garble_manifest, "unreadable manifest"),
+    "no_manifest_missing_item": (_no_manifest_and_delete, "no manifest; "),
+}
+
+
+def test_manifest_written_and_verified(straight):
+    """Every committed checkpoint has a manifest that matches its files; no orbax tmp dir left."""
+    run, _ = straight
+    assert checkpoint_steps(run) == [6, 7, 8]
+    for step in (6, 7, 8):
+        assert verify_checkpoint(run / "checkpoints" / str(step)) is None
+    leftovers = [p.name for p in (run / "checkpoints").iterdir() if not p.name.isdigit()]
+    assert leftovers == []
+
+
+@pytest.mark.parametrize("mode", sorted(CORRUPTIONS))
+def test_corrupt_newest_checkpoint_falls_back(straight, tmp_path, mode):
+    """A corrupt newest checkpoint is reported in one warning, moved aside, and the previous one
+    is used; the resumed run ends bit for bit where the straight run ends."""
+    run, ref = straight
+    work = _copy(run, tmp_path / "run")
+    corrupt, expect = CORRUPTIONS[mode]
+    corrupt(work / "checkpoints" / "8")
+    with pytest.warns(CorruptCheckpointWarning) as rec:
+        res = resume(work, sphere_aux, _strategy(), G, checkpoint_every=1, progress=False)
+    msgs = [str(w.message) for w in rec if issubclass(w.category, CorruptCheckpointWarning)]
+    assert len(msgs) == 1 and "\n" not in msgs[0], msgs
+    assert msgs[0].startswith("checkpoint 8 is corrupt (") and expect in msgs[0], msgs[0]
+    assert msgs[0].endswith("; resuming from 7")
+    _assert_same_run(ref, res)
+    assert (work / "checkpoints.corrupt" / "8").is_dir()
+    assert checkpoint_steps(work)[-1] == 8 and verify_checkpoint(work / "checkpoints/8") is None
+
+
+def test_two_corrupt_checkpoints_fall_back_twice(straight, tmp_path):
+    run, ref = straight
+    work = _copy(run, tmp_path / "run")
+    _flip(work / "checkpoints" / "8")
+    _delete(work / "checkpoints" / "7")
+    with pytest.warns(CorruptCheckpointWarning) as rec:
+        res = resume(work, sphere_aux, _strategy(), G, checkpoint_every=1, progress=False)
+    msgs = sorted(str(w.message) for w in rec)
+    assert [m.split(" is corrupt")[0] for m in msgs] == ["checkpoint 7", "checkpoint 8"]
+    assert all(m.endswith("resuming from 6") for m in msgs)
+    _assert_same_run(ref, res)
+
+
+def test_all_checkpoints_corrupt_raises(straight, tmp_path):
+    """With no valid checkpoint, resume raises (nothing silently restarts from a bogus mean)."""
+    run, _ = straight
+    work = _copy(run, tmp_path / "run")
+    for step in (6, 7, 8):
+        _truncate(work / "checkpoints" / str(step))
+    with pytest.raises(CheckpointError, match="no checkpoint .* can be restored"):
+        resume(work, sphere_aux, _strategy(), G, progress=False)
+    assert checkpoint_steps(work) == [6, 7, 8]  # nothing moved when nothing is usable
+
+
+def test_half_written_checkpoint_is_never_newest(straight, tmp_path):
+    """A stale orbax temporary directory (a save killed before its rename) is ignored."""
+    run, ref = straight
+    work = _copy(run, tmp_path / "run")
+    shutil.rmtree(work / "checkpoints" / "8")
+    half = work / "checkpoints" / "8.orbax-checkpoint-tmp"
+    shutil.copytree(run / "checkpoints" / "8", half)
+    _truncate(half)
+    assert checkpoint_steps(work) == [6, 7]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CorruptCheckpointWarning)
+        res = resume(work, sphere_aux, _strategy(), G, checkpoint_every=1, progress=False)
+    _assert_same_run(ref, res)
+    assert not half.exists() or checkpoint_steps(work)[-1] == 8
+
+
+def test_checkpoint_without_manifest_is_still_restored(straight, tmp_path):
+    """A complete checkpoint lacking only the manifest (killed between orbax's commit and the
+    manifest, or written by an older version) is restored without a warning."""
+    run, ref = straight
+    work = _copy(run, tmp_path / "run")
+    (work / "checkpoints" / "8" / MANIFEST_FILE).unlink()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CorruptCheckpointWarning)
+        res = resume(work, sphere_aux, _strategy(), G, checkpoint_every=1, progress=False)
+    _assert_same_run(ref, res)
+
+
+def test_fresh_run_into_a_run_dir_with_checkpoints_is_refused(straight, tmp_path):
+    """Without resume=True, optimize refuses a run_dir that already holds checkpoints (orbax
+    would silently skip every save below the existing newest step)."""
+    run, _ = straight
+    work = _copy(run, tmp_path / "run")
+    with pytest.raises(ValueError, match="already holds checkpoints"):
+        optimize(sphere_aux, _strategy(), jax.random.key(5), MEAN0, 1.0, G, run_dir=work,
+                 progress=False)
+
+
+def test_restore_uses_no_pickle(straight, tmp_path, monkeypatch):
+    """Restoring a checkpoint never unpickles: pickle's loaders are made to raise, and no file
+    of a checkpoint starts with a pickle protocol header."""
+    run, ref = straight
+    work = _copy(run, tmp_path / "run")
+
+    def refuse(*a, **k):
+        raise AssertionError("pickle used while restoring a checkpoint")
+
+    monkeypatch.setattr(pickle, "load", refuse)
+    monkeypatch.setattr(pickle, "loads", refuse)
+    monkeypatch.setattr(pickle, "Unpickler", refuse)
+    orig_np_load = np.load
+    monkeypatch.setattr(np, "load", lambda *a, **k: orig_np_load(*a, **{**k,
+                                                                        "allow_pickle": False}))
+    res = resume(work, sphere_aux, _strategy(), G, progress=False)
+    _assert_same_run(ref, res)
+    for p in (work / "checkpoints").rglob("*"):
+        if p.is_file():
+            head = p.read_bytes()[:2]
+            assert not (len(head) == 2 and head[0] == 0x80 and head[1] <= 5), p
+    manifest = json.loads((work / "checkpoints" / "8" / MANIFEST_FILE).read_text())
+    assert manifest["algorithm"] == "sha256" and manifest["files"]
+
+
+def test_same_seed_same_run_bit_for_bit():
+    """Two runs with one seed on one backend and device agree bit for bit (except elapsed)."""
+    a = optimize(sphere_aux, _strategy(), jax.random.key(9), MEAN0, 1.0, 6, progress=False)
+    b = optimize(sphere_aux, _strategy(), jax.random.key(9), MEAN0, 1.0, 6, progress=False)
+    _assert_same_run(a, b)
+    s = eda.umda(D, P, Q, learning_rate=0.5)
+    a = optimize(host_objective, s, jax.random.key(9), MEAN0, 1.0, 4, progress=False,
+                 jit_objective=False)
+    b = optimize(host_objective, s, jax.random.key(9), MEAN0, 1.0, 4, progress=False,
+                 jit_objective=False)
+    _assert_same_run(a, b)
+
+
+# ----------------------------------------------------------------------------------------------
+# SIGKILL: a real process killed at random times, then resumed.
+
+KILL_G = 10
+KILL_SCRIPT = textwrap.dedent(
+    """
+    import sys
+    import jax, numpy as np
+    from edagait_jax import eda
+    from edagait_jax.optimize import optimize
+
+    def objective(x):
+        return np.sum((x - 0.5) ** 2, -1), {"l1": np.sum(np.abs(x), -1)}
+
+    optimize(objective, eda.pbilc(4, 8, 4, learning_rate=0.2), jax.random.key(11),
+             np.full(4, 2.0, np.float32), 1.0, int(sys.argv[2]), run_dir=sys.argv[1],
+             checkpoint_every=1, progress=False, jit_objective=False, resume=True,
+             callback=lambda r: print(r["generation"], flush=True))
+    print("done", flush=True)
+    """
+)
+
+
+def host_objective(x):
+    return np.sum((x - 0.5) ** 2, -1), {"l1": np.sum(np.abs(x), -1)}
+
+
+def _env():
+    env = dict(os.environ, PYTHONPATH=str(REPO), JAX_PLATFORMS="cpu")
+    env.pop("XLA_FLAGS", None)
+    return env
+
+
+def _kill_after(cmd: list[str], lines: int, delay: float, timeout: float = 120) -> tuple[bool,
+                                                                                        int]:
+    """Runs ``cmd``; SIGKILLs it ``delay`` s after it printed ``lines`` generation lines.
+
+    Returns ``(killed, generations printed)``; not killed when it finished first.
+    """
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                            env=_env(), cwd=REPO)
+    seen = 0
+    t0 = time.monotonic()
+    try:
+        for line in proc.stdout:
+            if line.strip() == "done":
+                break
+            seen += 1
+            if seen >= lines:
+                time.sleep(delay)
+                if proc.poll() is None:
+                    os.kill(proc.pid, signal.SIGKILL)
+                    proc.wait(timeout=30)
+                    return True, seen
+                break
+            assert time.monotonic() - t0 < timeout
+        proc.wait(timeout=timeout)
+        assert proc.returncode == 0, proc.returncode
+        return False, seen
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def _kill_state(run: Path) -> str:
+    """What a kill left behind: an orbax tmp dir (mid-write), a step without manifest
+    (between commit and manifest), or only complete checkpoints."""
+    ckpt = run / "checkpoints"
+    if not ckpt.is_dir():
+        return "no-checkpoint-yet"
+    if any("orbax-checkpoint-tmp" in p.name for p in ckpt.iterdir()):
+        return "mid-orbax-write"
+    if any(not (ckpt / str(s) / MANIFEST_FILE).is_file() for s in checkpoint_steps(run)):
+        return "before-manifest"
+    return "between-checkpoints"
+
+
+@pytest.fixture(scope="module")
+def kill_reference():
+    return optimize(host_objective, _strategy(), jax.random.key(11), MEAN0, 1.0, KILL_G,
+                    progress=False, jit_objective=False)
+
+
+KILL_TRIALS = int(os.environ.get("EDAGAIT_KILL_TRIALS", "1"))  # more: EDAGAIT_KILL_TRIALS=10
+KILLS_PER_TRIAL = 3
+
+
+@pytest.mark.parametrize("trial", range(KILL_TRIALS))
+def test_sigkill_and_resume_loses_and_duplicates_nothing(tmp_path, trial, kill_reference):
+    """Kill a run 3 times at random moments (many inside a checkpoint write), resuming each
+    time, then let it finish: final state and history equal the uninterrupted run."""
+    rng = random.Random(1000 + trial)
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-c", KILL_SCRIPT, str(run), str(KILL_G)]
+    states = []
+    for _ in range(KILLS_PER_TRIAL):
+        done = checkpoint_steps(run)[-1] if checkpoint_steps(run) else 0
+        killed, _ = _kill_after(cmd, rng.randint(1, max(1, (KILL_G - done) // 3)),
+                                rng.uniform(0.0, 0.3))
+        if not killed:
+            break
+        states.append(_kill_state(run))
+    killed, _ = _kill_after(cmd, KILL_G + 1, 0.0)  # runs to the end
+    assert not killed
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CorruptCheckpointWarning)  # kills never corrupt
+        res = optimize(host_objective, _strategy(), jax.random.key(11), MEAN0, 1.0, KILL_G,
+                       run_dir=run, progress=False, jit_objective=False, resume=True)
+    print(f"trial {trial}: kill states {states}", file=sys.stderr)
+    assert states, "no kill happened"
+    _assert_same_run(kill_reference, res)
+    assert not (run / "checkpoints.corrupt").exists()
+
+
+# ----------------------------------------------------------------------------------------------
+# SIGKILL through the CLI.
+
+CLI_G = 5
+CLI_ARGS = ["--generations", str(CLI_G), "--population", "8", "--selected", "4", "--backend",
+            "mujoco", "--checkpoint-every", "1", "--no-progress", "--no-figures", "--set",
+            "gait.num_steps=1"]
+
+
+def _metrics_rows(run: Path) -> list[dict[str, str]]:
+    import csv
+
+    with open(run / "metrics.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def test_cli_sigkill_then_resume(tmp_path):
+    """``edagait optimize`` SIGKILLed after its first checkpoint, then ``edagait resume``:
+    metrics.csv has exactly CLI_G rows, no duplicates, equal to an uninterrupted run's."""
+    cli = pytest.importorskip("edagait_jax.cli")
+    killed_dir, straight_dir = tmp_path / "killed", tmp_path / "straight"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "edagait_jax.cli", "optimize", "--out", str(killed_dir),
+         *CLI_ARGS], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=_env(), cwd=REPO)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            if checkpoint_steps(killed_dir):
+                break
+            time.sleep(0.02)
+        assert proc.poll() is None, "the CLI run ended before it could be killed"
+        time.sleep(random.Random(7).uniform(0.0, 0.2))
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    done = checkpoint_steps(killed_dir)[-1]
+    assert done < CLI_G
+    assert cli.main(["resume", str(killed_dir), "--no-progress", "--no-figures"]) == 0
+    assert cli.main(["optimize", "--out", str(straight_dir), *CLI_ARGS]) == 0
+    a, b = _metrics_rows(killed_dir), _metrics_rows(straight_dir)
+    assert [int(r["generation"]) for r in a] == list(range(1, CLI_G + 1))
+    assert len(a) == len(b) == CLI_G
+    for ra, rb in zip(a, b, strict=True):
+        assert {k: v for k, v in ra.items() if k != "elapsed_s"} == {
+            k: v for k, v in rb.items() if k != "elapsed_s"}
+    ga = json.loads((killed_dir / "best_gait.json").read_text())
+    gb = json.loads((straight_dir / "best_gait.json").read_text())
+    assert ga["decision"] == gb["decision"]
