@@ -26,6 +26,12 @@ EXTREMES = (1e6, -1e6, np.nan, np.inf, -np.inf, 1e30, -1e30, np.finfo(np.float32
             np.finfo(np.float32).tiny, -0.0)
 
 
+@pytest.fixture(autouse=True)
+def _log_elsewhere(tmp_path, monkeypatch):
+    """MuJoCo appends its blow-up warnings to ./MUJOCO_LOG.TXT: keep it out of the repo."""
+    monkeypatch.chdir(tmp_path)
+
+
 @pytest.fixture(scope="module")
 def problem():
     prob = BipedProblem(backend="mujoco", gait=GaitConfig(num_steps=1))

@@ -425,3 +425,27 @@ def test_cli_sigkill_then_resume(tmp_path):
     ga = json.loads((killed_dir / "best_gait.json").read_text())
     gb = json.loads((straight_dir / "best_gait.json").read_text())
     assert ga["decision"] == gb["decision"]
+
+
+# ----------------------------------------------------------------------------------------------
+# Resource limits: chunked MJX evaluation (opt-in: the MJX CPU compile costs ~20-30 s a shape).
+
+
+@pytest.mark.skipif(os.environ.get("EDAGAIT_MJX_TESTS") != "1",
+                    reason="MJX compile is ~1 min on CPU; set EDAGAIT_MJX_TESTS=1")
+def test_chunked_mjx_equals_unchunked():
+    """P = 5 evaluated in chunks of 2 (three lax.map steps, one padded) equals one vmap."""
+    from edagait_jax.biped.gait import GaitConfig
+    from edagait_jax.problem import BipedProblem
+
+    gait = GaitConfig(num_steps=1)
+    whole = BipedProblem(backend="mjx", gait=gait, chunk_size=None, reference=(1.0, 1.0))
+    chunked = BipedProblem(backend="mjx", gait=gait, chunk_size=2, reference=(1.0, 1.0))
+    rng = np.random.default_rng(0)
+    x = (whole.nominal() + rng.normal(0, 0.05, (5, 18))).astype(np.float32)
+    x[3] = np.nan  # an absurd gait in the middle of a chunk
+    fa, ma = whole.evaluate(x)
+    fb, mb = chunked.evaluate(x)
+    np.testing.assert_array_equal(np.asarray(fa), np.asarray(fb))
+    for k in ma:
+        np.testing.assert_array_equal(np.asarray(ma[k]), np.asarray(mb[k]), err_msg=k)
