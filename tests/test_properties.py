@@ -117,7 +117,8 @@ def _check(name, case):
     np.testing.assert_allclose(new.mean, expect, rtol=1e-5, atol=_tol(expect, m64, target))
     _, sd = _moments(pop, order, n, q)
     sigma = (1 - alpha) * s64 + alpha * sd
-    np.testing.assert_allclose(new.std, sigma, rtol=1e-5, atol=_tol(sigma, s64, sd) * 0.1)
+    # float32 moments of the selected carry an error ~ eps * |x|, not ~ eps * sigma.
+    np.testing.assert_allclose(new.std, sigma, rtol=1e-5, atol=_tol(sigma, s64, sd, pop) * 0.2)
     assert np.all(np.asarray(new.std) > 0)  # alpha < 1 keeps a share of the old sigma
     finite_fit = fit[np.isfinite(fit)]
     assert float(new.best_fitness) == pytest.approx(float(finite_fit.min()))
