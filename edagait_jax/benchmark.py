@@ -143,10 +143,16 @@ def physics_check(spec: BipedSpec, backend: str, num_steps: int = 10) -> dict:
 
 
 def solver_spec(name: str) -> BipedSpec:
-    """``"Newton2/4"`` -> BipedSpec(solver="Newton", iterations=2, ls_iterations=4)."""
+    """``"Newton2/4"`` -> BipedSpec(solver="Newton", iterations=2, ls_iterations=4).
+
+    A suffix ``"-nolimits"`` also drops the joint-limit constraint rows (``joint_limits=False``).
+    """
+    limits = not name.endswith("-nolimits")
+    name = name.removesuffix("-nolimits")
     solver = "CG" if name.upper().startswith("CG") else "Newton"
     its, ls = name[len(solver):].split("/")
-    return BipedSpec(solver=solver, iterations=int(its), ls_iterations=int(ls))
+    return BipedSpec(solver=solver, iterations=int(its), ls_iterations=int(ls),
+                     joint_limits=limits)
 
 
 def run(populations, backends=("mjx", "mujoco"), solvers=("Newton2/4",), out_dir="runs/bench",

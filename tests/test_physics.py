@@ -7,18 +7,24 @@ whole robot); the force balance FC1 (eq. 6) holds; the nominal gait walks 10 ste
 get finite costs ranked behind the nominal; both backends agree on the nominal and on ranking.
 """
 
+import os
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 from scipy.stats import spearmanr
 
+from edagait_jax.benchmark import solver_spec
 from edagait_jax.biped.gait import GaitConfig
 from edagait_jax.objective import constraints as C
 from edagait_jax.objective.cost import INFEASIBLE
 from edagait_jax.objective.zmp import centre_of_pressure, link_mass_inertia, zmp_x
 from edagait_jax.problem import BipedProblem
 
+# The solver settings under test (default: the library's); the GPU benchmark reruns this file
+# with EDAGAIT_TEST_SOLVER set to each setting it reports, e.g. "Newton1/4".
+SPEC = solver_spec(os.environ.get("EDAGAIT_TEST_SOLVER", "Newton2/4"))
 STEPS = 10
 GAIT10 = GaitConfig(num_steps=STEPS)
 # Standing: every key pose the same symmetric crouch with flat feet (ankle = knee - hip).
@@ -36,7 +42,7 @@ def _population(problem):
 
 
 def _run(backend):
-    problem = BipedProblem(gait=GAIT10, backend=backend)
+    problem = BipedProblem(spec=SPEC, gait=GAIT10, backend=backend)
     x = _population(problem)
     if backend == "mjx":
         traj = jax.jit(jax.vmap(problem.trajectory_fn()))(jnp.asarray(x))

@@ -131,7 +131,7 @@ def build_mjcf(spec: BipedSpec = BipedSpec()) -> str:
   </option>
   <default>
     <joint type="hinge" damping="{spec.damping:.6g}" armature="{spec.armature:.6g}"
-           limited="true"/>
+           limited="{'true' if spec.joint_limits else 'false'}"/>
     <geom contype="0" conaffinity="0" condim="3" friction="{spec.friction:.6g} 0.005 0.0001"/>
     <default class="visual"><geom contype="0" conaffinity="0" group="1" mass="0"/></default>
     <default class="contact"><geom type="sphere" contype="1" conaffinity="0" group="3"

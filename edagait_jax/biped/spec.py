@@ -78,6 +78,10 @@ class BipedSpec:
     iterations: int = 2
     ls_iterations: int = 4
     friction: float = 1.0
+    # Joint-limit constraints in the simulator. The servo targets are always clipped to the
+    # ranges (GC2 on the decision vector); False drops the limit rows from the constraint solver
+    # (a faster MJX step) and relies on the servos to stay in range.
+    joint_limits: bool = True
 
     def __post_init__(self):
         positive = (
