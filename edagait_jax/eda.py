@@ -42,6 +42,7 @@ __all__ = [
     "EDAState",
     "EMNAState",
     "EvosaxState",
+    "REL_MIN_STD",
     "Strategy",
     "emna",
     "evosax_strategy",
@@ -245,6 +246,39 @@ def _keep_if_failed(ok: jax.Array, new: Any, old: Any) -> Any:
     return jax.tree.map(lambda a, b: jnp.where(ok, a, b), new, old)
 
 
+def _all_finite(*arrays: jax.Array) -> jax.Array:
+    """True when every element of every array is finite (an overflowed update is refused)."""
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in arrays]))
+
+
+#: Default relative floor on sigma: one float32 ulp of |mu| (2**-23). Below it, float32 samples
+#: ``mu + sigma z`` round to ``mu`` itself, so a smaller sigma carries no information; at exactly
+#: 0 (alpha = 1 with coinciding selected individuals) a dimension would be frozen forever.
+REL_MIN_STD = float(np.finfo(np.float32).eps)
+_TINY = float(np.finfo(np.float32).tiny)  # absolute part of the floor, for mu = 0
+
+
+def _check_rel_min_std(rel_min_std: float) -> None:
+    if not np.isfinite(rel_min_std) or not 0 <= rel_min_std < 1:
+        raise ValueError(f"rel_min_std must be a finite number in [0, 1), got {rel_min_std!r}")
+
+
+def _sigma_floor(std: jax.Array, mean: jax.Array, min_std: float, rel_min_std: float
+                 ) -> jax.Array:
+    """``max(sigma, min_std, rel_min_std |mu|, tiny)``; tiny only when ``rel_min_std > 0``.
+
+    ``mean`` is the mean the generation was sampled from (not the updated one: keeping the new
+    mean out of the sigma update leaves XLA's fusion, hence rounding, as without the floor).
+
+    The relative floor binds only where sigma is already below float32 resolution of the mean,
+    so eqs. 14 and UMDA's sigma update are exact wherever sigma is not degenerate.
+    """
+    std = jnp.maximum(std, min_std)
+    if rel_min_std > 0:
+        std = jnp.maximum(std, jnp.maximum(rel_min_std * jnp.abs(mean), _TINY))
+    return std
+
+
 def _gaussian_ask(num_dims: int, population_size: int, lower: Any, upper: Any) -> Callable:
     def ask(key: jax.Array, state: Any) -> tuple[jax.Array, Any]:
         """Samples ``population [P, D]`` from N(mean, diag(std^2)), clipped into the bounds."""
@@ -267,6 +301,7 @@ def pbilc(
     lower: Any = None,
     upper: Any = None,
     min_std: float = 0.0,
+    rel_min_std: float = REL_MIN_STD,
 ) -> Strategy:
     """PBILc, the continuous PBIL of Sebag & Ducoulombier (1998), as in Hu, Zhou & Sun.
 
@@ -293,10 +328,17 @@ def pbilc(
     Failures: NaN/+-inf costs rank last and never enter eqs. 13-14. With n finite individuals,
     eq. 13 uses best = rank 0, second = rank min(1, n-1), worst = rank n-1 (so n = 1 or 2 moves
     mu toward x_best), and eq. 14 uses the min(n, Q) best finite ones. With n = 0 the mean, std
-    and optimizer state stay as they were; ``generation`` still advances.
+    and optimizer state stay as they were; ``generation`` still advances. The same holds for a
+    generation whose update overflows float32 (finite individuals with |x| above ~1e19 square or
+    add to inf in eqs. 13-14): an update with any non-finite mean or sigma is refused.
 
     Bounds: samples are clipped into ``[lower, upper]`` (per dimension), and so is the mean after
-    eq. 13. ``min_std`` floors sigma after eq. 14.
+    eq. 13. After eq. 14, sigma is floored at ``max(min_std, rel_min_std |mu|, tiny)``, with mu
+    the mean this generation was sampled from and tiny the smallest normal float32: the default
+    ``rel_min_std`` (2**-23, one float32 ulp of mu) only binds where sigma is already below the
+    float32 resolution of the mean, so eq. 14 is exact otherwise, and sigma can never reach
+    exactly 0 (which would freeze a dimension forever). ``rel_min_std=0, min_std=0`` gives the
+    unfloored eq. 14.
 
     Args:
       num_dims: D, length of a decision vector.
@@ -308,7 +350,8 @@ def pbilc(
       mean_optimizer: optional optax transformation applied to the pseudo-gradient of eq. 13.
       lower: optional lower bound, scalar or ``[D]``.
       upper: optional upper bound, scalar or ``[D]``.
-      min_std: floor on sigma, >= 0.
+      min_std: absolute floor on sigma, >= 0.
+      rel_min_std: floor on sigma relative to ``|mu|``, in [0, 1); see Bounds above.
 
     Returns:
       A :class:`Strategy` whose state is an :class:`EDAState`.
@@ -320,6 +363,7 @@ def pbilc(
     _check_alpha(learning_rate)
     lower, upper = _check_bounds(lower, upper, num_dims)
     _check_min_std(min_std)
+    _check_rel_min_std(rel_min_std)
     schedule = learning_rate if callable(learning_rate) else None
     alpha0 = float(schedule(0)) if schedule is not None else float(learning_rate)
     custom_opt = mean_optimizer is not None
@@ -399,8 +443,9 @@ def pbilc(
         mean = _clip(optax.apply_updates(state.mean, updates), lower, upper)
         # Eq. 14 over the Q best (finite) individuals, population std.
         _, sd_q, _ = _selected_moments(population, order, n, num_selected)
-        std = jnp.maximum((1.0 - alpha) * state.std + alpha * sd_q, min_std)
-        ok = n > 0
+        std = _sigma_floor((1.0 - alpha) * state.std + alpha * sd_q, state.mean, min_std,
+                           rel_min_std)
+        ok = (n > 0) & _all_finite(mean, std, *jax.tree.leaves(opt_state))
         mean, std, opt_state = _keep_if_failed(ok, (mean, std, opt_state),
                                                (state.mean, state.std, state.opt_state))
         best_solution, best_fitness = _update_best(
@@ -438,12 +483,15 @@ def umda(
     lower: Any = None,
     upper: Any = None,
     min_std: float = 0.0,
+    rel_min_std: float = REL_MIN_STD,
 ) -> Strategy:
     """UMDA-c (Larranaga et al.): a diagonal Gaussian fit to the Q best individuals.
 
     ``mu <- (1 - alpha) mu + alpha xbar_Q`` and ``sigma <- (1 - alpha) sigma + alpha sd_Q``, with
     ``xbar_Q, sd_Q`` the mean and population std (ddof 0) of the Q best finite individuals;
-    ``alpha = 1`` is plain UMDA-c. Failures, bounds and ``min_std`` as in :func:`pbilc`.
+    ``alpha = 1`` is plain UMDA-c. Failures, overflow, bounds, ``min_std`` and ``rel_min_std``
+    as in :func:`pbilc`; the relative floor matters most here: with alpha = 1, Q coinciding
+    selected individuals (e.g. all clipped to one bound) give sd_Q = 0 exactly.
 
     Args:
       num_dims: D.
@@ -452,7 +500,8 @@ def umda(
       learning_rate: smoothing alpha in (0, 1]; may be overridden (traced) at ``init``.
       lower: optional lower bound, scalar or ``[D]``.
       upper: optional upper bound, scalar or ``[D]``.
-      min_std: floor on sigma.
+      min_std: absolute floor on sigma, >= 0.
+      rel_min_std: floor on sigma relative to ``|mu|``, in [0, 1).
 
     Returns:
       A :class:`Strategy` whose state is an :class:`EDAState` (``opt_state`` is empty).
@@ -463,6 +512,7 @@ def umda(
     _check_alpha(learning_rate)
     lower, upper = _check_bounds(lower, upper, num_dims)
     _check_min_std(min_std)
+    _check_rel_min_std(rel_min_std)
 
     def init(key: jax.Array, mean: Any, std: Any, learning_rate: Any = None) -> EDAState:
         """Builds the initial state (``key`` unused); see :func:`pbilc`'s init."""
@@ -490,8 +540,9 @@ def umda(
         xbar, sd, _ = _selected_moments(population, order, n, num_selected)
         a = state.alpha
         mean = _clip((1.0 - a) * state.mean + a * xbar, lower, upper)
-        std = jnp.maximum((1.0 - a) * state.std + a * sd, min_std)
-        mean, std = _keep_if_failed(n > 0, (mean, std), (state.mean, state.std))
+        std = _sigma_floor((1.0 - a) * state.std + a * sd, state.mean, min_std, rel_min_std)
+        ok = (n > 0) & _all_finite(mean, std)
+        mean, std = _keep_if_failed(ok, (mean, std), (state.mean, state.std))
         best_solution, best_fitness = _update_best(
             state.best_solution, state.best_fitness, population, fitness
         )
@@ -517,7 +568,8 @@ def emna(
     ``mu <- (1 - alpha) mu + alpha xbar_Q`` and ``C <- (1 - alpha) C + alpha S_Q`` with ``S_Q``
     the ddof-0 covariance of the Q best finite individuals. Samples are ``mu + L z`` with ``L``
     the Cholesky factor of ``C + (jitter + min_std^2) I``. ``state.std`` reports sqrt(diag C).
-    Failures and bounds as in :func:`pbilc`.
+    Failures, overflow (an update with a non-finite mean or covariance is refused) and bounds as
+    in :func:`pbilc`; ``jitter`` keeps the sampling std positive, so no relative floor is needed.
 
     Args:
       num_dims: D.
@@ -578,7 +630,8 @@ def emna(
         mean = _clip((1.0 - a) * state.mean + a * xbar, lower, upper)
         cov = (1.0 - a) * state.cov + a * s_q
         cov = 0.5 * (cov + cov.T)
-        mean, cov = _keep_if_failed(n > 0, (mean, cov), (state.mean, state.cov))
+        ok = (n > 0) & _all_finite(mean, cov)
+        mean, cov = _keep_if_failed(ok, (mean, cov), (state.mean, state.cov))
         best_solution, best_fitness = _update_best(
             state.best_solution, state.best_fitness, population, fitness
         )
@@ -733,4 +786,6 @@ def make_strategy(name: str, **kwargs: Any) -> Strategy:
         kwargs.pop("num_selected", None)
         kwargs.pop("learning_rate", None)
         kwargs.pop("min_std", None)
+    if name not in ("pbilc", "umda"):
+        kwargs.pop("rel_min_std", None)
     return STRATEGIES[name](**kwargs)

@@ -120,6 +120,9 @@ def test_bounds_and_min_std():
         (dict(num_dims=3, population_size=5, num_selected=3, upper=np.zeros(4)), "upper"),
         (dict(num_dims=3, population_size=5, num_selected=3, lower=1.0, upper=1.0), "lower"),
         (dict(num_dims=3, population_size=5, num_selected=3, min_std=-1.0), "min_std"),
+        (dict(num_dims=3, population_size=5, num_selected=3, rel_min_std=-1e-7), "rel_min_std"),
+        (dict(num_dims=3, population_size=5, num_selected=3, rel_min_std=1.0), "rel_min_std"),
+        (dict(num_dims=3, population_size=5, num_selected=3, rel_min_std=np.nan), "rel_min_std"),
     ],
 )
 def test_factory_validation(kwargs, match):
@@ -272,3 +275,84 @@ def test_nan_never_leaks_into_state(name):
                 continue  # the GA archive stores +inf for failed members by design
             assert np.all(np.isfinite(leaf)), (name, leaf)
     assert float(state.best_fitness) < 36.0
+
+
+# ----------------------------------------------------------------------------------------------
+# Degenerate sigma (alpha = 1, coinciding selected) and float32 overflow of the updates.
+
+
+def test_default_floor_keeps_sigma_positive_at_alpha_one():
+    """UMDA (alpha = 1) with the Q selected at one point: sd_Q = 0 exactly. The default relative
+    floor keeps sigma at max(2**-23 |mu|, tiny) > 0 instead of 0 forever; rel_min_std=0 opts out
+    (the unfloored update) and then sigma is exactly 0."""
+    mu = np.array([0.0, 1.0, -3.0], np.float32)
+    pop = jnp.broadcast_to(jnp.asarray([0.5, 2.0, -4.0]), (4, 3))  # all 4 identical
+    u = eda.umda(3, 4, 2)
+    new = u.tell(u.init(None, mu, 1.0), pop, jnp.arange(4.0))
+    floor = np.maximum(eda.REL_MIN_STD * np.abs(mu), np.finfo(np.float32).tiny)
+    np.testing.assert_array_equal(new.std, floor.astype(np.float32))
+    again = u.tell(new, pop, jnp.arange(4.0))  # the floor follows the mean it sampled from
+    np.testing.assert_array_equal(again.std, (eda.REL_MIN_STD * np.array([0.5, 2.0, 4.0]))
+                                  .astype(np.float32))
+    assert np.all(np.asarray(again.std) > 0)
+    bare = eda.umda(3, 4, 2, rel_min_std=0.0)
+    np.testing.assert_array_equal(bare.tell(bare.init(None, mu, 1.0), pop, jnp.arange(4.0)).std,
+                                  0.0)
+    # A frozen-looking dimension still samples distinct values after the collapse.
+    x, _ = u.ask(jax.random.key(0), again)
+    assert len(np.unique(np.asarray(x)[:, 2])) > 1
+
+
+@pytest.mark.parametrize("factory", [eda.pbilc, eda.umda])
+def test_floor_leaves_non_degenerate_updates_bit_exact(factory):
+    """Where sigma is above float32 resolution of mu, the default floor changes nothing: the
+    default and rel_min_std=0 give bit-identical states over 20 sphere generations."""
+    a, b = factory(3, 5, 3, learning_rate=0.25), factory(3, 5, 3, learning_rate=0.25,
+                                                        rel_min_std=0.0)
+    sa = a.init(None, jnp.full(3, 3.0), 1.0)
+    sb = b.init(None, jnp.full(3, 3.0), 1.0)
+    key = jax.random.key(3)
+    for _ in range(20):
+        key, k = jax.random.split(key)
+        pa, sa = a.ask(k, sa)
+        pb, sb = b.ask(k, sb)
+        sa, sb = a.tell(sa, pa, sphere(pa)), b.tell(sb, pb, sphere(pb))
+    np.testing.assert_array_equal(sa.mean, sb.mean)
+    np.testing.assert_array_equal(sa.std, sb.std)
+    assert float(np.min(sa.std)) > 1e-3
+
+
+HUGE = np.array([[1e30, -1e30, 3e38], [0, 0, 0], [1, 1, 1], [-3e38, 2, 2]], np.float32)
+
+
+@pytest.mark.parametrize("name", ["pbilc", "umda", "emna"])
+def test_overflowing_update_keeps_the_distribution(name):
+    """Finite individuals with |x| ~ 1e30-3e38 overflow eq. 13/14 (and UMDA/EMNA moments) in
+    float32: the update is refused, mean/std/cov stay as they were, generation and best advance;
+    the next ordinary generation updates again."""
+    s = eda.make_strategy(name, num_dims=3, population_size=4, num_selected=2, learning_rate=0.5)
+    state = s.init(None, np.zeros(3, np.float32), 1.0)
+    fit = jnp.arange(4.0)
+    new = s.tell(state, jnp.asarray(HUGE), fit)
+    np.testing.assert_array_equal(new.mean, state.mean)
+    np.testing.assert_array_equal(new.std, state.std)
+    if name == "emna":
+        np.testing.assert_array_equal(new.cov, state.cov)
+    if name == "pbilc":
+        for x, y in zip(jax.tree.leaves(new.opt_state), jax.tree.leaves(state.opt_state),
+                        strict=True):
+            np.testing.assert_array_equal(x, y)
+    assert int(new.generation) == 1 and float(new.best_fitness) == 0.0
+    np.testing.assert_array_equal(new.best_solution, HUGE[0])
+    ordinary = np.repeat(np.array([[2.0], [1.0], [0.0], [0.0]], np.float32), 3, axis=1)
+    ok = s.tell(new, jnp.asarray(ordinary), fit)
+    assert np.all(np.isfinite(np.asarray(ok.std))) and not np.array_equal(ok.mean, state.mean)
+
+
+def test_large_but_safe_population_still_updates():
+    """|x| ~ 1e15 does not overflow: the update is taken (the guard refuses only inf/NaN)."""
+    s = eda.pbilc(3, 4, 2, learning_rate=0.5)
+    state = s.init(None, np.zeros(3, np.float32), 1.0)
+    pop = np.float32(1e15) * np.repeat(np.arange(4.0, dtype=np.float32)[:, None], 3, axis=1)
+    new = s.tell(state, jnp.asarray(pop), jnp.arange(4.0))
+    assert np.all(np.isfinite(np.asarray(new.std))) and np.all(np.asarray(new.std) > 1e13)

@@ -189,9 +189,6 @@ def test_min_std_keeps_sigma_positive_at_alpha_one():
     np.testing.assert_allclose(new.std, 1e-4)
 
 
-@pytest.mark.xfail(strict=True, reason="eda.py: alpha = 1 with min_std = 0 collapses sigma to "
-                   "exactly 0 when the Q selected coincide (e.g. all clipped to one bound); the "
-                   "dimension is then frozen forever. See docs/reliability.md.")
 def test_sigma_positive_at_alpha_one_without_min_std():
     u = eda.umda(D, 4, 2, learning_rate=1.0, lower=-1.0, upper=1.0)
     state = u.init(None, np.zeros(D, np.float32), 1.0)
@@ -199,9 +196,6 @@ def test_sigma_positive_at_alpha_one_without_min_std():
     assert np.all(np.asarray(new.std) > 0)
 
 
-@pytest.mark.xfail(strict=True, reason="eda.py: a finite population with |x| > ~1e19 overflows "
-                   "float32 in eq. 14 (dev**2) and eq. 13 (x_best + x_2nd - x_worst): inf "
-                   "reaches state.std / state.mean. See docs/reliability.md.")
 def test_huge_finite_population_does_not_leak_inf():
     s = eda.pbilc(D, 4, 2, learning_rate=0.5)
     state = s.init(None, np.zeros(D, np.float32), 1.0)
