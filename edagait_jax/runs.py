@@ -106,11 +106,18 @@ def prepare_out_dir(path: Path, overwrite: bool) -> Path:
 
 
 def latest_checkpoint(run_dir: Path) -> int | None:
-    ckpt = Path(run_dir) / CHECKPOINTS_DIR
-    if not ckpt.is_dir():
-        return None
-    steps = [int(p.name) for p in ckpt.iterdir() if p.is_dir() and p.name.isdigit()]
-    return max(steps) if steps else None
+    """The generation of the newest checkpoint that resume will restore, or None if none.
+
+    Same choice as :func:`edagait_jax.optimize.optimize` with ``resume=True``: the newest
+    committed checkpoint whose files match its sha256 manifest (or that has no manifest, a
+    checkpoint of an older version); a corrupt newer one is skipped (resume then moves it aside).
+    """
+    from edagait_jax.optimize import checkpoint_steps, verify_checkpoint
+
+    for step in reversed(checkpoint_steps(run_dir)):
+        if verify_checkpoint(Path(run_dir) / CHECKPOINTS_DIR / str(step)) in (None, "no manifest"):
+            return step
+    return None
 
 
 # ----------------------------------------------------------------------------------------------
@@ -554,9 +561,13 @@ def run_optimization(cfg: RunConfig, run_dir: Path, *, prob=None, resume: bool =
     """
     import jax
 
-    from edagait_jax.optimize import optimize
+    from edagait_jax.optimize import CheckpointError, checkpoint_steps, optimize
 
     run_dir = Path(run_dir)
+    start = latest_checkpoint(run_dir) if resume else None
+    if resume and start is None and checkpoint_steps(run_dir):
+        # Every checkpoint is corrupt: fail before the config and CSVs are touched.
+        raise CheckpointError(f"no checkpoint under {run_dir / CHECKPOINTS_DIR} can be restored")
     if prob is None:
         prob = make_problem(cfg)
     strategy = make_strategy(cfg, prob)
@@ -567,7 +578,6 @@ def run_optimization(cfg: RunConfig, run_dir: Path, *, prob=None, resume: bool =
 
     metrics_path = run_dir / METRICS_FILE
     dist_path = run_dir / DISTRIBUTION_FILE
-    start = latest_checkpoint(run_dir) if resume else None
     start = start or 0
     if resume:
         old = truncate_csv(metrics_path, lambda r: r["generation"] <= start)
