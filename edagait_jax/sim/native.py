@@ -9,6 +9,10 @@ Divergence: MuJoCo resets a simulation whose accelerations blow up ("Nan, Inf or
 QACC") and carries on from the reset state, which would look like a robot standing still. A reset
 sets the simulation time back to 0, so a rollout whose recorded time does not advance by exactly
 one timestep per step (or holds a non-finite value) is flagged ``unstable`` and scored as failed.
+(``mujoco.rollout`` also stops advancing a rollout once it diverges, so its recorded time stalls.)
+``NativeRollout.last_unstable`` counts those rollouts. MuJoCo's own per-``MjData`` warning
+counters are no use here: the rollout resets each ``MjData`` before every rollout it runs on it
+(clearing ``warning``), so after a batch they reflect at most the last rollout of each thread.
 """
 
 from __future__ import annotations
@@ -46,7 +50,19 @@ class NativeRollout:
         d = mujoco.MjData(self.model)
         self._qpos_adr = self._field_offset(d, "qpos")
         self._qvel_adr = self._field_offset(d, "qvel")
-        self.last_warnings = 0
+        mujoco.mj_resetData(self.model, d)
+        self._reset_state = np.empty(self.nstate)
+        mujoco.mj_getState(self.model, d, self._reset_state, STATE_SPEC)
+        self.last_unstable = 0
+
+    @property
+    def last_warnings(self) -> int:
+        """Deprecated alias of :attr:`last_unstable` (rollouts MuJoCo reset in the last call).
+
+        It used to sum ``MjData.warning[mjWARN_BADQACC]`` over the thread datas, which
+        ``mujoco.rollout`` clears before each rollout, so it read 0 (or at most one per thread).
+        """
+        return self.last_unstable
 
     def _field_offset(self, d, field):
         # FULLPHYSICS = time, qpos, qvel, act, ...: locate the field by probing.
@@ -58,13 +74,21 @@ class NativeRollout:
         return int(np.flatnonzero(s == 1.0)[0])
 
     def initial_states(self, qpos, qvel) -> np.ndarray:
-        """``qpos, qvel [P, 9]`` -> full physics states ``[P, nstate]``."""
-        d = mujoco.MjData(self.model)
-        out = np.empty((qpos.shape[0], self.nstate))
-        for i in range(qpos.shape[0]):
-            mujoco.mj_resetData(self.model, d)
-            d.qpos[:], d.qvel[:] = qpos[i], qvel[i]
-            mujoco.mj_getState(self.model, d, out[i], STATE_SPEC)
+        """``qpos, qvel [P, nq], [P, nv]`` -> full physics states ``[P, nstate]`` (float64).
+
+        The state of ``mj_resetData`` tiled P times with the qpos and qvel columns written in:
+        the same array as resetting an ``MjData``, setting qpos/qvel and ``mj_getState`` for each
+        individual, without the Python loop.
+        """
+        qpos = np.asarray(qpos, np.float64)
+        qvel = np.asarray(qvel, np.float64)
+        nq, nv = self.model.nq, self.model.nv
+        if qpos.ndim != 2 or qpos.shape[1] != nq or qvel.shape != (qpos.shape[0], nv):
+            raise ValueError(f"qpos, qvel must have shapes [P, {nq}], [P, {nv}], got "
+                             f"{qpos.shape}, {qvel.shape}")
+        out = np.tile(self._reset_state, (qpos.shape[0], 1))
+        out[:, self._qpos_adr:self._qpos_adr + nq] = qpos
+        out[:, self._qvel_adr:self._qvel_adr + nv] = qvel
         return out
 
     def __call__(self, ctrl, qpos0, qvel0) -> Samples:
@@ -73,13 +97,10 @@ class NativeRollout:
         qpos0 = np.asarray(qpos0, dtype=np.float64)
         qvel0 = np.asarray(qvel0, dtype=np.float64)
         p, n, _ = ctrl.shape
-        before = sum(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number for d in self._datas)
         state, sensordata = mj_rollout.rollout(
             self.model, self._datas, self.initial_states(qpos0, qvel0), ctrl,
             persistent_pool=False,
         )
-        after = sum(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number for d in self._datas)
-        self.last_warnings = after - before
         nq, nv = self.model.nq, self.model.nv
         qpos = np.concatenate([qpos0[:, None], state[:, :, self._qpos_adr:self._qpos_adr + nq]], 1)
         qvel = np.concatenate([qvel0[:, None], state[:, :, self._qvel_adr:self._qvel_adr + nv]], 1)
@@ -87,6 +108,7 @@ class NativeRollout:
         expected = self.dt * np.arange(1, n + 1)
         unstable = (np.any(np.abs(time - expected[None]) > 0.25 * self.dt, axis=1)
                     | ~np.all(np.isfinite(state), axis=(1, 2)))
+        self.last_unstable = int(np.count_nonzero(unstable))
         idx = np.arange(0, n, self.stride)
         qacc = (qvel[:, idx + 1] - qvel[:, idx]) / self.dt
         return Samples(
