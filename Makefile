@@ -19,10 +19,11 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/edagait optimize --out runs/demo --overwrite
 
-## Lint and the whole test suite (what CI runs).
+## Lint, the whole test suite, and both notebooks executed headless at a small budget (what CI runs).
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
+	EDAGAIT_NB_GENERATIONS=3 $(BIN)/python -m pytest --nbmake --nbmake-timeout=300 -q notebooks/
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

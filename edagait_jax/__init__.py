@@ -1,7 +1,50 @@
 """edagait_jax: biped gait optimization with an Estimation of Distribution Algorithm, in JAX.
 
 After L. Hu, C. Zhou, Z. Sun, "Biped Gait Optimization Using Estimation of Distribution
-Algorithm" (PBILc over the joint angles at the key poses of a 7-link planar biped).
+Algorithm": PBILc (eqs. 13-14) over the joint angles at the key poses of a 7-link planar biped
+(Robo-Erectus), whose gaits are simulated in parallel with MJX (``vmap`` over ``lax.scan``) or
+native MuJoCo (``mujoco.rollout`` threads) and scored by eq. 12 under the constraints of
+eqs. 4-11.
+
+Public API::
+
+    from edagait_jax import BipedProblem, pbilc, optimize
+    problem = BipedProblem()                       # backend "auto": native on CPU, MJX on GPU
+    eda = pbilc(num_dims=18, population_size=40, num_selected=20, learning_rate=0.01,
+                lower=problem.lower, upper=problem.upper)
 """
 
 __version__ = "0.1.0"
+
+from edagait_jax.biped.gait import DECISION_NAMES, GaitConfig, nominal_decision
+from edagait_jax.biped.model import build_mjcf, load_model
+from edagait_jax.biped.spec import BipedSpec
+from edagait_jax.eda import STRATEGIES, emna, make_strategy, pbilc, umda
+from edagait_jax.objective.cost import ObjectiveConfig
+from edagait_jax.optimize import OptimizeResult, make_step, optimize, resume, run_scan
+from edagait_jax.problem import BipedProblem
+from edagait_jax.sim.trajectory import Samples, Trajectory
+
+__all__ = [
+    "DECISION_NAMES",
+    "STRATEGIES",
+    "BipedProblem",
+    "BipedSpec",
+    "GaitConfig",
+    "ObjectiveConfig",
+    "OptimizeResult",
+    "Samples",
+    "Trajectory",
+    "__version__",
+    "build_mjcf",
+    "emna",
+    "load_model",
+    "make_step",
+    "make_strategy",
+    "nominal_decision",
+    "optimize",
+    "pbilc",
+    "resume",
+    "run_scan",
+    "umda",
+]
