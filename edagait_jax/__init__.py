@@ -16,6 +16,12 @@ Public API::
 
 __version__ = "0.1.0"
 
+import contextlib as _contextlib
+import io as _io
+
+with _contextlib.redirect_stdout(_io.StringIO()):  # mujoco.mjx prints "Failed to import warp"
+    import mujoco.mjx as _mjx  # noqa: F401
+
 from edagait_jax.biped.gait import DECISION_NAMES, GaitConfig, nominal_decision
 from edagait_jax.biped.model import build_mjcf, load_model
 from edagait_jax.biped.spec import BipedSpec
