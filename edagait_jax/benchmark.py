@@ -88,6 +88,7 @@ def _row(backend, solver, p, steps, wall, compile_s, eda_ms, sim_seconds, peak=f
 
 
 def bench_mjx(problem: BipedProblem, p: int, reps: int = 3) -> dict:
+    problem.reset_compiled()  # measure this P itself, not padded to an earlier, larger one
     x = jnp.asarray(_population(problem, p))
     t0 = time.perf_counter()
     _block(problem.raw_metrics(x))
@@ -99,7 +100,7 @@ def bench_mjx(problem: BipedProblem, p: int, reps: int = 3) -> dict:
         times.append(time.perf_counter() - t0)
     wall = float(np.median(times))
     steps = problem.gait.control_steps_per_step(problem.spec.timestep) * problem.gait.num_steps
-    problem._batched = None  # a new P compiles anyway; keep nothing alive between sizes
+    problem.reset_compiled()
     return _row("mjx", problem.spec.solver, p, steps, wall, first - wall, eda_update_ms(p),
                 steps * problem.spec.timestep, _peak_mb())
 
@@ -108,6 +109,7 @@ def bench_native(problem: BipedProblem, p: int, reps: int = 3) -> list[dict]:
     """Full native evaluation and raw ``mujoco.rollout`` on identical inputs."""
     from mujoco import rollout as mj_rollout
 
+    problem.reset_compiled()
     x = _population(problem, p)
     _block(problem.raw_metrics(x))  # compiles the JAX pre/post-processing for this P
     nat = problem._native

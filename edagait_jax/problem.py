@@ -187,8 +187,8 @@ class BipedProblem:
 
     def native_trajectories(self, decisions):
         """Simulate ``decisions [P, D]`` with native MuJoCo; return a batched Trajectory."""
-        _, _, traj = self._native_pipeline(decisions)
-        return traj
+        _, _, traj, p = self._native_pipeline(decisions)
+        return jax.tree.map(lambda a: a[:p], traj)
 
     def _native_pipeline(self, decisions):
         if self._native is None:
@@ -202,10 +202,17 @@ class BipedProblem:
             )
         nat = self._native
         x = jnp.asarray(decisions, jnp.float32)
+        # A smaller batch than one already compiled is padded up to it (a few extra rollouts
+        # cost far less than compiling the JAX pre/post-processing again for a new shape).
+        p = x.shape[0]
+        batch = max(p, nat.get("batch", 0))
+        nat["batch"] = batch
+        if batch > p:
+            x = jnp.concatenate([x, jnp.broadcast_to(x[-1:], (batch - p, x.shape[1]))])
         ctrl, qpos, qvel = nat["prepare"](x)
         samples = nat["rollout"](np.asarray(ctrl), np.asarray(qpos), np.asarray(qvel))
         traj = nat["to_traj"](samples)
-        return nat, x, traj
+        return nat, x, traj, p
 
     def raw_metrics(self, decisions) -> dict[str, jax.Array]:
         """Simulate ``decisions [P, D]``; return the un-normalized metrics, dict of ``[P]``."""
@@ -213,9 +220,15 @@ class BipedProblem:
         if x.ndim != 2 or x.shape[1] != self.num_dims:
             raise ValueError(f"decisions must have shape [P, {self.num_dims}], got {x.shape}")
         if self.backend == "mujoco":
-            nat, x, traj = self._native_pipeline(x)
-            return nat["metrics"](x, traj)
+            nat, x, traj, p = self._native_pipeline(x)
+            return {k: v[:p] for k, v in nat["metrics"](x, traj).items()}
         return self._mjx_metrics(x)
+
+    def reset_compiled(self):
+        """Forget compiled evaluators and padded shapes (the next call compiles for its P)."""
+        self._batched = None
+        self._native = None
+        self._chunk_compiled = 0
 
     def _devices(self):
         devices = jax.local_devices()
@@ -228,6 +241,9 @@ class BipedProblem:
         ndev = len(devices)
         chunk = p if self.chunk_size is None else min(self.chunk_size, p)
         chunk = -(-chunk // ndev) * ndev  # a multiple of the device count
+        # Reuse the compiled chunk shape for smaller populations (pad instead of recompiling).
+        chunk = max(chunk, min(getattr(self, "_chunk_compiled", 0), self.chunk_size or 1 << 62))
+        self._chunk_compiled = chunk
         n = -(-p // chunk)
         pad = n * chunk - p
         if pad:  # pad with copies of the last gait; their results are dropped
