@@ -183,6 +183,30 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", metavar="FILE", default=None,
                    help="PNG path (default: next to the gait file, <name>_sticks.png)")
     d.add_argument("--frames", type=_positive_int, default=10, help="stick figures in the strip")
+
+    b = sub.add_parser(
+        "benchmark", formatter_class=_Formatter,
+        help="throughput of MJX and native MuJoCo on this machine",
+        description="Measure, in one process and on identical inputs, the full gait evaluation "
+                    "through MJX and through native MuJoCo (mujoco.rollout on every CPU "
+                    "thread), and raw mujoco.rollout as the native ceiling: physics steps/s, "
+                    "evaluations/s, seconds per generation, EDA update time, compile time, peak "
+                    "device memory. Prints a table; writes bench_throughput.csv and a log-log "
+                    "plot into --out. Also checks that the nominal gait still walks 10 steps at "
+                    "each solver setting. (Same as experiments/bench_throughput.py.)",
+        epilog="examples:\n  edagait benchmark --preset quick\n"
+               "  edagait benchmark --preset gpu --solvers Newton2/4 CG2/4 --out runs/bench_gpu\n",
+    )
+    b.add_argument("--preset", choices=("quick", "cpu", "gpu"), default="cpu",
+                   help="population list (quick: 64-1024, cpu: 64-4096, gpu: 256-65536)")
+    b.add_argument("--populations", type=_list_of(int), default=None,
+                   help="comma-separated P, overriding the preset")
+    b.add_argument("--solvers", nargs="+", default=None, metavar="SOLVER",
+                   help='e.g. Newton2/4 CG2/4 (suffix "-nolimits" drops joint-limit rows)')
+    b.add_argument("--backends", nargs="+", choices=("mjx", "mujoco"), default=["mjx", "mujoco"])
+    b.add_argument("--time-budget", type=float, default=1e9, help="seconds; skip the rest")
+    b.add_argument("--no-physics-check", action="store_true")
+    b.add_argument("--out", metavar="DIR", default="runs/bench", help="output folder")
     return p
 
 
@@ -414,8 +438,27 @@ def format_table(rows: list[dict], columns) -> str:
     return "\n".join(lines)
 
 
-COMMANDS = {"optimize": cmd_optimize, "resume": cmd_resume, "evaluate": cmd_evaluate,
-            "sweep": cmd_sweep, "render": cmd_render}
+def cmd_benchmark(args: argparse.Namespace, argv: list[str]) -> int:
+    from edagait_jax import benchmark
+
+    preset_ = benchmark.PRESETS[args.preset]
+    solvers = args.solvers or list(preset_.solvers)
+    for name in solvers:
+        try:
+            benchmark.solver_spec(name)
+        except (ValueError, TypeError) as e:
+            raise UsageError(f"bad solver {name!r} (expected e.g. Newton2/4 or CG2/4): {e}") from e
+    pops = args.populations or list(preset_.populations)
+    if any(p < 2 for p in pops):
+        raise UsageError(f"--populations must all be >= 2, got {pops}")
+    benchmark.run(pops, backends=tuple(args.backends), solvers=tuple(solvers),
+                  out_dir=args.out, time_budget_s=args.time_budget,
+                  check_physics=not args.no_physics_check)
+    return 0
+
+
+COMMANDS = {"benchmark": cmd_benchmark, "optimize": cmd_optimize, "resume": cmd_resume,
+            "evaluate": cmd_evaluate, "sweep": cmd_sweep, "render": cmd_render}
 
 
 def main(argv: list[str] | None = None) -> int:
