@@ -231,7 +231,9 @@ class BipedProblem:
         self._chunk_compiled = 0
 
     def _devices(self):
-        devices = jax.local_devices()
+        # All devices of all processes (jax.distributed): the same list as local_devices() on
+        # one host.
+        devices = jax.devices() if self.shard else jax.local_devices()
         return devices if (self.shard and len(devices) > 1) else devices[:1]
 
     def _mjx_metrics(self, x):
@@ -255,7 +257,12 @@ class BipedProblem:
                 mesh, jax.sharding.PartitionSpec(None, "pop")))
         if self._batched is None:
             batched = self.metrics_fn()
-            self._batched = jax.jit(lambda xs: jax.lax.map(batched, xs))
+            kwargs = {}
+            if jax.process_count() > 1:  # gather the few kB of metrics onto every host
+                mesh = jax.sharding.Mesh(np.asarray(devices), ("pop",))
+                kwargs["out_shardings"] = jax.sharding.NamedSharding(
+                    mesh, jax.sharding.PartitionSpec())
+            self._batched = jax.jit(lambda xs: jax.lax.map(batched, xs), **kwargs)
         out = self._batched(xs)
         return {k: v.reshape(n * chunk)[:p] for k, v in out.items()}
 

@@ -46,8 +46,9 @@ def make_controls_fn(spec: BipedSpec, gait: GaitConfig):
 def make_mjx_rollout(spec: BipedSpec, gait: GaitConfig):
     """Return ``rollout(decision [D]) -> Samples`` (jit/vmap-able) simulated by MJX."""
     mjm = load_model(spec)
-    m = mjx.put_model(mjm)
-    d0 = mjx.make_data(m)
+    device = jax.local_devices()[0]  # this process's device (multi-host: not jax.devices()[0])
+    m = mjx.put_model(mjm, device=device)
+    d0 = mjx.make_data(m, device=device)
     dt = spec.timestep
     stride = gait.sample_stride(dt)
     controls = make_controls_fn(spec, gait)
