@@ -61,6 +61,12 @@ def test_eq_13_optax_step_matches_direct_formula():
     alpha = np.float32(0.1)
     direct = (np.float32(1) - alpha) * np.asarray(state.mean) + alpha * target
     np.testing.assert_allclose(new.mean, direct, rtol=1e-6, atol=1e-6)
+    # Bit for bit against eq. 13 hand-written in JAX as ``mu - alpha (mu - target)`` (the
+    # algebraically equal form optax's ``mu + (-alpha g)`` computes): the optax machinery adds no
+    # rounding of its own. (Against numpy, XLA's fused multiply-add may differ by 1 ulp, and the
+    # ``(1 - alpha) mu + alpha target`` form above rounds differently by up to 1 ulp.)
+    hand = jax.jit(lambda mu, t, a: mu - a * (mu - t))(state.mean, jnp.asarray(target), alpha)
+    np.testing.assert_array_equal(np.asarray(new.mean), np.asarray(hand))
 
 
 def test_fewer_finite_than_needed(small):
