@@ -195,6 +195,25 @@ class RunConfig:
             self.gait.sample_stride(self.spec.timestep)
         except ValueError as e:
             raise ConfigError(f"gait/spec: {e}") from None
+        # The nominal key poses (inverse kinematics of the gait's hip and foot path) must exist
+        # and fit the joint limits (GC2), or the search would start outside its own bounds.
+        from edagait_jax.biped.gait import DECISION_NAMES, decision_bounds, nominal_decision
+
+        try:
+            x = nominal_decision(self.spec, self.gait)
+        except ValueError as e:
+            raise ConfigError(
+                f"gait.hip_height/step_length/clearance: the nominal key poses cannot be reached "
+                f"({e}); lower gait.hip_height or shorten gait.step_length") from None
+        lo, hi = decision_bounds(self.spec)
+        bad = [(n, v, a, b) for n, v, a, b in zip(DECISION_NAMES, x, lo, hi, strict=True)
+               if not a <= v <= b]
+        if bad:
+            n, v, a, b = bad[0]
+            raise ConfigError(
+                f"the nominal key pose {n} = {v:.3f} rad lies outside its joint range "
+                f"[{a}, {b}] (spec.*_range); widen the range or change the gait geometry "
+                f"({len(bad)} angle(s) out of range)")
 
     # Introspection ---------------------------------------------------------------------------
     @staticmethod

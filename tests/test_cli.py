@@ -70,6 +70,8 @@ def test_config_roundtrip_and_overrides():
     ({"eda.population": "many"}, "eda.population"),
     ({"spec.total_mass": "-3"}, "total_mass"),
     ({"gait.samples_per_step": "7"}, "samples_per_step"),
+    ({"gait.hip_height": "0.3"}, "gait.hip_height"),  # nominal key poses out of reach
+    ({"spec.knee_range": "0.0,0.5"}, "joint range"),  # nominal key poses outside GC2
 ])
 def test_config_rejects(overrides, needle):
     with pytest.raises(ConfigError, match=needle.replace(".", r"\.")):
