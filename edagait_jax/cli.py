@@ -152,7 +152,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="grid of seeds x learning rates x populations",
         description="Run one optimization per combination of --seeds, --learning-rates and "
                     "--populations (selected = population/2), in this process, without "
-                    "checkpoints; print a table and write OUT/sweep.csv.",
+                    "checkpoints: the runs of one population size are vmapped together (one "
+                    "batched evaluation of all their gaits per generation; pbilc, umda, emna), "
+                    "others run one after another. Prints a table and writes OUT/sweep.csv.",
         epilog="example:\n  edagait sweep --seeds 0,1,2 --learning-rates 0.01,0.05 "
                "--populations 20,40 --generations 50\n",
     )
@@ -373,11 +375,10 @@ SWEEP_COLUMNS = ("population", "selected", "learning_rate", "seed", "best_cost",
 
 
 def cmd_sweep(args: argparse.Namespace, argv: list[str]) -> int:
-    import jax
     import numpy as np
 
     from edagait_jax import runs
-    from edagait_jax.optimize import optimize
+    from edagait_jax.sweep import vmapped_runs
 
     base = config_from_args(argparse.Namespace(
         preset=args.preset, set=args.set, generations=args.generations, beta_f=args.beta_f,
@@ -400,24 +401,37 @@ def cmd_sweep(args: argparse.Namespace, argv: list[str]) -> int:
     rows = []
     _print(f"edagait: sweep of {len(grid)} runs x {base.eda.generations} generations "
            f"(backend {prob.backend}) -> {out / 'sweep.csv'}")
-    for i, cfg in enumerate(grid):
-        strategy = runs.make_strategy(cfg, prob)
+    vmappable = base.eda.strategy in ("pbilc", "umda", "emna")
+    groups: dict[int, list] = {}
+    for cfg in grid:  # runs of one population size share shapes: vmapped together
+        groups.setdefault(cfg.eda.population if vmappable else id(cfg), []).append(cfg)
+    done = 0
+    for group in groups.values():
+        strategy = runs.make_strategy(group[0], prob)
         t0 = time.perf_counter()
-        res = optimize(runs.host_objective(prob), strategy, jax.random.key(cfg.eda.seed),
-                       nominal, cfg.eda.sigma0, cfg.eda.generations, progress=False,
-                       jit_objective=False)
+        states, _ = vmapped_runs(runs.host_objective(prob), strategy,
+                                 [c.eda.seed for c in group],
+                                 [c.eda.learning_rate for c in group], nominal,
+                                 group[0].eda.sigma0, group[0].eda.generations)
         wall = time.perf_counter() - t0
-        (m,) = runs.evaluate_gaits(prob, np.asarray(res.state.best_solution)[None])
-        evals = cfg.eda.generations * cfg.eda.population
-        row = dict(population=cfg.eda.population, selected=cfg.eda.selected,
-                   learning_rate=cfg.eda.learning_rate, seed=cfg.eda.seed, best_cost=m["cost"],
-                   zmp_dev=m["zmp_dev"], torque=m["torque"], steps_walked=m["steps_walked"],
-                   distance=m["distance"], evaluations=evals, wall_s=round(wall, 3),
-                   evals_per_s=round(evals / wall, 1))
-        rows.append(row)
+        best = np.asarray(states.best_solution)
+        for cfg, m in zip(group, runs.evaluate_gaits(prob, best), strict=True):
+            evals = cfg.eda.generations * cfg.eda.population
+            row = dict(population=cfg.eda.population, selected=cfg.eda.selected,
+                       learning_rate=cfg.eda.learning_rate, seed=cfg.eda.seed,
+                       best_cost=m["cost"], zmp_dev=m["zmp_dev"], torque=m["torque"],
+                       steps_walked=m["steps_walked"], distance=m["distance"],
+                       evaluations=evals, wall_s=round(wall / len(group), 3),
+                       evals_per_s=round(evals * len(group) / wall, 1))
+            rows.append(row)
+            done += 1
+            if not args.no_progress:
+                _print(f"  [{done}/{len(grid)}] P={row['population']} "
+                       f"alpha={row['learning_rate']} seed={row['seed']}: best cost "
+                       f"{row['best_cost']:.4f}")
         if not args.no_progress:
-            _print(f"  [{i + 1}/{len(grid)}] P={row['population']} alpha={row['learning_rate']} "
-                   f"seed={row['seed']}: best cost {row['best_cost']:.4f} ({wall:.1f} s)")
+            _print(f"  {len(group)} runs of P={group[0].eda.population} vmapped together: "
+                   f"{wall:.1f} s")
     runs.write_csv(out / "sweep.csv", SWEEP_COLUMNS, rows)
     _print(format_table(rows, SWEEP_COLUMNS))
     _print(f"edagait: wrote {out / 'sweep.csv'}")

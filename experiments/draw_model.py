@@ -88,7 +88,8 @@ def main(argv=None):
     ax.set_xlabel("x (m), forward")
     ax.set_ylabel("z (m)")
     ax.set_title("Sagittal Robo-Erectus model (paper's section VI), first key pose\n"
-                 "blue: left leg (swing), red: right leg (stance); hip width Lh = 10 cm (out of plane)",
+                 "blue: left leg (swing), red: right leg (stance); "
+                 "hip width Lh = 10 cm (out of plane)",
                  fontsize=9.5)
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()

@@ -1,0 +1,74 @@
+"""Many EDA runs at once: ``vmap`` over runs (seeds x learning rates), one batched evaluation.
+
+Each generation, the R runs' populations ``[R, P, D]`` are flattened into one ``[R * P, D]``
+batch for the objective (so a native backend gets one large, well-threaded batch and MJX one large
+vmap), and ``ask`` / ``tell`` are vmapped over the runs with the learning rate a traced value in
+each run's state: no recompile per learning rate.
+
+Keys follow :func:`edagait_jax.optimize.optimize` exactly (``key_init, key = split(key)``, then
+``key, key_ask = split(key)`` each generation), so run r of a sweep samples the same populations
+as the same seed run alone; their fitness agrees up to the float32 noise of evaluating a gait in a
+different batch (the native physics itself is per gait and identical).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from edagait_jax.eda import Strategy
+
+
+def vmapped_runs(
+    objective: Callable[[np.ndarray], Any],
+    strategy: Strategy,
+    seeds: Sequence[int],
+    learning_rates: Sequence[float],
+    mean: Any,
+    std: Any,
+    num_generations: int,
+    callback: Callable[[int, np.ndarray], Any] | None = None,
+):
+    """Run ``len(seeds)`` independent EDA runs, run r with ``seeds[r]`` and ``learning_rates[r]``.
+
+    Args:
+      objective: host function ``x [N, D]`` (numpy) -> ``fitness [N]`` or ``(fitness, aux)``.
+      strategy: an EDA whose ``init`` accepts a ``learning_rate`` (pbilc, umda, emna).
+      seeds, learning_rates: one entry per run (equal lengths).
+      mean, std: the shared initial distribution.
+      num_generations: generations of every run.
+      callback: called as ``callback(generation, best_so_far [R])`` after each generation.
+
+    Returns:
+      ``(states, best_history [G, R])``: the final states (a pytree with a leading run axis) and
+      every run's best-so-far cost per generation.
+    """
+    if len(seeds) != len(learning_rates) or not seeds:
+        raise ValueError("seeds and learning_rates must be non-empty and of equal length")
+    r, p, d = len(seeds), strategy.population_size, strategy.num_dims
+    keys = jnp.stack([jax.random.key(int(s)) for s in seeds])
+    split = jax.jit(jax.vmap(jax.random.split))
+    both = split(keys)
+    key_init, keys = both[:, 0], both[:, 1]
+    alphas = jnp.asarray(learning_rates, jnp.float32)
+    states = jax.vmap(lambda k, a: strategy.init(k, mean, std, learning_rate=a))(key_init, alphas)
+    ask = jax.jit(jax.vmap(strategy.ask))
+    tell = jax.jit(jax.vmap(strategy.tell))
+    history = []
+    for g in range(num_generations):
+        both = split(keys)
+        keys, key_ask = both[:, 0], both[:, 1]
+        population, states = ask(key_ask, states)
+        out = objective(np.asarray(population).reshape(r * p, d))
+        fitness = out[0] if isinstance(out, tuple) else out
+        fitness = jnp.asarray(np.asarray(fitness, np.float32).reshape(r, p))
+        states = tell(states, population, fitness)
+        best = np.asarray(states.best_fitness)
+        history.append(best)
+        if callback is not None:
+            callback(g + 1, best)
+    return states, np.asarray(history)
