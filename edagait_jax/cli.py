@@ -221,7 +221,7 @@ def _search_options(o: argparse.ArgumentParser) -> None:
                    help="best gaits kept for the sigma update, eq. 14 (paper: 20)")
     g.add_argument("--learning-rate", type=float, default=None, help="alpha (paper: 0.01)")
     g.add_argument("--sigma0", type=float, default=None,
-                   help="initial std (rad) around the nominal gait (0.05)")
+                   help="initial std (rad) around the nominal gait (0.02)")
     g.add_argument("--beta-f", type=float, default=None,
                    help="weight of the ZMP term of eq. 12; beta_g = 1 - beta_f (0.5)")
     g.add_argument("--seed", type=int, default=None, help="PRNG seed (0)")

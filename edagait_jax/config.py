@@ -12,9 +12,13 @@
 * :data:`PRESETS`: ``paper`` is Hu, Zhou & Sun's section VI setting. The paper writes
   "Q=40, P=20, alpha=0.01, 200 iterations"; Q selected out of P cannot exceed P, so we read it as
   *sample 40 individuals per generation, keep the 20 best* (``population=40, selected=20``).
-  sigma0 (not given in the paper) is 0.05 rad around the nominal IK gait.
+  sigma0 (not given in the paper) is 0.02 rad around the nominal IK gait: with 0.05 rad over
+  the 18 angles about nine in ten sampled gaits were infeasible (fell, scuffed or left the joint
+  or step bounds) and the paper preset reached a best cost of 0.55; with 0.02 rad most samples
+  are feasible by the end and it reached 0.41 and 0.44 (seeds 0 and 1).
 
-This module does no I/O and imports no simulator.
+This module does no I/O; building a config checks the nominal key poses with the planar
+kinematics (imported on use).
 """
 
 from __future__ import annotations
@@ -74,7 +78,7 @@ class EDAConfig:
     population: int = 40
     selected: int = 20
     learning_rate: float = 0.01
-    sigma0: float = 0.05
+    sigma0: float = 0.02
     generations: int = 200
     seed: int = 0
     checkpoint_every: int = 10

@@ -53,7 +53,7 @@ def test_paper_preset_beats_the_nominal_gait(paper_run):
     assert best["zmp_dev"] < nominal["zmp_dev"]
     assert best["torque"] < nominal["torque"]
     assert best["violation"] == 0.0 and best["steps_walked"] == nominal["steps_walked"]
-    config = json.loads((paper_run / "config.json").read_text())
+    config = json.loads((paper_run / "config.json").read_text())["config"]
     assert config["eda"]["population"] == 40 and config["eda"]["selected"] == 20
     assert config["eda"]["generations"] == 200 and config["eda"]["learning_rate"] == 0.01
 
