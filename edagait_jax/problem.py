@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -131,8 +132,9 @@ class BipedProblem:
       chunk_size: MJX evaluates at most this many gaits at once and loops (``lax.map``) over
         chunks, so memory stays bounded whatever P (about 40 kB of device memory per gait in a
         chunk); ``None`` evaluates the whole population in one vmap.
-      shard: with several local devices, split the population over all of them (a 1-D
-        ``Mesh`` named ``"pop"``; decisions and metrics sharded, everything else replicated).
+      shard: with several devices (all of every process under ``jax.distributed``), split the
+        population over all of them (a 1-D ``Mesh`` named ``"pop"``; decisions and metrics
+        sharded, everything else replicated).
     """
 
     spec: BipedSpec = dataclasses.field(default_factory=BipedSpec)
@@ -157,9 +159,9 @@ class BipedProblem:
         self._batched: Callable | None = None
         self._native = None
 
-    # Static facts ---------------------------------------------------------------------------
-    num_dims: int = NUM_DIMS
-    decision_names: tuple[str, ...] = DECISION_NAMES
+    # Static facts (class constants, not constructor arguments) -------------------------------
+    num_dims: ClassVar[int] = NUM_DIMS
+    decision_names: ClassVar[tuple[str, ...]] = DECISION_NAMES
 
     @property
     def mjcf(self) -> str:
