@@ -112,10 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run directory (default: runs/<timestamp>)")
     o.add_argument("--overwrite", action="store_true",
                    help="replace an existing run in RUN_DIR")
-    o.add_argument("--degrees", action="store_true",
-                   help="also write best_gait_degrees.json and a targets_deg field")
-    o.add_argument("--no-progress", action="store_true", help="no progress bar")
-    o.add_argument("--no-figures", action="store_true", help="skip the figures")
+    _output_options(o)
 
     r = sub.add_parser(
         "resume", formatter_class=_Formatter,
@@ -129,9 +126,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("run_dir", metavar="RUN_DIR", help="a run directory written by optimize")
     r.add_argument("--generations", type=_positive_int, default=None,
                    help="total generations (default: the saved config's)")
-    r.add_argument("--degrees", action="store_true", help="also write best_gait_degrees.json")
-    r.add_argument("--no-progress", action="store_true", help="no progress bar")
-    r.add_argument("--no-figures", action="store_true", help="skip the figures")
+    _output_options(r)
 
     e = sub.add_parser(
         "evaluate", formatter_class=_Formatter,
@@ -210,6 +205,14 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--no-physics-check", action="store_true")
     b.add_argument("--out", metavar="DIR", default="runs/bench", help="output folder")
     return p
+
+
+def _output_options(o: argparse.ArgumentParser) -> None:
+    """What optimize and resume write besides the run itself."""
+    o.add_argument("--degrees", action="store_true",
+                   help="also write best_gait_degrees.json and a targets_deg field")
+    o.add_argument("--no-progress", action="store_true", help="no progress bar")
+    o.add_argument("--no-figures", action="store_true", help="skip the figures")
 
 
 def _search_options(o: argparse.ArgumentParser) -> None:

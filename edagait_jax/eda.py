@@ -279,6 +279,19 @@ def _sigma_floor(std: jax.Array, mean: jax.Array, min_std: float, rel_min_std: f
     return std
 
 
+def _initial_state(mean: jax.Array, std: jax.Array, alpha: jax.Array, opt_state: Any) -> EDAState:
+    """Generation 0 of a diagonal-Gaussian EDA: no best seen yet (+inf)."""
+    return EDAState(
+        mean=mean,
+        std=std,
+        generation=jnp.zeros((), jnp.int32),
+        best_solution=mean,
+        best_fitness=jnp.asarray(jnp.inf, jnp.float32),
+        alpha=alpha,
+        opt_state=opt_state,
+    )
+
+
 def _gaussian_ask(num_dims: int, population_size: int, lower: Any, upper: Any) -> Callable:
     def ask(key: jax.Array, state: Any) -> tuple[jax.Array, Any]:
         """Samples ``population [P, D]`` from N(mean, diag(std^2)), clipped into the bounds."""
@@ -403,15 +416,7 @@ def pbilc(
         opt_state = opt.init(mean)
         if not custom_opt:
             opt_state = _set_lr(opt_state, alpha)
-        return EDAState(
-            mean=mean,
-            std=std,
-            generation=jnp.zeros((), jnp.int32),
-            best_solution=mean,
-            best_fitness=jnp.asarray(jnp.inf, jnp.float32),
-            alpha=alpha,
-            opt_state=opt_state,
-        )
+        return _initial_state(mean, std, alpha, opt_state)
 
     @jax.jit
     def tell(state: EDAState, population: jax.Array, fitness: jax.Array) -> EDAState:
@@ -521,15 +526,7 @@ def umda(
         if learning_rate is not None:
             _check_alpha(learning_rate)
         alpha = jnp.asarray(learning_rate if learning_rate is not None else alpha0, jnp.float32)
-        return EDAState(
-            mean=mean,
-            std=std,
-            generation=jnp.zeros((), jnp.int32),
-            best_solution=mean,
-            best_fitness=jnp.asarray(jnp.inf, jnp.float32),
-            alpha=alpha,
-            opt_state=optax.EmptyState(),
-        )
+        return _initial_state(mean, std, alpha, optax.EmptyState())
 
     alpha0 = float(learning_rate)
 
