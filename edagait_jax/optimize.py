@@ -535,7 +535,12 @@ def optimize(
             state, key = carry
             key, key_ask = split(key)
             population, state = strategy.ask(key_ask, state)
-            fitness, aux = _split_output(objective(np.asarray(population)))
+            if getattr(objective, "takes_best_so_far", False):  # e.g. ConfirmedObjective
+                out = objective(np.asarray(population),
+                                best_so_far=np.asarray(state.best_fitness))
+            else:
+                out = objective(np.asarray(population))
+            fitness, aux = _split_output(out)
             fitness = jnp.asarray(fitness, jnp.float32)
             aux = {k: jnp.asarray(v) for k, v in aux.items()}
             state = strategy.tell(state, population, fitness)

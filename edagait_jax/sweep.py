@@ -63,7 +63,11 @@ def vmapped_runs(
         both = split(keys)
         keys, key_ask = both[:, 0], both[:, 1]
         population, states = ask(key_ask, states)
-        out = objective(np.asarray(population).reshape(r * p, d))
+        x = np.asarray(population).reshape(r * p, d)
+        if getattr(objective, "takes_best_so_far", False):  # long-replay confirmation per run
+            out = objective(x, best_so_far=np.asarray(states.best_fitness))
+        else:
+            out = objective(x)
         fitness = out[0] if isinstance(out, tuple) else out
         fitness = jnp.asarray(np.asarray(fitness, np.float32).reshape(r, p))
         states = tell(states, population, fitness)

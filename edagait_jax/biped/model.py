@@ -110,7 +110,7 @@ def build_mjcf(spec: BipedSpec = BipedSpec()) -> str:
       </body>""")
 
     actuators = "\n".join(
-        f'    <position name="{j}" joint="{j}" kp="{spec.kp:.6g}" '
+        f'    <position name="{j}" joint="{j}" kp="{spec.servo_kp:.6g}" '
         f'forcerange="{_f(-spec.max_torque, spec.max_torque)}" '
         f'ctrlrange="{_f(*ranges[j[:-2]])}"/>'
         for j in JOINT_NAMES
@@ -130,7 +130,7 @@ def build_mjcf(spec: BipedSpec = BipedSpec()) -> str:
     <flag eulerdamp="disable"/>
   </option>
   <default>
-    <joint type="hinge" damping="{spec.damping:.6g}" armature="{spec.armature:.6g}"
+    <joint type="hinge" damping="{spec.servo_damping:.6g}" armature="{spec.armature:.6g}"
            limited="{'true' if spec.joint_limits else 'false'}"/>
     <geom contype="0" conaffinity="0" condim="3" friction="{spec.friction:.6g} 0.005 0.0001"/>
     <default class="visual"><geom contype="0" conaffinity="0" group="1" mass="0"/></default>

@@ -14,7 +14,13 @@ Choices the paper leaves open are fields here, each documented beside its defaul
 * servo model: a MuJoCo ``position`` actuator, ``kp = 20 N*m/rad`` with the torque clipped to
   +-2.94 N*m, armature 2e-3 kg*m^2 (reflected rotor inertia of a hobby servo gearbox; it also keeps
   the explicit servo stable at 5 ms since the links themselves weigh only 1e-4 kg*m^2), joint
-  damping 0.05 N*m*s/rad.
+  damping 0.05 N*m*s/rad. ``kp`` and ``damping`` are given for the paper's 2.0 kg of links; with
+  ``total_mass`` they scale by the same factor as the masses and inertias
+  (``servo_scales_with_mass``, default on), so the servo loop keeps its stiffness relative to the
+  load (the same natural frequency ``sqrt(kp / I)`` and tracking error under gravity) while the
+  torque cap stays the real servo's 2.94 N*m. Measured: at 4.6 kg with the unscaled kp = 20 the
+  nominal gait sags and falls within 2 steps; with kp = 46 it walks 100 steps (5.1 m), like the
+  2.0 kg robot.
 * simulation: timestep 5 ms, Newton solver with 2 iterations and 4 line-search steps, pyramidal
   friction cone, mu = 1.0. A native MuJoCo study of an open-loop gait with these dimensions walked
   with Newton 2/4 and CG 2/4 at 2 or 5 ms, fell with Newton 1/2 and degraded at 10 ms.
@@ -71,6 +77,7 @@ class BipedSpec:
     kp: float = 20.0  # N*m/rad
     armature: float = 2e-3  # kg*m^2
     damping: float = 0.05  # N*m*s/rad
+    servo_scales_with_mass: bool = True  # kp and damping scale with total_mass / 2.0
 
     # Simulator.
     timestep: float = 0.005
@@ -122,6 +129,16 @@ class BipedSpec:
         """Factor applied to every link mass and inertia (1 with the paper's masses)."""
         paper = self.torso_mass + 2 * (self.thigh_mass + self.shank_mass + self.foot_mass)
         return 1.0 if self.total_mass is None else self.total_mass / paper
+
+    @property
+    def servo_kp(self) -> float:
+        """Position gain of the servo model (N*m/rad): ``kp``, scaled with the masses."""
+        return self.kp * (self.mass_scale if self.servo_scales_with_mass else 1.0)
+
+    @property
+    def servo_damping(self) -> float:
+        """Joint damping of the servo model (N*m*s/rad), scaled like :attr:`servo_kp`."""
+        return self.damping * (self.mass_scale if self.servo_scales_with_mass else 1.0)
 
     @property
     def link_masses(self) -> tuple[float, ...]:

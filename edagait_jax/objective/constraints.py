@@ -29,8 +29,13 @@ from edagait_jax.biped.kinematics import make_forward_kinematics
 from edagait_jax.biped.spec import BipedSpec
 
 
-def make_key_pose_gc1(spec: BipedSpec, gait: GaitConfig, min_step_ratio: float = 0.8):
-    """Return ``gc1(decision [D]) -> violation`` (metres, summed over the key poses)."""
+def make_key_pose_gc1(spec: BipedSpec, gait: GaitConfig, min_step_ratio: float = 0.8,
+                      floor_slack: float = 0.003):
+    """GC1, eq. 4 (``A_p <= p <= B_p`` at the key poses): ``gc1(decision [D]) -> violation``.
+
+    Metres, summed over the three key poses. ``floor_slack``: how far the swing foot's lowest
+    point may lie below the floor at a key pose before it counts (see ObjectiveConfig).
+    """
     fk = make_forward_kinematics(spec)
     min_step = min_step_ratio * gait.step_length
     r = spec.contact_radius
@@ -45,7 +50,7 @@ def make_key_pose_gc1(spec: BipedSpec, gait: GaitConfig, min_step_ratio: float =
         base = jnp.min(k.foot_points[2:, 1]) - r  # stance sole
         ankle_x = k.foot_points[2, 0] + spec.heel_length - r
         swing_low = jnp.min(k.foot_points[:2, 1]) - r - base
-        below = jnp.maximum(0.0, -swing_low - 1e-3)
+        below = jnp.maximum(0.0, -swing_low - floor_slack)
         above = jnp.where(apex, jnp.maximum(0.0, swing_low - gait.max_clearance), 0.0)
         com_z = k.com[:, 1] - base
         com_x = k.com[:, 0] - ankle_x
@@ -68,13 +73,15 @@ def make_key_pose_gc1(spec: BipedSpec, gait: GaitConfig, min_step_ratio: float =
 
 
 def gc2_violation(decision, lower, upper):
-    """Sum over dimensions of how far the decision lies outside the joint limits (rad)."""
+    """GC2, eq. 5 (``A_q <= q <= B_q``): summed excess of the decision over the joint limits
+    (rad)."""
     excess = jnp.maximum(0.0, decision - upper) + jnp.maximum(0.0, lower - decision)
     return jnp.sum(jnp.where(jnp.isfinite(excess), excess, 1e6))
 
 
 def vc_violation(qvel_joints, max_speed: float):
-    """Largest joint speed beyond the limit over the samples (rad/s)."""
+    """VC, eq. 8 (``A_qv <= qdot <= B_qv``, symmetric bounds): largest joint speed beyond the
+    limit over the samples (rad/s)."""
     return jnp.maximum(0.0, jnp.max(jnp.abs(qvel_joints)) - max_speed)
 
 
@@ -90,8 +97,33 @@ def fc1_residual(masses, com_acc, contact_force, gravity: float):
 
 
 def fc2_internal_force(contact_force):
-    """Internal (squeezing) horizontal force between the feet per sample ``[S]`` (newtons)."""
+    """FC2, eq. 7 (the internal force f_d of the closed chain): the squeezing horizontal force
+    between the feet per sample ``[S]`` (newtons)."""
     fl = contact_force[:, 0, 0] + contact_force[:, 1, 0]
     fr = contact_force[:, 2, 0] + contact_force[:, 3, 0]
     opposed = fl * fr < 0
     return jnp.where(opposed, jnp.minimum(jnp.abs(fl), jnp.abs(fr)), 0.0)
+
+
+def zc_violation(zmp, lower, upper, valid, margin: float = 0.0):
+    """ZC, eq. 11 (``A_zmp <= p_zmp <= B_zmp``): mean over the valid samples of how far (m,
+    capped at 1 m a sample) the ZMP lies outside ``[lower, upper]`` beyond ``margin``.
+
+    ``zmp, lower, upper, valid`` are ``[S]``; ``valid`` masks samples without a support region
+    (no foot on the floor, where the ZMP is undefined).
+    """
+    outside = jnp.maximum(0.0, lower - zmp) + jnp.maximum(0.0, zmp - upper)
+    excess = jnp.minimum(jnp.maximum(0.0, outside - margin), 1.0)
+    return jnp.sum(jnp.where(valid, excess, 0.0)) / jnp.maximum(jnp.sum(valid), 1)
+
+
+def scuff_share(contact_found, swing_left, mid_swing):
+    """Scuffing: share of the mid-swing samples in which the swing foot touches the floor.
+
+    ``contact_found [S, 4]`` (heel_l, toe_l, heel_r, toe_r), ``swing_left [S]`` (the left leg
+    swings), ``mid_swing [S]`` (scheduled single support away from toe-off and touch-down).
+    """
+    touch_l = jnp.any(contact_found[:, :2] > 0, axis=-1)
+    touch_r = jnp.any(contact_found[:, 2:] > 0, axis=-1)
+    swing_touch = jnp.where(swing_left, touch_l, touch_r)
+    return jnp.sum(jnp.where(mid_swing, swing_touch, False)) / jnp.maximum(jnp.sum(mid_swing), 1)

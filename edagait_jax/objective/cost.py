@@ -22,6 +22,7 @@ import jax.numpy as jnp
 
 INFEASIBLE = 1.0e3
 UNSTABLE_VIOLATION = 1.0e3  # a simulator blow-up: worse than any fall
+ZC_SUPPORTS = ("contact", "schedule")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -29,23 +30,45 @@ class ObjectiveConfig:
     """Weights, tolerances and constraint weights of the objective.
 
     ``beta_f`` / ``beta_g`` are the defaults of eq. 12; the evaluator also takes ``beta_f`` as a
-    traced argument so a study can vmap over it.
+    traced argument so a study can vmap over it. Every tolerance is a field; its default is
+    argued from a measured quantity of this robot in this simulator in docs/objective.md
+    ("Tolerances").
     """
 
     beta_f: float = 0.5
     beta_g: float = 0.5
-    zc_margin: float = 0.0  # metres the ZMP may leave the stable region before ZC counts
-    fall_height_ratio: float = 0.7  # fall: hip height below this fraction of the start height
-    fall_pitch: float = math.pi / 4  # fall: |torso pitch| above this (rad)
-    min_step_ratio: float = 0.8  # GC1: feet at least this share of a step apart at 0 and Ta+Tb
-    min_progress_ratio: float = 0.5  # the robot covers at least this share of its nominal path
-    # Weights turning each violation (m, rad, rad/s, count) into one number.
+    # ZC (eq. 11): metres the ZMP may leave the support region before ZC counts. The support
+    # region is that of the feet actually on the floor (contact sensors: ``zc_support =
+    # "contact"``) or, as before, the one the phase schedule plans (``"schedule"``).
+    zc_margin: float = 0.0
+    zc_support: str = "contact"
+    # Falls: hip height below this fraction of its start height, or |torso pitch| above this.
+    fall_height_ratio: float = 0.7
+    fall_pitch: float = math.pi / 4
+    # GC1 (eq. 4): feet at least this share of a step apart at 0 and Ta+Tb.
+    min_step_ratio: float = 0.8
+    # GC1: metres the swing foot's lowest point may lie below the floor at a key pose (the servo
+    # tracking error over the foot length; was a hard-coded 1 mm).
+    gc1_floor_slack: float = 0.003
+    # Progress: the robot covers at least this share of its nominal path.
+    min_progress_ratio: float = 0.5
+    # Scuffing: share of the swing phase, at each end, in which a swing-foot contact is toe-off
+    # or touch-down rather than a scuff; a contact of the swing foot in the rest of the swing is.
+    scuff_guard: float = 0.25
+    # Long-replay confirmation (run drivers, native MuJoCo): a gait becomes the best so far only
+    # after it walks this many steps; 0 turns the confirmation off.
+    replay_steps: int = 100
+    confirm_batch: int = 8  # long replays per round
+    confirm_rounds: int = 4  # rounds per generation (at most batch * rounds replays)
+    # Weights turning each violation (m, rad, rad/s, share) into one number.
     w_gc1: float = 100.0
     w_gc2: float = 10.0
     w_vc: float = 1.0
     w_zc: float = 100.0
     w_fall: float = 10.0
     w_progress: float = 10.0
+    w_scuff: float = 10.0
+    w_replay: float = 10.0
 
     def __post_init__(self):
         for name in ("beta_f", "beta_g"):
@@ -69,8 +92,28 @@ class ObjectiveConfig:
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"ObjectiveConfig.{name} must lie in [0, 1], got {v}")
-        if self.zc_margin < 0:
-            raise ValueError(f"ObjectiveConfig.zc_margin must be >= 0, got {self.zc_margin}")
+        for name in ("zc_margin", "gc1_floor_slack"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"ObjectiveConfig.{name} must be a finite number >= 0, got {v}")
+        if self.zc_support not in ZC_SUPPORTS:
+            raise ValueError(f"ObjectiveConfig.zc_support must be one of {ZC_SUPPORTS}, got "
+                             f"{self.zc_support!r}")
+        if not 0.0 <= self.scuff_guard < 0.5:
+            raise ValueError(f"ObjectiveConfig.scuff_guard must lie in [0, 0.5), got "
+                             f"{self.scuff_guard}")
+        if not (isinstance(self.replay_steps, int) and self.replay_steps >= 0):
+            raise ValueError(f"ObjectiveConfig.replay_steps must be an int >= 0, got "
+                             f"{self.replay_steps!r}")
+        for name in ("confirm_batch", "confirm_rounds"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 1):
+                raise ValueError(f"ObjectiveConfig.{name} must be an int >= 1, got {v!r}")
+        for name in ("w_gc1", "w_gc2", "w_vc", "w_zc", "w_fall", "w_progress", "w_scuff",
+                     "w_replay"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"ObjectiveConfig.{name} must be a finite number >= 0, got {v}")
 
     def replace(self, **changes) -> ObjectiveConfig:
         return dataclasses.replace(self, **changes)

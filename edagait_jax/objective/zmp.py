@@ -91,3 +91,18 @@ def stable_region(foot_points, radius: float, single, stance_right):
     lo = jnp.where(single, st_lo, jnp.minimum(left_lo, right_lo)) - radius
     hi = jnp.where(single, st_hi, jnp.maximum(left_hi, right_hi)) + radius
     return lo, hi
+
+
+def contact_support(foot_points, contact_found, radius: float):
+    """Support region (eq. 11) of the feet actually on the floor at one sample.
+
+    ``foot_points [4, 2]`` sphere centres, ``contact_found [4]`` (1 where the sphere touches):
+    ``(lower, upper, valid)``, the x hull of the touching spheres widened by their radius;
+    ``valid`` is False when no sphere touches (the ZMP is undefined in flight).
+    """
+    xs = foot_points[..., 0]
+    on = contact_found > 0
+    lo = jnp.min(jnp.where(on, xs, jnp.inf)) - radius
+    hi = jnp.max(jnp.where(on, xs, -jnp.inf)) + radius
+    valid = jnp.any(on)
+    return jnp.where(valid, lo, 0.0), jnp.where(valid, hi, 0.0), valid
