@@ -5,10 +5,18 @@ then copies Figs. 4-6, the stick-figure strip and the convergence curve to ``doc
 writes ``docs/reproduction_table.md`` (cost, ZMP deviation, torque, steps walked, distance of the
 nominal gait and of the learned one, and the run time).
 
+With ``--seeds N`` (default 10) it also runs N seeds of the paper's PBILc and N seeds of plain
+random sampling around the nominal gait (N(nominal, sigma0^2), the same 8,000 evaluations, the same
+long-replay confirmation of the best so far), vmapped over the seeds with one batched evaluation
+per generation, and appends to the table: the median and interquartile range of the best cost,
+the share of emitted gaits that walk the 100-step replay, a Mann-Whitney U test of the two
+samples, and how far PBILc's Gaussian moved (mean |mu_G - mu_0| over the 18 angles, sigma_G /
+sigma_0).
+
 Usage::
 
-    python experiments/reproduce_paper.py                    # ~1-2 min on a 2-core CPU (native)
-    python experiments/reproduce_paper.py --generations 50 --out runs/quick_paper
+    python experiments/reproduce_paper.py                    # a few minutes on a 2-core CPU
+    python experiments/reproduce_paper.py --generations 50 --seeds 0 --out runs/quick_paper
 """
 
 from __future__ import annotations
@@ -51,13 +59,16 @@ def table(run: Path) -> str:
         "experiments/reproduce_paper.py` (edagait " + cfg["edagait_version"] + ").",
         "",
         "| gait | cost (eq. 12) | ZMP deviation (m^2, mean 1/2 dx^2) | torque (N*m, mean sum "
-        "abs tau) | steps walked | distance (m) | violation |",
-        "|---|---|---|---|---|---|---|",
+        "abs tau) | steps walked | distance (m) | violation | long replay (plain MuJoCo) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
+    replay = cfg["config"]["objective"].get("replay_steps", 100)
     for name, m in (("nominal (IK)", n), ("learned (best)", b)):
+        long = (f"{m['replay_steps_walked']:.0f} of {replay} steps, {m['replay_distance']:.2f} m"
+                if "replay_steps_walked" in m else "-")
         lines.append(f"| {name} | {m['cost']:.4f} | {m['zmp_dev']:.3e} | {m['torque']:.4f} | "
                      f"{m['steps_walked']:.0f} of {steps} | {m['distance']:.3f} | "
-                     f"{m['violation']:.3g} |")
+                     f"{m['violation']:.3g} | {long} |")
     lines += [
         "",
         f"Change against the nominal gait: ZMP deviation {_pct(b['zmp_dev'], n['zmp_dev'])}, "
@@ -71,6 +82,89 @@ def table(run: Path) -> str:
     return "\n".join(lines)
 
 
+def compare(num_seeds: int, generations: int | None) -> tuple[str, dict]:
+    """PBILc (paper preset) against random sampling around the nominal, ``num_seeds`` each."""
+    import time
+
+    import jax
+    import numpy as np
+    from scipy.stats import mannwhitneyu
+
+    from edagait_jax import runs
+    from edagait_jax.config import preset
+    from edagait_jax.sweep import vmapped_runs
+
+    cfg = preset("paper")
+    e = cfg.eda
+    gens = generations or e.generations
+    prob = runs.make_problem(cfg)
+    objective = runs.host_objective(prob)
+    nominal = np.asarray(prob.nominal(), np.float32)
+    seeds = list(range(num_seeds))
+    t0 = time.perf_counter()
+    states, _ = vmapped_runs(objective, runs.make_strategy(cfg, prob), seeds,
+                             [e.learning_rate] * num_seeds, nominal, e.sigma0, gens)
+    t_pbilc = time.perf_counter() - t0
+    pbilc_best = np.asarray(states.best_solution)
+    pbilc_fit = np.asarray(states.best_fitness, np.float64)
+    mean_move = np.mean(np.abs(np.asarray(states.mean) - nominal[None]), axis=1)
+    sigma_ratio = np.mean(np.asarray(states.std), axis=1) / e.sigma0
+    # Random sampling: every generation P fresh gaits from N(nominal, sigma0^2); best so far
+    # tracked per seed with the same confirmation rule.
+    t0 = time.perf_counter()
+    rngs = [np.random.default_rng(1000 + s) for s in seeds]
+    best_f = np.full(num_seeds, np.inf)
+    best_x = np.tile(nominal, (num_seeds, 1))
+    for _ in range(gens):
+        x = np.concatenate([nominal + e.sigma0 * r.standard_normal((e.population, nominal.size))
+                            for r in rngs]).astype(np.float32)
+        f, _ = objective(x, best_so_far=best_f)
+        f = np.asarray(f, np.float64).reshape(num_seeds, e.population)
+        i = np.argmin(f, axis=1)
+        better = f[np.arange(num_seeds), i] < best_f
+        best_f = np.where(better, f[np.arange(num_seeds), i], best_f)
+        best_x[better] = x.reshape(num_seeds, e.population, -1)[np.arange(num_seeds), i][better]
+    t_random = time.perf_counter() - t0
+    replay = runs.long_replay(prob)
+    walk_p, walk_r = replay(pbilc_best).walks, replay(best_x).walks
+    test = mannwhitneyu(pbilc_fit, best_f, alternative="two-sided")
+
+    def stats(v):
+        q1, med, q3 = np.percentile(v, [25, 50, 75])
+        return f"{med:.4f} [{q1:.4f}, {q3:.4f}]"
+
+    evals = gens * e.population
+    lines = [
+        f"## PBILc against random sampling, {num_seeds} seeds each, {evals} evaluations a run",
+        "",
+        f"Random sampling: {e.population} gaits a generation from N(nominal, {e.sigma0}^2), "
+        "best so far kept; both with the long-replay confirmation (edagait_jax.confirm). "
+        f"Wall time: PBILc {t_pbilc:.0f} s, random {t_random:.0f} s for all seeds "
+        "(native backend, vmapped seeds, one batched evaluation a generation).",
+        "",
+        "| method | best cost: median [IQR] | emitted gait walks 100 steps |",
+        "|---|---|---|",
+        f"| PBILc (paper: P=40, Q=20, alpha=0.01) | {stats(pbilc_fit)} | "
+        f"{int(walk_p.sum())} of {num_seeds} |",
+        f"| random sampling around the nominal | {stats(best_f)} | {int(walk_r.sum())} of "
+        f"{num_seeds} |",
+        "",
+        f"Mann-Whitney U (two-sided) of the best costs: U = {test.statistic:.1f}, "
+        f"p = {test.pvalue:.3g}.",
+        f"How far PBILc's Gaussian moved in {gens} generations: mean |mu_G - mu_0| over the "
+        f"18 angles {np.median(mean_move):.4f} rad (median over seeds; sigma0 = {e.sigma0}), "
+        f"sigma_G / sigma_0 = {np.median(sigma_ratio):.3f}.",
+        "",
+    ]
+    data = dict(pbilc_best_cost=pbilc_fit.tolist(), random_best_cost=best_f.tolist(),
+                pbilc_walks=walk_p.tolist(), random_walks=walk_r.tolist(),
+                mann_whitney_u=float(test.statistic), p_value=float(test.pvalue),
+                mean_move_rad=mean_move.tolist(), sigma_ratio=sigma_ratio.tolist(),
+                wall_s=dict(pbilc=t_pbilc, random=t_random), generations=gens)
+    jax.clear_caches()
+    return "\n".join(lines), data
+
+
 def run(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=str(ROOT / "runs" / "reproduce_paper"), help="run dir")
@@ -79,6 +173,8 @@ def run(argv: list[str] | None = None) -> int:
     ap.add_argument("--backend", default="auto")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--seeds", type=int, default=10,
+                    help="seeds of the PBILc vs random-sampling comparison (0: skip it)")
     args = ap.parse_args(argv)
     cli = ["optimize", "--preset", "paper", "--out", args.out, "--overwrite", "--backend",
            args.backend, "--seed", str(args.seed)]
@@ -93,7 +189,13 @@ def run(argv: list[str] | None = None) -> int:
     (docs / "figures").mkdir(parents=True, exist_ok=True)
     for name in FIGS:
         shutil.copy2(run_dir / "figures" / name, docs / "figures" / name)
-    (docs / "reproduction_table.md").write_text(table(run_dir))
+    text = table(run_dir)
+    if args.seeds:
+        extra, data = compare(args.seeds, args.generations)
+        text += "\n" + extra
+        (docs / "data").mkdir(exist_ok=True)
+        (docs / "data" / "pbilc_vs_random.json").write_text(json.dumps(data, indent=1))
+    (docs / "reproduction_table.md").write_text(text)
     print(f"reproduce_paper: run in {run_dir}; figures in {docs / 'figures'} "
           f"({', '.join(FIGS)}); table in {docs / 'reproduction_table.md'}")
     print((docs / "reproduction_table.md").read_text())
