@@ -5,6 +5,10 @@ The scan is nested: the outer scan runs over the S sample poses and records one
 ``stride`` control steps between two samples, keeping only the first step's record in its carry
 (so ``mjx.step`` is traced once, which halves compile time against a separate first step).
 Memory grows with S, not with the number of physics steps, which keeps large populations cheap.
+
+Precision (:mod:`edagait_jax.sim.precision`): the rollout is traced under the matmul precision
+of its ``precision`` option (``"highest"`` by default); ``"float64"`` puts the model and data in
+double precision and must be called under ``jax.enable_x64(True)``.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from mujoco import mjx
 from edagait_jax.biped.gait import GaitConfig, make_initial_state, make_target_fn
 from edagait_jax.biped.model import load_model
 from edagait_jax.biped.spec import BipedSpec
+from edagait_jax.sim import precision as P
 from edagait_jax.sim.trajectory import Samples
 
 
@@ -36,19 +41,31 @@ def make_controls_fn(spec: BipedSpec, gait: GaitConfig):
     hi = np.array([r[1] for r in spec.joint_ranges] * 2)
 
     def controls(decision):
-        q, _ = targets(decision, t)
-        qpos, qvel = init(decision)
-        return jnp.clip(q, lo, hi), qpos, qvel
+        # The spline's two small matmuls at full float32 on every device (no TF32): the servo
+        # targets of a decision vector must not depend on where they are computed.
+        with jax.default_matmul_precision("highest"):
+            q, _ = targets(decision, t)
+            qpos, qvel = init(decision)
+            return jnp.clip(q, lo, hi), qpos, qvel
 
     return controls
 
 
-def make_mjx_rollout(spec: BipedSpec, gait: GaitConfig):
-    """Return ``rollout(decision [D]) -> Samples`` (jit/vmap-able) simulated by MJX."""
+def make_mjx_rollout(spec: BipedSpec, gait: GaitConfig, precision: str = "highest"):
+    """Return ``rollout(decision [D]) -> Samples`` (jit/vmap-able) simulated by MJX.
+
+    Args:
+      spec, gait: the robot and the gait timing.
+      precision: one of :data:`~edagait_jax.sim.precision.PRECISIONS`. The rollout's ops are
+        traced under its matmul precision; with ``"float64"`` the model and data are float64 and
+        the rollout must be traced and called under ``jax.enable_x64(True)``.
+    """
+    P.check_precision(precision)
     mjm = load_model(spec)
     device = jax.local_devices()[0]  # this process's device (multi-host: not jax.devices()[0])
-    m = mjx.put_model(mjm, device=device)
-    d0 = mjx.make_data(m, device=device)
+    with P.x64_scope(precision):  # float64: model and data arrays in double precision
+        m = mjx.put_model(mjm, device=device)
+        d0 = mjx.make_data(m, device=device)
     dt = spec.timestep
     stride = gait.sample_stride(dt)
     controls = make_controls_fn(spec, gait)
@@ -59,7 +76,13 @@ def make_mjx_rollout(spec: BipedSpec, gait: GaitConfig):
         return mjx.step(m, d.replace(ctrl=ctrl))
 
     def rollout(decision) -> Samples:
+        P.require_x64(precision)
+        with P.matmul_scope(precision):  # scoped to the ops traced here
+            return _rollout(decision)
+
+    def _rollout(decision) -> Samples:
         ctrl, qpos, qvel = controls(decision)
+        ctrl = ctrl.astype(d0.ctrl.dtype)
         d = d0.replace(qpos=qpos.astype(d0.qpos.dtype), qvel=qvel.astype(d0.qvel.dtype))
 
         def interval(d, ctrl_k):

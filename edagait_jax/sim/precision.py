@@ -1,0 +1,80 @@
+"""Numerical precision of the MJX evaluation, scoped to it (never a global JAX setting).
+
+``precision`` is one of :data:`PRECISIONS`:
+
+* ``"highest"`` (default): float32 with full-precision matmuls. The MJX rollout is traced under
+  ``jax.default_matmul_precision("highest")``, so every ``dot_general`` of the rollout carries
+  ``precision = [HIGHEST, HIGHEST]``: on Ampere/Hopper GPUs no TF32; on CPUs this is what XLA
+  does anyway.
+* ``"default"``: float32 at JAX's default matmul precision (``DEFAULT``: TF32 on Ampere/Hopper
+  GPUs, the faster and less faithful setting; the same as ``"highest"`` on a CPU).
+* ``"float64"``: the MJX model, data and rollout in double precision, like native MuJoCo.
+  JAX cannot switch 64-bit types inside a traced function, so the scope is the *call*: the model
+  is put on the device and the jitted evaluation is called under ``jax.enable_x64(True)``
+  (:func:`x64_scope`), which leaves ``jax_enable_x64`` as it was afterwards. A float64 rollout
+  traced outside that scope raises :class:`PrecisionError`.
+
+The matmul scope is entered inside the traced function (:func:`matmul_scope`): it sets the
+precision of the operations traced in it and nothing else (a ``with`` around a traced body
+affects what is traced within, and the config value is restored on exit).
+
+The native backend simulates in float64 C code and ignores the option. The servo-target spline
+(shared by both backends) always runs at ``"highest"``: two tiny matmuls, so that the gait a
+decision vector means does not depend on the device.
+"""
+
+from __future__ import annotations
+
+import contextlib
+
+import jax
+
+PRECISIONS = ("highest", "default", "float64")
+
+
+class PrecisionError(ValueError):
+    """An unknown precision, or a float64 rollout traced without 64-bit types enabled."""
+
+
+def check_precision(precision: str) -> str:
+    if precision not in PRECISIONS:
+        raise PrecisionError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    return precision
+
+
+def matmul_precision(precision: str) -> str:
+    """The ``jax.default_matmul_precision`` value of a precision option."""
+    return "default" if check_precision(precision) == "default" else "highest"
+
+
+def matmul_scope(precision: str):
+    """Context for tracing: the matmul precision of ``precision`` for the ops traced within."""
+    return jax.default_matmul_precision(matmul_precision(precision))
+
+
+def _enable_x64():
+    # jax.enable_x64 (a config context manager) on jax >= 0.4.3x; jax.experimental before.
+    ctx = getattr(jax, "enable_x64", None)
+    if ctx is None:  # pragma: no cover - older jax
+        from jax.experimental import enable_x64 as ctx
+    return ctx(True)
+
+
+def x64_scope(precision: str):
+    """Context for building and calling a float64 evaluation; a no-op for float32 options."""
+    if check_precision(precision) == "float64":
+        return _enable_x64()
+    return contextlib.nullcontext()
+
+
+def x64_enabled() -> bool:
+    return bool(jax.config.jax_enable_x64)
+
+
+def require_x64(precision: str) -> None:
+    """Raise at trace time when a float64 rollout is traced with 64-bit types disabled."""
+    if precision == "float64" and not x64_enabled():
+        raise PrecisionError(
+            "precision='float64': the MJX rollout must be traced and called under "
+            "jax.enable_x64(True) (BipedProblem.evaluate / raw_metrics do this; wrap your own "
+            "jit of trajectory_fn() or metrics_fn() in edagait_jax.sim.precision.x64_scope)")
