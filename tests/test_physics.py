@@ -5,6 +5,9 @@ centre of pressure (from the floor's contact forces) at its centre of mass proje
 floor; while walking, ZMP = CoP whenever the feet are the only contacts (Newton-Euler for the
 whole robot); the force balance FC1 (eq. 6) holds; the nominal gait walks 10 steps; absurd gaits
 get finite costs ranked behind the nominal; both backends agree on the nominal and on ranking.
+
+One simulation per backend serves every test (``_run`` is cached): 6 named decisions and
+NUM_PERTURBED gaits from N(nominal, 0.02 rad), 10 walking steps, so MJX compiles once.
 """
 
 import os
@@ -13,8 +16,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from scipy.stats import spearmanr
 
+from edagait_jax.agreement import compare, scored
 from edagait_jax.benchmark import solver_spec
 from edagait_jax.biped.gait import GaitConfig
 from edagait_jax.objective import constraints as C
@@ -30,18 +33,28 @@ GAIT10 = GaitConfig(num_steps=STEPS)
 # Standing: every key pose the same symmetric crouch with flat feet (ankle = knee - hip).
 STAND = np.tile([0.3, 0.6, 0.3], 6)
 NAMES = ["nominal", "standing", "all_lower", "all_upper", "huge", "nan"]
-NUM_PERTURBED = 10
+NUM_PERTURBED = 160  # 4 blocks of 40 for the Q-best overlap
+SIGMA = 0.02  # the EDA's sigma0
 
 
 def _population(problem):
     x = [problem.nominal(), STAND, problem.lower, problem.upper, np.full(18, 1e6),
          np.full(18, np.nan)]
     rng = np.random.default_rng(0)
-    x += list(problem.nominal() + rng.normal(0.0, 0.03, (NUM_PERTURBED, 18)))
+    x += list(problem.nominal() + rng.normal(0.0, SIGMA, (NUM_PERTURBED, 18)))
     return np.asarray(x, np.float32)
 
 
+_RUNS: dict = {}
+
+
 def _run(backend):
+    if backend not in _RUNS:
+        _RUNS[backend] = _simulate(backend)
+    return _RUNS[backend]
+
+
+def _simulate(backend):
     problem = BipedProblem(spec=SPEC, gait=GAIT10, backend=backend)
     x = _population(problem)
     if backend == "mjx":
@@ -111,22 +124,13 @@ def test_zmp_equals_cop_while_the_stance_foot_is_flat(sim):
 
 def test_force_balance_fc1():
     """Eq. 6: sum m_i a_i = f_R + f_L + sum m_i g (native MuJoCo, float64 physics)."""
-    problem, _, traj, _ = _run_native_cached()
+    problem, _, traj, _ = _run("mujoco")
     masses = jnp.asarray(link_mass_inertia(problem.spec)[0])
     i = NAMES.index("nominal")
     r = np.asarray(C.fc1_residual(masses, traj.com_acc[i], traj.contact_force[i], 9.81))
     weight = float(masses.sum()) * 9.81
     assert np.median(r) / weight < 1e-4
     assert np.mean(r) / weight < 5e-3
-
-
-_NATIVE = {}
-
-
-def _run_native_cached():
-    if "r" not in _NATIVE:
-        _NATIVE["r"] = _run("mujoco")
-    return _NATIVE["r"]
 
 
 def test_absurd_decisions_get_finite_costs_behind_the_nominal(sim):
@@ -142,18 +146,49 @@ def test_absurd_decisions_get_finite_costs_behind_the_nominal(sim):
 
 
 def test_backends_agree_on_the_nominal_and_on_ranking(both):
+    """MJX ranks perturbed gaits as native MuJoCo does (the decision the EDA takes from them).
+
+    Over NUM_PERTURBED = 160 gaits from N(nominal, 0.02 rad), both backends normalized by the
+    native nominal gait (edagait_jax.agreement, the statistics of
+    experiments/backend_agreement.py):
+
+    * feasibility agreement >= 0.9: the feasible / infeasible verdicts mostly coincide;
+    * Spearman of the fitness (eq. 12 with the feasibility-first rule) over all gaits >= 0.85;
+    * Spearman of the raw eq. 12 cost over the jointly feasible gaits >= 0.5 (needs >= 30 of
+      them). It is modest even on a CPU: the torque term ranks alike (Spearman 0.99) but the
+      ZMP term, from differentiated link accelerations, less so (0.76); 0.5 over >= 30 gaits is
+      still far from chance (p < 0.005);
+    * mean overlap of the 20 best of each block of 40 >= 0.8 and worst block >= 0.7: the
+      EDA selects mostly the same gaits (eq. 14).
+
+    Measured, MJX on the 2-core CPU against native (160 gaits): feasibility agreement 0.97,
+    Spearman of the fitness 0.91, of the cost 0.75 (48 jointly feasible), overlap mean 0.925 /
+    worst 0.90, same best gait. On an H100 at JAX's
+    default TF32 matmuls the project measured (400 gaits, 4 steps) overlap 0.74 / worst 0.55
+    and Spearman 0.82: the overlap and fitness criteria reject that, while ``precision=
+    "highest"`` (0.91 / 0.85, 0.95) passes them. Ten gaits, as this test used, could not tell
+    one from the other.
+    """
     (p_nat, _, _, m_nat), (p_mjx, _, _, m_mjx) = both
     i = NAMES.index("nominal")
     # Raw eq. 12 terms of the nominal gait, float64 native vs float32 MJX.
     assert m_mjx["torque"][i] == pytest.approx(m_nat["torque"][i], rel=0.03)
     assert m_mjx["zmp_dev"][i] == pytest.approx(m_nat["zmp_dev"][i], rel=0.15)
-    # One normalization (the native one) for both, then compare costs of the population.
+    # One normalization (the native one) for both, then compare the perturbed population.
     ref = (float(m_nat["zmp_dev"][i]), float(m_nat["torque"][i]))
-    costs = []
-    for p, m in ((p_nat, m_nat), (p_mjx, m_mjx)):
-        p.reference = ref
-        costs.append(np.asarray(p.cost({k: jnp.asarray(v) for k, v in m.items()})[1]))
-    assert costs[1][i] == pytest.approx(costs[0][i], rel=0.1)
     perturbed = slice(len(NAMES), None)
-    rho = spearmanr(costs[0][perturbed], costs[1][perturbed]).statistic
-    assert rho > 0.8, f"rank correlation of the raw costs {rho:.2f}"
+    nat = scored(p_nat, {k: v[perturbed] for k, v in m_nat.items()}, ref)
+    mjx = scored(p_mjx, {k: v[perturbed] for k, v in m_mjx.items()}, ref)
+    nominal = scored(p_mjx, {k: v[i:i + 1] for k, v in m_mjx.items()}, ref)
+    assert nominal["cost"][0] == pytest.approx(1.0, rel=0.1)
+    a = compare(nat, mjx, block=40, q=20)
+    summary = {k: a[k] for k in ("feasibility_agreement", "spearman_fitness",
+                                 "spearman_cost_feasible", "num_jointly_feasible",
+                                 "overlap_mean", "overlap_worst", "same_best")}
+    assert a["num_blocks"] == NUM_PERTURBED // 40
+    assert a["feasibility_agreement"] >= 0.9, summary
+    assert a["spearman_fitness"] >= 0.85, summary
+    assert a["num_jointly_feasible"] >= 30, summary
+    assert a["spearman_cost_feasible"] >= 0.5, summary
+    assert a["overlap_mean"] >= 0.8, summary
+    assert a["overlap_worst"] >= 0.7, summary
