@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from edagait_jax.config import BACKENDS, PRESETS, STRATEGY_NAMES, ConfigError, RunConfig, preset
+from edagait_jax.sim.precision import PRECISIONS
 
 PROG = "edagait"
 
@@ -233,6 +234,12 @@ def _search_options(o: argparse.ArgumentParser) -> None:
     g.add_argument("--strategy", choices=STRATEGY_NAMES, default=None, help="EDA (pbilc)")
     g.add_argument("--checkpoint-every", type=_positive_int, default=None,
                    help="checkpoint every N generations (10)")
+    g.add_argument("--precision", choices=PRECISIONS, default=None,
+                   help="MJX numerics: highest = float32 without TF32 (the default), default = "
+                        "JAX's default matmul precision (TF32 on recent GPUs, faster), float64")
+    g.add_argument("--deterministic", action="store_const", const=True, default=None,
+                   help="bit-reproducible GPU kernels (XLA_FLAGS --xla_gpu_deterministic_ops="
+                        "true, set before JAX starts; slower on GPUs)")
     g.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="any config field by dotted key (repeatable)")
 
@@ -244,7 +251,8 @@ FLAG_KEYS = {
     "generations": "eda.generations", "population": "eda.population", "selected": "eda.selected",
     "learning_rate": "eda.learning_rate", "sigma0": "eda.sigma0", "beta_f": "objective.beta_f",
     "seed": "eda.seed", "backend": "eda.backend", "strategy": "eda.strategy",
-    "checkpoint_every": "eda.checkpoint_every",
+    "checkpoint_every": "eda.checkpoint_every", "precision": "eda.precision",
+    "deterministic": "eda.deterministic",
 }
 
 
@@ -279,10 +287,22 @@ def _print(*a: Any) -> None:
     print(*a, flush=True)
 
 
+def apply_process_numerics(cfg: RunConfig) -> None:
+    """What must precede any device use: deterministic GPU kernels (eda.deterministic)."""
+    if cfg.eda.deterministic:
+        from edagait_jax.device import DeterminismError, enable_deterministic
+
+        try:
+            enable_deterministic()
+        except DeterminismError as e:
+            raise UsageError(str(e)) from None
+
+
 def cmd_optimize(args: argparse.Namespace, argv: list[str]) -> int:
     from edagait_jax import runs
 
     cfg = config_from_args(args)
+    apply_process_numerics(cfg)  # before the first JAX computation
     out = Path(args.out) if args.out else Path("runs") / time.strftime("%Y%m%d-%H%M%S")
     try:
         runs.check_out_dir(out, args.overwrite)
@@ -309,6 +329,7 @@ def cmd_resume(args: argparse.Namespace, argv: list[str]) -> int:
         cfg, doc = runs.read_config(run_dir)
     except runs.RunError as e:
         raise UsageError(str(e)) from None
+    apply_process_numerics(cfg)  # the run's own mode, before the first JAX computation
     done = runs.latest_checkpoint(run_dir)
     if done is None:
         raise UsageError(f"{run_dir} has no checkpoint to resume from")
@@ -374,7 +395,8 @@ def cmd_render(args: argparse.Namespace, argv: list[str]) -> int:
 
 
 SWEEP_COLUMNS = ("population", "selected", "learning_rate", "seed", "best_cost", "zmp_dev",
-                 "torque", "steps_walked", "distance", "evaluations", "wall_s", "evals_per_s")
+                 "torque", "steps_walked", "distance", "replay_steps_walked", "replay_distance",
+                 "evaluations", "wall_s", "evals_per_s")
 
 
 def cmd_sweep(args: argparse.Namespace, argv: list[str]) -> int:
@@ -424,6 +446,8 @@ def cmd_sweep(args: argparse.Namespace, argv: list[str]) -> int:
                        learning_rate=cfg.eda.learning_rate, seed=cfg.eda.seed,
                        best_cost=m["cost"], zmp_dev=m["zmp_dev"], torque=m["torque"],
                        steps_walked=m["steps_walked"], distance=m["distance"],
+                       replay_steps_walked=m.get("replay_steps_walked", float("nan")),
+                       replay_distance=m.get("replay_distance", float("nan")),
                        evaluations=evals, wall_s=round(wall / len(group), 3),
                        evals_per_s=round(evals * len(group) / wall, 1))
             rows.append(row)

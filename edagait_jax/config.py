@@ -32,6 +32,7 @@ from typing import Any
 from edagait_jax.biped.gait import GaitConfig
 from edagait_jax.biped.spec import BipedSpec
 from edagait_jax.objective.cost import ObjectiveConfig
+from edagait_jax.sim.precision import PRECISIONS
 
 __all__ = ["BACKENDS", "PRESETS", "STRATEGY_NAMES", "ConfigError", "EDAConfig", "RunConfig",
            "preset"]
@@ -72,6 +73,10 @@ class EDAConfig:
       checkpoint_every: orbax checkpoint every this many generations (and at the end), >= 1.
       backend: simulator, ``auto`` (native MuJoCo on CPU, MJX on GPU), ``mjx`` or ``mujoco``.
       min_std: floor on sigma, >= 0.
+      precision: MJX numerics (``highest``: float32 without TF32; ``default``: JAX's default
+        matmul precision, TF32 on recent GPUs; ``float64``); native MuJoCo ignores it.
+      deterministic: bit-reproducible GPU kernels (``--xla_gpu_deterministic_ops=true``, set
+        by the CLI before JAX starts; slower on GPUs; CPUs are deterministic anyway).
     """
 
     strategy: str = "pbilc"
@@ -84,6 +89,8 @@ class EDAConfig:
     checkpoint_every: int = 10
     backend: str = "auto"
     min_std: float = 0.0
+    precision: str = "highest"
+    deterministic: bool = False
 
     def __post_init__(self):
         _check(self.strategy in STRATEGY_NAMES, "eda.strategy", self.strategy,
@@ -105,6 +112,10 @@ class EDAConfig:
                f"one of {', '.join(BACKENDS)}")
         _check(_is_num(self.min_std) and self.min_std >= 0, "eda.min_std", self.min_std,
                "a finite number >= 0")
+        _check(self.precision in PRECISIONS, "eda.precision", self.precision,
+               f"one of {', '.join(PRECISIONS)}")
+        _check(isinstance(self.deterministic, bool), "eda.deterministic", self.deterministic,
+               "true or false")
 
 
 SECTIONS: dict[str, type] = {

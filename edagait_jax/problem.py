@@ -26,11 +26,13 @@ from edagait_jax.biped.gait import (
 )
 from edagait_jax.biped.model import build_mjcf, load_model
 from edagait_jax.biped.spec import BipedSpec
+from edagait_jax.config import ConfigError
 from edagait_jax.objective import constraints as C
 from edagait_jax.objective.cost import UNSTABLE_VIOLATION, ObjectiveConfig, combine
 from edagait_jax.objective.zmp import (
     GRAVITY,
     centre_of_pressure,
+    contact_support,
     link_mass_inertia,
     stable_region,
     support_schedule,
@@ -38,13 +40,21 @@ from edagait_jax.objective.zmp import (
 )
 from edagait_jax.sim.mjx import control_times, make_controls_fn, make_mjx_rollout
 from edagait_jax.sim.native import NativeRollout
+from edagait_jax.sim.precision import check_precision, x64_scope
 from edagait_jax.sim.trajectory import Trajectory, make_trajectory_fn
 
 BACKENDS = ("auto", "mjx", "mujoco")
+# The violation measures that add up to ``violation`` (each >= 0; 0 = satisfied).
+CONSTRAINT_NAMES = ("gc1", "gc2", "vc", "zc", "scuff", "fall", "progress", "unstable")
 METRIC_NAMES = (
-    "cost_raw", "zmp_dev", "torque", "violation", "gc1", "gc2", "vc", "zc", "fall", "progress",
+    "cost_raw", "zmp_dev", "torque", "violation", "gc1", "gc2", "vc", "zc", "scuff", "fall",
+    "progress",
     "steps_walked", "distance", "fc1", "fc2", "zmp_cop_gap", "unstable",
 )
+
+
+class NominalGaitError(ConfigError):
+    """The nominal gait cannot serve as the normalization reference (it is infeasible)."""
 
 
 def sample_times(spec: BipedSpec, gait: GaitConfig) -> np.ndarray:
@@ -60,7 +70,15 @@ def make_metrics_fn(spec: BipedSpec, gait: GaitConfig, objective: ObjectiveConfi
     stance_right = jnp.asarray(sched.stance_right)
     step_index = jnp.asarray(sched.step_index)
     lower, upper = (jnp.asarray(b, jnp.float32) for b in decision_bounds(spec))
-    gc1_fn = C.make_key_pose_gc1(spec, gait, objective.min_step_ratio)
+    gc1_fn = C.make_key_pose_gc1(spec, gait, objective.min_step_ratio, objective.gc1_floor_slack)
+    # Mid-swing samples (scheduled single support, away from toe-off and touch-down by
+    # scuff_guard of the swing phase) and which leg swings (the left one in even steps).
+    swing_time = gait.t_a + gait.t_b
+    tau = times - sched.step_index * gait.step_time
+    guard = objective.scuff_guard * swing_time
+    mid_swing = jnp.asarray(sched.single & (tau >= guard - 1e-9)
+                            & (tau <= swing_time - guard + 1e-9))
+    swing_left = stance_right
     nominal_distance = gait.num_steps * gait.step_length
     r = spec.contact_radius
     weight = float(np.sum(masses)) * GRAVITY
@@ -78,8 +96,13 @@ def make_metrics_fn(spec: BipedSpec, gait: GaitConfig, objective: ObjectiveConfi
         dev = jnp.clip(zmp - desired, -1.0, 1.0)
         f = 0.5 * dev**2  # f_i of eq. 12
         g = jnp.sum(jnp.abs(traj.torque), axis=-1)  # g_i of eq. 12
-        outside = jnp.maximum(0.0, lo - zmp) + jnp.maximum(0.0, zmp - hi)
-        zc = jnp.mean(jnp.minimum(jnp.maximum(0.0, outside - o.zc_margin), 1.0))
+        if o.zc_support == "contact":  # eq. 11 against the feet actually on the floor
+            s_lo, s_hi, s_ok = jax.vmap(lambda p, c: contact_support(p, c, r))(
+                traj.foot_points, traj.contact_found)
+        else:  # the support the phase schedule plans
+            s_lo, s_hi, s_ok = lo, hi, jnp.ones_like(single)
+        zc = C.zc_violation(zmp, s_lo, s_hi, s_ok, o.zc_margin)
+        scuff = C.scuff_share(traj.contact_found, swing_left, mid_swing)
         h0 = traj.torso_height[0]
         down = ((traj.torso_height < o.fall_height_ratio * h0)
                 | (jnp.abs(traj.torso_pitch) > o.fall_pitch)
@@ -96,7 +119,7 @@ def make_metrics_fn(spec: BipedSpec, gait: GaitConfig, objective: ObjectiveConfi
         progress = jnp.maximum(0.0, o.min_progress_ratio * nominal_distance - distance) / (
             gait.step_length)
         violation = (o.w_gc1 * gc1 + o.w_gc2 * gc2 + o.w_vc * vc + o.w_zc * zc
-                     + o.w_fall * fall + o.w_progress * progress
+                     + o.w_fall * fall + o.w_progress * progress + o.w_scuff * scuff
                      + UNSTABLE_VIOLATION * traj.unstable)
         violation = jnp.where(jnp.isfinite(violation), violation, UNSTABLE_VIOLATION)
         fc1 = jnp.mean(C.fc1_residual(masses, traj.com_acc, traj.contact_force, GRAVITY)) / weight
@@ -107,7 +130,7 @@ def make_metrics_fn(spec: BipedSpec, gait: GaitConfig, objective: ObjectiveConfi
         gap = jnp.sum(jnp.where(loaded, jnp.abs(zmp - cop), 0.0)) / jnp.maximum(jnp.sum(loaded), 1)
         out = dict(
             zmp_dev=jnp.mean(f), torque=jnp.mean(g), violation=violation, gc1=gc1, gc2=gc2,
-            vc=vc, zc=zc, fall=fall, steps_walked=steps_walked.astype(jnp.float32),
+            vc=vc, zc=zc, scuff=scuff, fall=fall, steps_walked=steps_walked.astype(jnp.float32),
             progress=progress, distance=distance, fc1=fc1, fc2=fc2, zmp_cop_gap=gap,
             unstable=traj.unstable.astype(jnp.float32),
         )
@@ -135,6 +158,10 @@ class BipedProblem:
       shard: with several devices (all of every process under ``jax.distributed``), split the
         population over all of them (a 1-D ``Mesh`` named ``"pop"``; decisions and metrics
         sharded, everything else replicated).
+      precision: MJX numerics, scoped to the evaluation (:mod:`edagait_jax.sim.precision`):
+        ``"highest"`` (float32, full-precision matmuls; no TF32 on GPUs), ``"default"`` (JAX's
+        default matmul precision: TF32 on Ampere/Hopper, faster, ranks gaits less like native
+        MuJoCo) or ``"float64"`` (MJX in double precision). The native backend ignores it.
     """
 
     spec: BipedSpec = dataclasses.field(default_factory=BipedSpec)
@@ -144,8 +171,10 @@ class BipedProblem:
     reference: tuple[float, float] | None = None
     chunk_size: int | None = 32768
     shard: bool = True
+    precision: str = "highest"
 
     def __post_init__(self):
+        check_precision(self.precision)
         if self.chunk_size is not None and not (
             isinstance(self.chunk_size, int) and self.chunk_size >= 1
         ):
@@ -178,7 +207,7 @@ class BipedProblem:
     # Evaluation -----------------------------------------------------------------------------
     def trajectory_fn(self) -> Callable:
         """``trajectory(decision [D]) -> Trajectory`` simulated by MJX (JAX; vmap-able)."""
-        rollout = make_mjx_rollout(self.spec, self.gait)
+        rollout = make_mjx_rollout(self.spec, self.gait, self.precision)
         to_traj = make_trajectory_fn(self.spec, load_model(self.spec))
         return lambda decision: to_traj(rollout(self._clip(decision)))
 
@@ -265,7 +294,8 @@ class BipedProblem:
                 kwargs["out_shardings"] = jax.sharding.NamedSharding(
                     mesh, jax.sharding.PartitionSpec())
             self._batched = jax.jit(lambda xs: jax.lax.map(batched, xs), **kwargs)
-        out = self._batched(xs)
+        with x64_scope(self.precision):  # float64: traced and run with 64-bit types, then reset
+            out = self._batched(xs)
         return {k: v.reshape(n * chunk)[:p] for k, v in out.items()}
 
     def ensure_reference(self, population_size: int = 1) -> tuple[float, float]:
@@ -274,8 +304,19 @@ class BipedProblem:
             x = np.tile(self.nominal(), (population_size, 1))
             m = self.raw_metrics(x)
             f_ref, g_ref = float(m["zmp_dev"][0]), float(m["torque"][0])
+            violation = float(m["violation"][0])
+            if not violation <= 0.0:
+                parts = ", ".join(f"{k} {float(m[k][0]):.3g}" for k in CONSTRAINT_NAMES
+                                  if float(m[k][0]) > 0)
+                raise NominalGaitError(
+                    f"the nominal gait of this robot is infeasible (violation {violation:.3g}: "
+                    f"{parts}; it walks {float(m['steps_walked'][0]):.0f} of "
+                    f"{self.gait.num_steps} steps), so it cannot be the reference that eq. 12 "
+                    f"is normalized by; change the robot or the gait (e.g. spec.kp, "
+                    f"gait.hip_height) until it walks")
             if not (f_ref > 0 and g_ref > 0):
-                raise RuntimeError(f"nominal gait gave degenerate references {f_ref}, {g_ref}")
+                raise NominalGaitError(
+                    f"nominal gait gave degenerate references {f_ref}, {g_ref}")
             self.reference = (f_ref, g_ref)
         return self.reference
 

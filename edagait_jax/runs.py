@@ -19,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import dataclasses
+import functools
 import io
 import json
 import math
@@ -38,8 +39,6 @@ from edagait_jax.biped.gait import (
     LEG_JOINTS,
     NUM_DIMS,
     ROLES,
-    make_initial_state,
-    make_target_fn,
 )
 from edagait_jax.biped.spec import JOINT_NAMES
 from edagait_jax.config import ConfigError, RunConfig
@@ -53,15 +52,19 @@ MODEL_FILE = "model.xml"
 FIGURES_DIR = "figures"
 CHECKPOINTS_DIR = "checkpoints"
 GAIT_FORMAT = "edagait-gait/1"
+DEFERRED_COST = 750.0  # edagait_jax.confirm.DEFERRED: a best gait never confirmed
 
 METRICS_COLUMNS = (
     "generation", "evaluations", "best_cost", "best_so_far", "mean_cost", "mean_sigma",
-    "best_zmp_dev", "best_torque", "best_steps_walked", "best_distance", "num_failed",
+    "best_zmp_dev", "best_torque", "best_steps_walked", "best_distance", "best_replay_steps",
+    "num_failed",
     "elapsed_s",
 )
 AUX_NAMES = ("zmp_dev", "torque", "violation", "steps_walked", "distance")
 REPORT_METRICS = ("cost", "cost_raw", "zmp_dev", "torque", "violation", "steps_walked",
-                  "distance", "fall", "zc", "vc", "gc1", "gc2", "zmp_cop_gap", "unstable")
+                  "distance", "fall", "zc", "scuff", "vc", "gc1", "gc2", "progress",
+                  "zmp_cop_gap", "unstable", "replay_steps_walked", "replay_distance",
+                  "replay_walks")
 
 
 class RunError(Exception):
@@ -139,7 +142,7 @@ def make_problem(cfg: RunConfig, reference: tuple[float, float] | None = None,
     with contextlib.redirect_stdout(io.StringIO()):  # mujoco.mjx prints "Failed to import warp"
         from edagait_jax.problem import BipedProblem
 
-    key = (cfg.spec, cfg.gait, cfg.objective, backend or cfg.eda.backend)
+    key = (cfg.spec, cfg.gait, cfg.objective, backend or cfg.eda.backend, cfg.eda.precision)
     if key in _PROBLEMS:
         prob = _PROBLEMS[key]
         if reference is not None:
@@ -147,10 +150,12 @@ def make_problem(cfg: RunConfig, reference: tuple[float, float] | None = None,
         return prob
     try:
         prob = BipedProblem(spec=cfg.spec, gait=cfg.gait, objective=cfg.objective,
-                            backend=backend or cfg.eda.backend,
+                            backend=backend or cfg.eda.backend, precision=cfg.eda.precision,
                             reference=tuple(reference) if reference is not None else None)
         prob.nominal()  # IK of the nominal gait: fails when the geometry is out of reach
         _ = prob.mjcf
+        # The reference of eq. 12: refuses (one line) when the nominal gait is infeasible.
+        prob.ensure_reference(cfg.eda.population)
     except ValueError as e:
         raise ConfigError(str(e)) from None
     if len(_PROBLEMS) >= 8:
@@ -180,24 +185,49 @@ def make_strategy(cfg: RunConfig, prob):
 
 
 def host_objective(prob) -> Callable:
-    """``x [P, D]`` (numpy) -> ``(fitness [P], aux)``: eq. 12 plus the metrics logged per gen."""
+    """``x [P, D]`` (numpy) -> ``(fitness [P], aux)``: eq. 12 plus the metrics logged per gen,
+    with the long-replay confirmation of :mod:`edagait_jax.confirm` (a gait becomes the best so
+    far only once it walks ``objective.replay_steps`` steps in native MuJoCo)."""
+    from edagait_jax.confirm import ConfirmedObjective
 
-    def objective(x):
-        fitness, m = prob.evaluate(x)
-        return np.asarray(fitness), {k: np.asarray(m[k]) for k in AUX_NAMES}
-
-    return objective
+    return ConfirmedObjective(prob, AUX_NAMES)
 
 
-def evaluate_gaits(prob, decisions: np.ndarray) -> list[dict[str, float]]:
-    """Metrics of each row of ``decisions [P, D]`` as dicts of floats (``cost`` = eq. 12)."""
-    fitness, m = prob.evaluate(np.asarray(decisions, np.float32))
+def evaluate_gaits(prob, decisions: np.ndarray, *, replay: bool = True) -> list[dict[str, float]]:
+    """Metrics of each row of ``decisions [P, D]`` as dicts of floats (``cost`` = eq. 12).
+
+    With ``replay`` (and ``objective.replay_steps > 0``) each gait is also replayed for
+    ``replay_steps`` steps in native MuJoCo as its gait file plays: ``replay_steps_walked``,
+    ``replay_distance`` (m) and ``replay_walks`` (1.0 when it walked them all).
+    """
+    x = np.asarray(decisions, np.float32)
+    fitness, m = prob.evaluate(x)
+    long = None
+    if replay and prob.objective.replay_steps > 0:
+        long = long_replay(prob)(x)
     out = []
     for i in range(len(decisions)):
         row = {"cost": float(np.asarray(fitness)[i])}
         row.update({k: float(np.asarray(v)[i]) for k, v in m.items()})
+        if long is not None:
+            row.update(replay_steps_walked=float(long.steps_walked[i]),
+                       replay_distance=float(long.distance[i]),
+                       replay_walks=float(long.walks[i]))
         out.append({k: row[k] for k in REPORT_METRICS if k in row})
     return out
+
+
+def long_replay(prob):
+    """The :class:`~edagait_jax.sim.replay.LongReplay` of a problem's robot, gait and thresholds."""
+    o = prob.objective
+    return _long_replay(prob.spec, prob.gait, o.replay_steps, o.fall_height_ratio, o.fall_pitch)
+
+
+@functools.lru_cache(maxsize=8)
+def _long_replay(spec, gait, steps, height_ratio, max_pitch):
+    from edagait_jax.sim.replay import LongReplay
+
+    return LongReplay(spec, gait, steps, height_ratio=height_ratio, max_pitch=max_pitch)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -205,10 +235,9 @@ def evaluate_gaits(prob, decisions: np.ndarray) -> list[dict[str, float]]:
 
 
 def device_string() -> str:
-    import jax
+    from edagait_jax.device import device_string as _device_string
 
-    d = jax.devices()[0]
-    return f"{d.platform}:{d.id} {getattr(d, 'device_kind', '')}".strip()
+    return _device_string()
 
 
 def write_config(run_dir: Path, cfg: RunConfig, prob, *, command: list[str] | None = None,
@@ -218,6 +247,7 @@ def write_config(run_dir: Path, cfg: RunConfig, prob, *, command: list[str] | No
         "config": cfg.to_dict(),
         "backend": prob.backend,
         "device": device_string(),
+        "numerics": _numerics(prob),
         "reference": list(prob.reference) if prob.reference is not None else None,
         "reference_note": "(f_ref, g_ref): the nominal gait's mean ZMP deviation (m^2) and "
                           "mean summed |torque| (N*m); eq. 12 divides by them",
@@ -235,6 +265,16 @@ def write_config(run_dir: Path, cfg: RunConfig, prob, *, command: list[str] | No
     else:
         doc["created"] = doc["updated"]
     _write_json(path, doc)
+
+
+def _numerics(prob) -> dict:
+    """Precision, deterministic GPU ops, XLA_FLAGS, device of this process (edagait_jax.device)."""
+    from edagait_jax.device import numerics_record
+
+    doc = numerics_record(getattr(prob, "precision", None))
+    if prob.backend == "mujoco":
+        doc["note"] = "native MuJoCo simulates in float64; precision applies to MJX only"
+    return doc
 
 
 def read_config(run_dir: Path) -> tuple[RunConfig, dict[str, Any]]:
@@ -301,6 +341,7 @@ def record_to_row(record: dict[str, Any], elapsed_offset: float = 0.0) -> dict[s
         "best_torque": float(record.get("aux_torque", math.nan)),
         "best_steps_walked": float(record.get("aux_steps_walked", math.nan)),
         "best_distance": float(record.get("aux_distance", math.nan)),
+        "best_replay_steps": float(record.get("aux_replay_steps", math.nan)),
         "num_failed": int(record.get("num_failed", 0)),
         "elapsed_s": round(float(record.get("elapsed", 0.0)) + elapsed_offset, 4),
     }
@@ -395,25 +436,19 @@ def truncate_csv(path: Path, keep: Callable[[dict], bool]) -> list[dict]:
 def one_cycle(cfg: RunConfig, decision: np.ndarray) -> dict[str, np.ndarray]:
     """Servo targets over one full two-step cycle and the initial state of ``decision [D]``.
 
-    Exactly what the simulator is driven with: the decision clipped into the joint limits, the
-    spline targets at ``t = k dt`` for ``k < 2 T / dt`` clipped to the actuators' ctrlrange.
+    Exactly what the simulator is driven with (:func:`edagait_jax.sim.replay.make_cycle_fn`, the
+    same function the long-replay confirmation plays, so a gait file replays bit for bit as it
+    was confirmed).
     """
-    import jax.numpy as jnp
+    q, qpos, qvel = _cycle_fn(cfg.spec, cfg.gait)(decision)
+    return dict(targets=q, qpos=qpos, qvel=qvel)
 
-    from edagait_jax.biped.gait import decision_bounds
 
-    spec, gait = cfg.spec, cfg.gait
-    lower, upper = decision_bounds(spec)
-    d = jnp.clip(jnp.nan_to_num(jnp.asarray(decision, jnp.float32), nan=0.0),
-                 lower, upper).astype(jnp.float32)
-    n = 2 * gait.control_steps_per_step(spec.timestep)
-    t = jnp.arange(n) * spec.timestep
-    q, _ = make_target_fn(gait)(d, t)
-    lo = np.array([r[0] for r in spec.joint_ranges] * 2)
-    hi = np.array([r[1] for r in spec.joint_ranges] * 2)
-    q = np.clip(np.asarray(q, np.float64), lo, hi)
-    qpos, qvel = make_initial_state(spec, gait)(d)
-    return dict(targets=q, qpos=np.asarray(qpos, np.float64), qvel=np.asarray(qvel, np.float64))
+@functools.lru_cache(maxsize=8)
+def _cycle_fn(spec, gait):
+    from edagait_jax.sim.replay import make_cycle_fn
+
+    return make_cycle_fn(spec, gait)
 
 
 def gait_document(cfg: RunConfig, decision: np.ndarray, *, metrics: dict | None = None,
@@ -451,12 +486,36 @@ def gait_document(cfg: RunConfig, decision: np.ndarray, *, metrics: dict | None 
                     "step k set ctrl = targets[k % num_targets]; mj_step",
         "metrics": metrics,
         "nominal_metrics": nominal_metrics,
+        "long_replay": _long_replay_doc(cfg, metrics),
         "reference": list(reference) if reference is not None else None,
         "config": cfg.to_dict(),
     }
     if degrees:
         doc["targets_deg"] = np.degrees(cyc["targets"]).tolist()
     return doc
+
+
+def _long_replay_doc(cfg: RunConfig, metrics: dict | None) -> dict[str, Any] | None:
+    """The long plain-MuJoCo replay of the gait, as recorded in its gait file."""
+    if not metrics or "replay_steps_walked" not in metrics:
+        return None
+    n = cfg.objective.replay_steps
+    walks = metrics["replay_walks"] >= 1.0
+    feasible = metrics.get("cost", 0.0) < DEFERRED_COST
+    return {
+        "steps": n,
+        "steps_walked": int(metrics["replay_steps_walked"]),
+        "distance_m": metrics["replay_distance"],
+        "walks": bool(walks),
+        "found": bool(walks and feasible),
+        "note": (f"replayed {n} steps from this file in native MuJoCo: walks all of them"
+                 if walks else
+                 f"NO GAIT FOUND that walks {n} steps: this one falls at step "
+                 f"{int(metrics['replay_steps_walked'])}"),
+        "criterion": f"hip above {cfg.objective.fall_height_ratio:g} of its start height, "
+                     f"|torso pitch| < {math.degrees(cfg.objective.fall_pitch):.0f} deg, "
+                     f"finite state",
+    }
 
 
 def write_gait(path: Path, doc: dict) -> None:
@@ -528,13 +587,25 @@ class RunSummary:
 
     def text(self) -> str:
         b, n = self.best, self.nominal
-        if b["cost"] >= 1000.0:
-            verdict = (f"Best cost {b['cost']:.4f} (INFEASIBLE: violation {b['violation']:.3g}; "
-                       f"no sampled gait met every constraint) vs nominal {n['cost']:.4f}")
+        walks = b.get("replay_walks", 1.0) >= 1.0
+        if b["cost"] >= DEFERRED_COST or not walks:
+            why = (f"violation {b['violation']:.3g}" if b["cost"] >= 1000.0 else
+                   f"it falls at step {b.get('replay_steps_walked', float('nan')):.0f} of the "
+                   f"{self.replay_steps}-step replay")
+            verdict = (f"NO GAIT FOUND that meets every constraint and walks the "
+                       f"{self.replay_steps}-step replay (best cost {b['cost']:.4f}: {why}); "
+                       f"nominal {n['cost']:.4f}")
         else:
             gain = 100 * (1 - b["cost"] / n["cost"]) if n["cost"] else float("nan")
             verdict = (f"Best cost {b['cost']:.4f} vs nominal {n['cost']:.4f} "
                        f"({abs(gain):.1f} % {'lower' if gain >= 0 else 'higher'})")
+        replay = ""
+        if "replay_steps_walked" in b:
+            replay = (f"; long replay (plain MuJoCo): {b['replay_steps_walked']:.0f} of "
+                      f"{self.replay_steps} steps, {b['replay_distance']:.2f} m (nominal "
+                      f"{n.get('replay_steps_walked', float('nan')):.0f} steps, "
+                      f"{n.get('replay_distance', float('nan')):.2f} m); {self.num_replays} "
+                      f"long replays confirmed the best so far")
         files = ", ".join([CONFIG_FILE, METRICS_FILE, DISTRIBUTION_FILE, MODEL_FILE, GAIT_FILE,
                            f"{CHECKPOINTS_DIR}/", f"{FIGURES_DIR}/"])
         return (
@@ -544,11 +615,13 @@ class RunSummary:
             f"(nominal {n['zmp_dev']:.3g}), mean summed |torque| {b['torque']:.3f} N*m "
             f"(nominal {n['torque']:.3f}); steps walked {b['steps_walked']:.0f} of "
             f"{self.steps_total} (nominal {n['steps_walked']:.0f}), distance "
-            f"{b['distance']:.3f} m (nominal {n['distance']:.3f} m). Files in {self.run_dir}: "
-            f"{files}."
+            f"{b['distance']:.3f} m (nominal {n['distance']:.3f} m){replay}. Files in "
+            f"{self.run_dir}: {files}."
         )
 
     steps_total: int = 0
+    replay_steps: int = 0
+    num_replays: int = 0
 
 
 def run_optimization(cfg: RunConfig, run_dir: Path, *, prob=None, resume: bool = False,
@@ -594,9 +667,10 @@ def run_optimization(cfg: RunConfig, run_dir: Path, *, prob=None, resume: bool =
     def callback(record):
         metrics_out.append(record_to_row(record, offset))
 
+    objective = host_objective(prob)
     try:
         result = optimize(
-            host_objective(prob), strategy, jax.random.key(cfg.eda.seed),
+            objective, strategy, jax.random.key(cfg.eda.seed),
             np.asarray(nominal, np.float32), cfg.eda.sigma0, cfg.eda.generations,
             run_dir=run_dir, checkpoint_every=cfg.eda.checkpoint_every, progress=progress,
             jit_objective=False, callback=callback, resume=resume,
@@ -645,7 +719,9 @@ def run_optimization(cfg: RunConfig, run_dir: Path, *, prob=None, resume: bool =
     return RunSummary(run_dir=run_dir, generations=len(final_rows),
                       evaluations=len(final_rows) * cfg.eda.population, best=best_m,
                       nominal=nom_m, wall_time=result.wall_time, total_time=total,
-                      backend=prob.backend, figures=figs, steps_total=cfg.gait.num_steps)
+                      backend=prob.backend, figures=figs, steps_total=cfg.gait.num_steps,
+                      replay_steps=cfg.objective.replay_steps,
+                      num_replays=getattr(objective, "num_replays", 0))
 
 
 def _deg_qpos(q: list[float]) -> list[float]:

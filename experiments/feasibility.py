@@ -21,13 +21,13 @@ from pathlib import Path
 
 import numpy as np
 
-from edagait_jax.config import RunConfig
+from edagait_jax.config import ConfigError, RunConfig
 from edagait_jax.problem import CONSTRAINT_NAMES
 
 BEFORE = {"objective.gc1_floor_slack": 0.001, "objective.zc_support": "schedule",
           "objective.w_scuff": 0.0}
 # Each tolerance at a lower and a higher value than its default.
-SENSITIVITY = {"gc1_floor_slack": (0.0015, 0.006), "scuff_guard": (0.125, 0.375),
+SENSITIVITY = {"gc1_floor_slack": (0.0015, 0.006), "scuff_guard": (0.15, 0.375),
                "fall_height_ratio": (0.6, 0.8), "fall_pitch": (math.pi / 8, math.pi / 3),
                "min_step_ratio": (0.6, 0.9), "min_progress_ratio": (0.25, 0.75)}
 
@@ -91,8 +91,13 @@ def main(argv: list[str] | None = None) -> int:
         results["sensitivity"] = {}
         for name, (low, high) in SENSITIVITY.items():
             v = getattr(after.objective, name)
-            shares = [feasible_shares(after.with_overrides({f"objective.{name}": val}), 0.02,
-                                      a.num_gaits, a.seed)["feasible"] for val in (low, high)]
+            shares = []
+            for val in (low, high):
+                try:
+                    shares.append(feasible_shares(after.with_overrides({f"objective.{name}": val}),
+                                                  0.02, a.num_gaits, a.seed)["feasible"])
+                except ConfigError:  # the nominal gait itself violates the tolerance
+                    shares.append(float("nan"))
             results["sensitivity"][name] = dict(default=v, low=low, high=high, base=base,
                                                 feasible_low=shares[0], feasible_high=shares[1])
             lines.append(f"| {name} | {low:.4g} | {_cell(shares[0])} | {v:.4g} | {_cell(base)} "

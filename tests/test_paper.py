@@ -5,8 +5,9 @@ alpha 0.01, 200 generations, native backend), then the learned gait
   terms, ZMP deviation and torque, lower, and walks all simulated steps (issue: the paper's
   experiment);
 * replays from `best_gait.json` on `model.xml` in plain MuJoCo (no edagait import in the replay)
-  for 10 steps without falling: hip above 70 % of its start height, torso within 45 degrees of
-  upright, moving forward.
+  for 100 steps without falling: hip above 70 % of its start height, torso within 45 degrees of
+  upright, moving forward (the long-replay confirmation of the optimizer guarantees it; this
+  checks the guarantee from the file alone).
 
 About a minute on two cores: the one long test of the suite, kept because it is the acceptance test
 of the whole product.
@@ -58,9 +59,13 @@ def test_paper_preset_beats_the_nominal_gait(paper_run):
     assert config["eda"]["generations"] == 200 and config["eda"]["learning_rate"] == 0.01
 
 
-def test_paper_gait_replays_ten_steps_in_plain_mujoco(paper_run):
-    qpos = _plain_mujoco_replay(paper_run, 10)
+def test_paper_gait_replays_100_steps_in_plain_mujoco(paper_run):
+    qpos = _plain_mujoco_replay(paper_run, 100)
     z0 = qpos[0, 1]
     assert np.all(qpos[:, 1] > 0.7 * z0), qpos[:, 1].min() / z0
     assert np.all(np.abs(qpos[:, 2]) < np.radians(45)), np.degrees(np.abs(qpos[:, 2]).max())
-    assert qpos[-1, 0] - qpos[0, 0] > 0.5 * 10 * 0.05  # half of ten nominal 5 cm steps
+    distance = qpos[-1, 0] - qpos[0, 0]
+    assert distance > 0.5 * 100 * 0.05  # half of a hundred nominal 5 cm steps
+    long = json.loads((paper_run / "best_gait.json").read_text())["long_replay"]
+    assert long["found"] and long["steps_walked"] == 100
+    assert long["distance_m"] == pytest.approx(distance, abs=1e-9)  # the file's own record

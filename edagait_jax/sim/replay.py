@@ -54,8 +54,10 @@ def make_cycle_fn(spec: BipedSpec, gait: GaitConfig):
     @jax.jit
     def _cycle(decision):
         d = jnp.clip(jnp.nan_to_num(decision, nan=0.0), lower, upper).astype(jnp.float32)
-        q, _ = targets(d, t)
-        qpos, qvel = init(d)
+        # Full float32 matmuls (no TF32 on GPUs), like the evaluators' servo targets.
+        with jax.default_matmul_precision("highest"):
+            q, _ = targets(d, t)
+            qpos, qvel = init(d)
         return q, qpos, qvel
 
     def cycle(decision):
