@@ -235,8 +235,9 @@ def _search_options(o: argparse.ArgumentParser) -> None:
     g.add_argument("--checkpoint-every", type=_positive_int, default=None,
                    help="checkpoint every N generations (10)")
     g.add_argument("--precision", choices=PRECISIONS, default=None,
-                   help="MJX numerics: highest = float32 without TF32 (the default), default = "
-                        "JAX's default matmul precision (TF32 on recent GPUs, faster), float64")
+                   help="MJX numerics: auto (default) = float64 on a GPU, highest on a CPU; "
+                        "highest = float32 without TF32; default = JAX's default matmul "
+                        "precision (TF32 on recent GPUs, fastest); float64")
     g.add_argument("--deterministic", action="store_const", const=True, default=None,
                    help="bit-reproducible GPU kernels (XLA_FLAGS --xla_gpu_deterministic_ops="
                         "true, set before JAX starts; slower on GPUs)")

@@ -73,8 +73,9 @@ class EDAConfig:
       checkpoint_every: orbax checkpoint every this many generations (and at the end), >= 1.
       backend: simulator, ``auto`` (native MuJoCo on CPU, MJX on GPU), ``mjx`` or ``mujoco``.
       min_std: floor on sigma, >= 0.
-      precision: MJX numerics (``highest``: float32 without TF32; ``default``: JAX's default
-        matmul precision, TF32 on recent GPUs; ``float64``); native MuJoCo ignores it.
+      precision: MJX numerics (``auto``: float64 on a GPU, highest on a CPU; ``highest``: float32
+        without TF32; ``default``: JAX's default matmul precision, TF32 on recent GPUs;
+        ``float64``); native MuJoCo ignores it.
       deterministic: bit-reproducible GPU kernels (``--xla_gpu_deterministic_ops=true``, set
         by the CLI before JAX starts; slower on GPUs; CPUs are deterministic anyway).
     """
@@ -89,7 +90,7 @@ class EDAConfig:
     checkpoint_every: int = 10
     backend: str = "auto"
     min_std: float = 0.0
-    precision: str = "highest"
+    precision: str = "auto"
     deterministic: bool = False
 
     def __post_init__(self):

@@ -40,7 +40,7 @@ from edagait_jax.objective.zmp import (
 )
 from edagait_jax.sim.mjx import control_times, make_controls_fn, make_mjx_rollout
 from edagait_jax.sim.native import NativeRollout
-from edagait_jax.sim.precision import check_precision, x64_scope
+from edagait_jax.sim.precision import check_precision, resolve_precision, x64_scope
 from edagait_jax.sim.trajectory import Trajectory, make_trajectory_fn
 
 BACKENDS = ("auto", "mjx", "mujoco")
@@ -159,9 +159,11 @@ class BipedProblem:
         population over all of them (a 1-D ``Mesh`` named ``"pop"``; decisions and metrics
         sharded, everything else replicated).
       precision: MJX numerics, scoped to the evaluation (:mod:`edagait_jax.sim.precision`):
-        ``"highest"`` (float32, full-precision matmuls; no TF32 on GPUs), ``"default"`` (JAX's
-        default matmul precision: TF32 on Ampere/Hopper, faster, ranks gaits less like native
-        MuJoCo) or ``"float64"`` (MJX in double precision). The native backend ignores it.
+        ``"auto"`` (default: ``"float64"`` on a GPU, ``"highest"`` on a CPU, the settings
+        measured to rank gaits like native MuJoCo there; resolved here), ``"highest"`` (float32,
+        full-precision matmuls; no TF32 on GPUs), ``"default"`` (JAX's default matmul precision:
+        TF32 on Ampere/Hopper, faster, ranks gaits less like native MuJoCo) or ``"float64"`` (MJX
+        in double precision). The native backend ignores it.
     """
 
     spec: BipedSpec = dataclasses.field(default_factory=BipedSpec)
@@ -171,10 +173,10 @@ class BipedProblem:
     reference: tuple[float, float] | None = None
     chunk_size: int | None = 32768
     shard: bool = True
-    precision: str = "highest"
+    precision: str = "auto"
 
     def __post_init__(self):
-        check_precision(self.precision)
+        self.precision = resolve_precision(check_precision(self.precision))
         if self.chunk_size is not None and not (
             isinstance(self.chunk_size, int) and self.chunk_size >= 1
         ):

@@ -24,6 +24,7 @@ from edagait_jax.objective import constraints as C
 from edagait_jax.objective.cost import INFEASIBLE
 from edagait_jax.objective.zmp import centre_of_pressure, link_mass_inertia, zmp_x
 from edagait_jax.problem import BipedProblem
+from edagait_jax.sim.precision import x64_scope
 
 # The solver settings under test (default: the library's); the GPU benchmark reruns this file
 # with EDAGAIT_TEST_SOLVER set to each setting it reports, e.g. "Newton1/4".
@@ -58,7 +59,8 @@ def _simulate(backend):
     problem = BipedProblem(spec=SPEC, gait=GAIT10, backend=backend)
     x = _population(problem)
     if backend == "mjx":
-        traj = jax.jit(jax.vmap(problem.trajectory_fn()))(jnp.asarray(x))
+        with x64_scope(problem.precision):  # float64 MJX (the GPU default) runs in this scope
+            traj = jax.device_get(jax.jit(jax.vmap(problem.trajectory_fn()))(jnp.asarray(x)))
     else:
         traj = problem.native_trajectories(x)
     metrics = jax.jit(jax.vmap(problem._metrics))(jnp.asarray(x), traj)

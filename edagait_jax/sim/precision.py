@@ -29,7 +29,17 @@ import contextlib
 
 import jax
 
-PRECISIONS = ("highest", "default", "float64")
+PRECISIONS = ("auto", "highest", "default", "float64")
+
+
+def resolve_precision(precision: str) -> str:
+    """``"auto"`` -> ``"float64"`` on a GPU (or any non-CPU default device), ``"highest"`` on a
+    CPU: on each, the setting measured to rank gaits like native MuJoCo (docs/gpu.md). Other
+    values are returned unchanged."""
+    check_precision(precision)
+    if precision != "auto":
+        return precision
+    return "highest" if jax.default_backend() == "cpu" else "float64"
 
 
 class PrecisionError(ValueError):
@@ -44,7 +54,7 @@ def check_precision(precision: str) -> str:
 
 def matmul_precision(precision: str) -> str:
     """The ``jax.default_matmul_precision`` value of a precision option."""
-    return "default" if check_precision(precision) == "default" else "highest"
+    return "default" if resolve_precision(precision) == "default" else "highest"
 
 
 def matmul_scope(precision: str):
@@ -62,7 +72,7 @@ def _enable_x64():
 
 def x64_scope(precision: str):
     """Context for building and calling a float64 evaluation; a no-op for float32 options."""
-    if check_precision(precision) == "float64":
+    if resolve_precision(precision) == "float64":
         return _enable_x64()
     return contextlib.nullcontext()
 
