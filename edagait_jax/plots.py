@@ -108,35 +108,17 @@ def cycle_window(cfg, times: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def joint_positions(spec, qpos: np.ndarray) -> dict[str, np.ndarray]:
-    """Sagittal (x, z) of the hip, torso top, knees, ankles, heels and toes for ``qpos [..., 9]``.
+    """Sagittal (x, z) of the hip, torso top, knees, ankles, heels and toes for ``qpos [..., 9]``
+    (:func:`edagait_jax.biped.kinematics.make_skeleton`, the package's planar kinematics)."""
+    import jax
+    import jax.numpy as jnp
 
-    Same conventions as :mod:`edagait_jax.biped.kinematics` (hip and ankle about -y, knee +y).
-    """
-    from edagait_jax.biped.model import foot_contact_points
+    from edagait_jax.biped.kinematics import make_skeleton
 
-    q = np.asarray(qpos, np.float64)
-    heel, toe = (np.asarray(p) for p in foot_contact_points(spec))
-    r = spec.contact_radius
-
-    def rot(theta, p):
-        c, s = np.cos(theta), np.sin(theta)
-        return np.stack([c * p[0] + s * p[1], -s * p[0] + c * p[1]], axis=-1)
-
-    root = q[..., 0:2]
-    pitch = q[..., 2]
-    out = {"hip": root, "head": root + rot(pitch, np.array([0.0, spec.torso_length]))}
-    for leg, side in ((0, "l"), (1, "r")):
-        hip, knee, ankle = q[..., 3 + 3 * leg], q[..., 4 + 3 * leg], q[..., 5 + 3 * leg]
-        th_t = pitch - hip
-        th_s = th_t + knee
-        th_f = th_s - ankle
-        k = root + rot(th_t, np.array([0.0, -spec.thigh_length]))
-        a = k + rot(th_s, np.array([0.0, -spec.shank_length]))
-        out[f"knee_{side}"] = k
-        out[f"ankle_{side}"] = a
-        out[f"heel_{side}"] = a + rot(th_f, heel + np.array([-r, -r]))
-        out[f"toe_{side}"] = a + rot(th_f, toe + np.array([r, -r]))
-    return out
+    q = np.asarray(qpos, np.float32)
+    flat = q.reshape(-1, q.shape[-1])
+    pts = jax.vmap(make_skeleton(spec))(jnp.asarray(flat))
+    return {k: np.asarray(v, np.float64).reshape(q.shape[:-1] + (2,)) for k, v in pts.items()}
 
 
 # ----------------------------------------------------------------------------------------------

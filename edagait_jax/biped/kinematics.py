@@ -11,7 +11,7 @@ the absolute link rotations are::
     shank  theta_s = pitch - hip + knee
     foot   theta_f = pitch - hip + knee - ankle          (flat foot: theta_f = 0)
 
-Tested against MuJoCo's own ``xipos`` in ``tests/test_model.py``.
+Tested against MuJoCo's own ``xipos`` in ``tests/test_model_gait.py``.
 """
 
 from __future__ import annotations
@@ -39,11 +39,25 @@ def _rot(theta, p):
     return jnp.stack([c * p[0] + s * p[1], -s * p[0] + c * p[1]])
 
 
+def _legs(spec: BipedSpec, qpos):
+    """Per leg (left, right): ``(theta_t, theta_s, theta_f, knee, ankle)`` of ``qpos [9]``."""
+    root, pitch = qpos[0:2], qpos[2]
+    out = []
+    for leg in (0, 1):
+        hip, knee, ankle = qpos[3 + 3 * leg], qpos[4 + 3 * leg], qpos[5 + 3 * leg]
+        th_t = pitch - hip
+        th_s = th_t + knee
+        th_f = th_s - ankle
+        knee_pos = root + _rot(th_t, jnp.array([0.0, -spec.thigh_length]))
+        ankle_pos = knee_pos + _rot(th_s, jnp.array([0.0, -spec.shank_length]))
+        out.append((th_t, th_s, th_f, knee_pos, ankle_pos))
+    return out
+
+
 def make_forward_kinematics(spec: BipedSpec):
     """Return ``fk(qpos [9]) -> Kinematics``, a pure JAX function closed over the spec."""
     geo = link_geometry(spec)
     heel, toe = (np.asarray(p) for p in foot_contact_points(spec))
-    l1, l2 = spec.thigh_length, spec.shank_length
     com = {k: np.asarray(v["com"]) for k, v in geo.items()}
 
     def fk(qpos):
@@ -52,13 +66,7 @@ def make_forward_kinematics(spec: BipedSpec):
         coms = [root + _rot(pitch, com["torso"])]
         thetas = [pitch]
         points = []
-        for leg in (0, 1):
-            hip, knee, ankle = qpos[3 + 3 * leg], qpos[4 + 3 * leg], qpos[5 + 3 * leg]
-            th_t = pitch - hip
-            th_s = th_t + knee
-            th_f = th_s - ankle
-            knee_pos = root + _rot(th_t, jnp.array([0.0, -l1]))
-            ankle_pos = knee_pos + _rot(th_s, jnp.array([0.0, -l2]))
+        for th_t, th_s, th_f, knee_pos, ankle_pos in _legs(spec, qpos):
             coms += [root + _rot(th_t, com["thigh"]), knee_pos + _rot(th_s, com["shank"]),
                      ankle_pos + _rot(th_f, com["foot"])]
             thetas += [th_t, th_s, th_f]
@@ -67,6 +75,34 @@ def make_forward_kinematics(spec: BipedSpec):
                           foot_points=jnp.stack(points))
 
     return fk
+
+
+SKELETON_POINTS = ("hip", "head", "knee_l", "ankle_l", "heel_l", "toe_l", "knee_r", "ankle_r",
+                   "heel_r", "toe_r")
+
+
+def make_skeleton(spec: BipedSpec):
+    """Return ``skeleton(qpos [9]) -> dict[name, (x, z)]`` of :data:`SKELETON_POINTS`.
+
+    The hip axis, the top of the torso, the knees, the ankles and the sole's heel and toe
+    corners (the contact spheres' outer bottom edges): the points a stick figure joins. Pure JAX
+    (vmap it over poses); the same chain as :func:`make_forward_kinematics`.
+    """
+    heel, toe = (np.asarray(p) for p in foot_contact_points(spec))
+    r = spec.contact_radius
+
+    def skeleton(qpos):
+        root, pitch = qpos[0:2], qpos[2]
+        out = {"hip": root, "head": root + _rot(pitch, jnp.array([0.0, spec.torso_length]))}
+        for (_, _, th_f, knee_pos, ankle_pos), side in zip(_legs(spec, qpos), "lr",
+                                                            strict=True):
+            out[f"knee_{side}"] = knee_pos
+            out[f"ankle_{side}"] = ankle_pos
+            out[f"heel_{side}"] = ankle_pos + _rot(th_f, heel + np.array([-r, -r]))
+            out[f"toe_{side}"] = ankle_pos + _rot(th_f, toe + np.array([r, -r]))
+        return out
+
+    return skeleton
 
 
 def leg_ik(spec: BipedSpec, hip_xz, ankle_xz, pitch=0.0, foot_theta=0.0):
