@@ -2,8 +2,8 @@
 
 ``RunConfig(spec=BipedSpec, gait=GaitConfig, objective=ObjectiveConfig, eda=EDAConfig)``.
 
-* :meth:`RunConfig.to_dict` / :meth:`RunConfig.from_dict` round-trip through JSON (tuples become
-  lists and come back as tuples; unknown keys are a ``ValueError``).
+* :meth:`RunConfig.to_dict` / :meth:`RunConfig.from_dict` round-trip through JSON-able dicts
+  (tuples become lists and come back as tuples; unknown keys are a ``ValueError``).
 * :meth:`RunConfig.with_overrides` applies ``{"spec.total_mass": "4.6", "eda.population": 80}``:
   string values are parsed by the field's declared type (``float``, ``int``, ``str``,
   ``float | None`` with ``none``/``null``, ``tuple[float, float]`` as ``"a,b"`` or ``"[a, b]"``).
@@ -30,7 +30,7 @@ import typing
 from typing import Any
 
 from edagait_jax.biped.gait import GaitConfig
-from edagait_jax.biped.spec import BipedSpec
+from edagait_jax.biped.spec import ROBOT_WEIGHT, BipedSpec
 from edagait_jax.objective.cost import ObjectiveConfig
 from edagait_jax.sim.precision import PRECISIONS
 
@@ -264,10 +264,6 @@ class RunConfig:
                 flat[f"{section}.{k}"] = v
         return cls().with_overrides(flat)
 
-    @classmethod
-    def from_json(cls, text: str) -> RunConfig:
-        return cls.from_dict(json.loads(text))
-
     # Overrides -------------------------------------------------------------------------------
     def with_overrides(self, overrides: dict[str, Any] | None = None) -> RunConfig:
         """A copy with dotted keys replaced; string values are parsed by the field's type.
@@ -308,7 +304,7 @@ PRESETS: dict[str, RunConfig] = {
     # Section VI of the paper: sample 40 keep 20, alpha 0.01, 200 generations, paper's masses.
     "paper": RunConfig(),
     # The same robot at the real Robo-Erectus weight of 4.6 kg (links scaled).
-    "paper-4.6kg": RunConfig(spec=BipedSpec(total_mass=4.6)),
+    "paper-4.6kg": RunConfig(spec=BipedSpec(total_mass=ROBOT_WEIGHT)),
     # A smoke test: 16 samples, keep 8, 20 generations.
     "quick": _quick(),
 }

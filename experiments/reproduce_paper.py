@@ -165,6 +165,50 @@ def compare(num_seeds: int, generations: int | None) -> tuple[str, dict]:
     return "\n".join(lines), data
 
 
+README_START = "<!-- reproduction:start (written by experiments/reproduce_paper.py) -->"
+README_END = "<!-- reproduction:end -->"
+
+
+def readme_block(run: Path, data: dict | None) -> str:
+    """The README's results block: the seed-0 table and, with ``data``, PBILc against random."""
+    import numpy as np
+
+    gait = json.loads((run / "best_gait.json").read_text())
+    n, b = gait["nominal_metrics"], gait["metrics"]
+
+    def walk(m):
+        return (f"walks, {m['replay_distance']:.2f} m" if m.get("replay_walks") else
+                f"falls at step {m.get('replay_steps_walked', float('nan')):.0f}")
+
+    lines = [README_START,
+             "| gait | cost (eq. 12) | ZMP deviation (m^2) | torque (N*m) | 100-step replay in "
+             "plain MuJoCo |", "|---|---|---|---|---|"]
+    for name, m in (("nominal (IK)", n), ("learned", b)):
+        lines.append(f"| {name} | {m['cost']:.3f} | {m['zmp_dev']:.2e} | {m['torque']:.3f} | "
+                     f"{walk(m)} |")
+    if data:
+        p, r = np.median(data["pbilc_best_cost"]), np.median(data["random_best_cost"])
+        verdict = "does *not* beat" if data["p_value"] >= 0.05 else (
+            "beats" if p < r else "loses to")
+        lines += ["", f"At the paper's alpha = 0.01 PBILc {verdict} random sampling around the "
+                  f"nominal gait at the same budget: median best cost {p:.3f} against {r:.3f} "
+                  f"over {len(data['pbilc_best_cost'])} seeds each (Mann-Whitney p = "
+                  f"{data['p_value']:.2g}); its Gaussian moves by "
+                  f"{np.median(data['mean_move_rad']):.4f} rad in {data['generations']} "
+                  "generations."]
+    lines.append(README_END)
+    return "\n".join(lines)
+
+
+def update_readme(path: Path, block: str) -> None:
+    text = path.read_text()
+    if README_START not in text or README_END not in text:
+        raise SystemExit(f"{path}: no reproduction block markers")
+    a = text.index(README_START)
+    b = text.index(README_END) + len(README_END)
+    path.write_text(text[:a] + block + text[b:])
+
+
 def run(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=str(ROOT / "runs" / "reproduce_paper"), help="run dir")
@@ -190,12 +234,15 @@ def run(argv: list[str] | None = None) -> int:
     for name in FIGS:
         shutil.copy2(run_dir / "figures" / name, docs / "figures" / name)
     text = table(run_dir)
+    data = None
     if args.seeds:
         extra, data = compare(args.seeds, args.generations)
         text += "\n" + extra
         (docs / "data").mkdir(exist_ok=True)
         (docs / "data" / "pbilc_vs_random.json").write_text(json.dumps(data, indent=1))
     (docs / "reproduction_table.md").write_text(text)
+    if not args.generations and args.seeds:  # only the full experiment speaks for the README
+        update_readme(ROOT / "README.md", readme_block(run_dir, data))
     print(f"reproduce_paper: run in {run_dir}; figures in {docs / 'figures'} "
           f"({', '.join(FIGS)}); table in {docs / 'reproduction_table.md'}")
     print((docs / "reproduction_table.md").read_text())

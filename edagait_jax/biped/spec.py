@@ -31,7 +31,6 @@ from __future__ import annotations
 import dataclasses
 import math
 
-PAPER_TOTAL_MASS = 2.0  # kg: M3 + 2 (M1 + M2 + M0) with the paper's section VI masses.
 ROBOT_WEIGHT = 4.6  # kg: Robo-Erectus as reported in section VI.
 SERVO_TORQUE = 30.0 * 9.80665 / 100.0  # 30 kg*cm -> 2.942 N*m
 
