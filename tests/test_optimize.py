@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from edagait_jax import eda
+from edagait_jax.checkpoint import checkpoint_steps
 from edagait_jax.optimize import make_step, optimize, resume, run_scan
 
 D, P, Q = 4, 10, 5
@@ -107,6 +108,7 @@ def test_resume_is_bit_exact(strategy, tmp_path, jit_objective):
     steps = sorted(int(p.name) for p in (tmp_path / "stopped" / "checkpoints").iterdir()
                    if p.name.isdigit())
     assert steps[-1] == 13  # a checkpoint at the end of the stopped run
+    assert checkpoint_steps(tmp_path / "stopped") == steps  # orbax's list is the directories'
     resumed = resume(tmp_path / "stopped", objective, strategy, 30, **kw)
     _assert_same(straight.state, resumed.state)
     np.testing.assert_array_equal(jax.random.key_data(straight.key),

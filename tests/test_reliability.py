@@ -26,16 +26,17 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from edagait_jax import eda
-from edagait_jax.optimize import (
+from edagait_jax import eda, runs
+from edagait_jax.checkpoint import (
     MANIFEST_FILE,
     CheckpointError,
+    CheckpointStore,
     CorruptCheckpointWarning,
     checkpoint_steps,
-    optimize,
-    resume,
+    latest_valid,
     verify_checkpoint,
 )
+from edagait_jax.optimize import optimize, resume
 
 REPO = Path(__file__).resolve().parents[1]
 D, P, Q = 4, 8, 4
@@ -158,6 +159,59 @@ def test_corrupt_newest_checkpoint_falls_back(straight, tmp_path, mode):
     assert checkpoint_steps(work)[-1] == 8 and verify_checkpoint(work / "checkpoints/8") is None
 
 
+@pytest.mark.parametrize("mode", sorted(CORRUPTIONS))
+def test_looking_at_the_choice_moves_and_reports_nothing(straight, tmp_path, mode):
+    """``latest_valid(quarantine=False)`` and ``runs.latest_checkpoint`` name the checkpoint that
+    resume then restores (7 for a corrupt 8, even one orbax alone finds unreadable), without a
+    warning and without moving anything."""
+    run, _ = straight
+    work = _copy(run, tmp_path / "run")
+    CORRUPTIONS[mode][0](work / "checkpoints" / "8")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CorruptCheckpointWarning)
+        chosen = latest_valid(work, quarantine=False)
+        assert runs.latest_checkpoint(work) == 7
+    assert chosen.generation == 7
+    np.testing.assert_array_equal(chosen.history["generation"], np.arange(1, 8))
+    assert checkpoint_steps(work) == [6, 7, 8] and not (work / "checkpoints.corrupt").exists()
+    with pytest.warns(CorruptCheckpointWarning):
+        res = resume(work, sphere_aux, _strategy(), 7, progress=False)
+    assert res.history["generation"][-1] == 7  # restored 7, nothing left to run
+
+
+def test_store_restores_what_it_saved(tmp_path):
+    """save -> steps -> verify -> latest_valid round trip, bit for bit, on a fresh store; the
+    store creates nothing until its first save."""
+    state = _strategy().init(jax.random.key(1), MEAN0, 1.0)
+    key = jax.random.key(2)
+    history = {"generation": np.arange(1, 4), "best_cost": np.array([3.0, 2.0, 1.5])}
+    with CheckpointStore(tmp_path / "run") as store:
+        assert store.steps() == [] and store.latest_valid(state, key) is None
+        assert not (tmp_path / "run").exists()
+        store.save(3, state, key, history)
+        assert store.steps() == [3] and store.verify(3) is None
+        got = store.latest_valid(state, key)
+    assert got.generation == 3
+    _assert_same_tree(got.state, state)
+    assert type(got.state) is type(state)
+    np.testing.assert_array_equal(jax.random.key_data(got.key), jax.random.key_data(key))
+    for k, v in history.items():
+        np.testing.assert_array_equal(got.history[k], v)
+
+
+def test_quarantine_never_overwrites(straight, tmp_path):
+    """A second corrupt checkpoint of the same generation goes to ``checkpoints.corrupt/8.1``."""
+    run, _ = straight
+    work = _copy(run, tmp_path / "run")
+    store = CheckpointStore(work)
+    first = store.quarantine(8)
+    shutil.copytree(run / "checkpoints" / "8", work / "checkpoints" / "8")
+    second = store.quarantine(8)
+    store.close()
+    assert (first.name, second.name) == ("8", "8.1") and first.parent == second.parent
+    assert first.parent == work / "checkpoints.corrupt" and checkpoint_steps(work) == [6, 7]
+
+
 def test_two_corrupt_checkpoints_fall_back_twice(straight, tmp_path):
     run, ref = straight
     work = _copy(run, tmp_path / "run")
@@ -180,6 +234,8 @@ def test_all_checkpoints_corrupt_raises(straight, tmp_path):
     with pytest.raises(CheckpointError, match="no checkpoint .* can be restored"):
         resume(work, sphere_aux, _strategy(), G, progress=False)
     assert checkpoint_steps(work) == [6, 7, 8]  # nothing moved when nothing is usable
+    assert runs.latest_checkpoint(work) is None
+    assert not (work / "checkpoints.corrupt").exists()
 
 
 def test_half_written_checkpoint_is_never_newest(straight, tmp_path):
@@ -191,6 +247,7 @@ def test_half_written_checkpoint_is_never_newest(straight, tmp_path):
     shutil.copytree(run / "checkpoints" / "8", half)
     _truncate(half)
     assert checkpoint_steps(work) == [6, 7]
+    assert runs.latest_checkpoint(work) == 7
     with warnings.catch_warnings():
         warnings.simplefilter("error", CorruptCheckpointWarning)
         res = resume(work, sphere_aux, _strategy(), G, checkpoint_every=1, progress=False)
