@@ -1,5 +1,7 @@
 """Tests of the EDA strategies (edagait_jax.eda): eqs. 13-14, validation, NaN, vmap, retrace."""
 
+import inspect
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -45,6 +47,44 @@ def test_eqs_13_14_hand_values(small):
     np.testing.assert_array_equal(new.best_solution, POP[1])
     assert float(new.best_fitness) == 1.0
     assert int(new.generation) == 1
+
+
+def test_eq_13_target_hand_values():
+    """pbilc_target on the hand-worked generation: x1 + x3 - x4, the NaN x2 never the worst."""
+    order, _, n = eda.rank(jnp.asarray(FIT))
+    np.testing.assert_array_equal(order, [1, 3, 0, 4, 2])
+    assert int(n) == 4
+    t = eda.pbilc_target(jnp.asarray(POP), order, n)
+    np.testing.assert_array_equal(t, [-4.0, 3.0, -2.0])
+    # n = 1 and n = 2 give t = x_best (best = second = worst, or second = worst).
+    for k in (1, 2):
+        np.testing.assert_array_equal(eda.pbilc_target(jnp.asarray(POP), order, k), POP[1])
+
+
+def test_eq_13_update_mean_hand_values():
+    """pbilc_update_mean with sgd(alpha): eq. 13's hand value, and bit for bit mu - a (mu - t)."""
+    mu, t, alpha = jnp.full(3, 0.5), jnp.asarray([-4.0, 3.0, -2.0]), 0.25
+    opt = optax.sgd(alpha)
+    mean, _ = eda.pbilc_update_mean(mu, t, opt.init(mu), opt)
+    np.testing.assert_allclose(mean, MEAN_13, rtol=1e-6, atol=1e-7)
+    rng = np.random.default_rng(0)
+    mu, t = (jnp.asarray(rng.normal(size=64), jnp.float32) for _ in range(2))
+    a = jnp.float32(0.1)
+    opt = optax.inject_hyperparams(optax.sgd)(learning_rate=a)
+    step = jax.jit(lambda m, tt: eda.pbilc_update_mean(m, tt, opt.init(m), opt)[0])
+    hand = jax.jit(lambda m, tt: m - a * (m - tt))
+    np.testing.assert_array_equal(step(mu, t), hand(mu, t))
+
+
+def test_eq_14_update_std_hand_values():
+    """pbilc_update_std on the hand-worked generation: the Q=3 best x1, x3, x0, ddof 0."""
+    order, _, n = eda.rank(jnp.asarray(FIT))
+    sigma = eda.pbilc_update_std(jnp.ones(3), jnp.asarray(POP), order, n, 3, 0.25)
+    np.testing.assert_allclose(sigma, STD_14, rtol=1e-6)
+    # One finite individual: its std is 0, so sigma shrinks to (1 - alpha) sigma.
+    order1, _, n1 = eda.rank(jnp.array([jnp.nan, 2.0, jnp.inf, -jnp.inf, jnp.nan]))
+    sigma1 = eda.pbilc_update_std(jnp.ones(3), jnp.asarray(POP), order1, n1, 3, 0.25)
+    np.testing.assert_allclose(sigma1, np.full(3, 0.75), rtol=1e-6)
 
 
 def test_eq_13_optax_step_matches_direct_formula():
@@ -228,6 +268,67 @@ STRATEGY_KW = {
     "cma_es": {},
     "ga": {},
 }
+
+
+@pytest.mark.parametrize("name", sorted(eda.STRATEGY_INFO))
+def test_registry_kwargs_are_what_the_factory_accepts(name):
+    """StrategyInfo.kwargs lists the factory's keywords (besides num_dims, population_size)."""
+    info = eda.STRATEGY_INFO[name]
+    assert eda.STRATEGIES[name] is info.factory and info.description
+    if name in ("cma_es", "ga"):
+        params = inspect.signature(eda.evosax_strategy).parameters
+        assert set(info.kwargs) == {"lower", "upper"} <= set(params)
+    else:
+        params = inspect.signature(info.factory).parameters
+        assert set(info.kwargs) == set(params) - {"num_dims", "population_size"}
+    # make_strategy drops the shared keywords a strategy does not take, and nothing else.
+    s = eda.make_strategy(name, num_dims=3, population_size=6, num_selected=3,
+                          learning_rate=0.5, min_std=0.0, rel_min_std=0.0, lower=-9.0, upper=9.0)
+    assert s.name == name
+    with pytest.raises(TypeError):
+        eda.make_strategy(name, num_dims=3, population_size=6, num_selected=3, no_such_kw=1)
+
+
+@pytest.mark.parametrize("name", sorted(eda.STRATEGY_INFO))
+def test_registry_traced_alpha_and_vmappable_hold(name):
+    """traced_alpha: init takes a traced learning rate under vmap (else it refuses one);
+    vmappable: a vmapped run_scan over seeds gives the runs made alone."""
+    info = eda.STRATEGY_INFO[name]
+    s = eda.make_strategy(name, num_dims=3, population_size=8, **STRATEGY_KW_SMALL[name])
+    mean = jnp.array([1.0, -1.0, 0.5])
+    keys = jax.random.split(jax.random.key(0), 2)
+    if info.traced_alpha:
+        alphas = jnp.array([0.2, 0.6])
+        states = jax.vmap(lambda k, a: s.init(k, mean, 1.0, learning_rate=a))(keys, alphas)
+        np.testing.assert_array_equal(states.alpha, alphas)
+    else:
+        with pytest.raises(ValueError, match="learning_rate"):
+            s.init(keys[0], mean, 1.0, learning_rate=0.2)
+    assert info.vmappable  # every registered strategy does today; the check below holds it
+    run = lambda k: run_scan(s, sphere, k, mean, 1.0, 8)[0].best_fitness
+    batched = jax.jit(jax.vmap(run))(keys)
+    alone = [float(jax.jit(run)(k)) for k in keys]
+    np.testing.assert_allclose(batched, alone, rtol=1e-5)
+
+
+STRATEGY_KW_SMALL = {"pbilc": {"num_selected": 4}, "umda": {"num_selected": 4},
+                     "emna": {"num_selected": 4}, "cma_es": {}, "ga": {}}
+
+
+@pytest.mark.parametrize("name", ["cma_es", "ga"])
+def test_evosax_tell_key_comes_from_the_ask_key(name):
+    """The evosax tell key is split off the caller's ask key (kept in the state), not fixed:
+    it differs between generations and between ask keys, and repeats for a repeated key."""
+    s = eda.make_strategy(name, num_dims=3, population_size=6)
+    state = s.init(jax.random.key(0), jnp.zeros(3), 1.0)
+    _, a = s.ask(jax.random.key(1), state)
+    _, b = s.ask(jax.random.key(2), state)
+    _, a2 = s.ask(jax.random.key(1), state)
+    expect = jax.random.key_data(jax.random.split(jax.random.key(1))[1])
+    np.testing.assert_array_equal(a.tell_key, expect)
+    np.testing.assert_array_equal(a.tell_key, a2.tell_key)
+    assert not np.array_equal(a.tell_key, b.tell_key)
+    assert not np.array_equal(a.tell_key, state.tell_key)
 
 
 @pytest.mark.parametrize("name", sorted(eda.STRATEGIES))

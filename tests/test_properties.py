@@ -9,6 +9,9 @@ For any finite population and any fitness vector (ties, +-inf and NaN mixtures a
 * the new sigma is eq. 14 (or UMDA's), finite, and positive for alpha < 1 or min_std > 0;
 * NaN and inf never reach the state; ``best_fitness`` is the best finite cost seen.
 
+The equation functions are also tested alone (``pbilc_target``, ``pbilc_update_mean``,
+``pbilc_update_std`` against numpy in float64), 50 examples for eq. 13 and 50 for eq. 14.
+
 Counts (kept in docs/reliability.md): 50 examples for each of the 2 strategy tests, 30 for the
 no-finite-cost test and 30 for the chained generations test.
 """
@@ -20,6 +23,7 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -125,6 +129,61 @@ def _check(name, case):
     i = int(order[0])
     np.testing.assert_array_equal(new.best_solution, pop[i])
     assert int(new.generation) == 1
+
+
+@functools.cache
+def _eq_fns(q: int):
+    """Jitted eq. 13 (target and sgd step) and eq. 14 for one Q; alpha is traced."""
+
+    def eq13(pop, fit, mean, alpha):
+        order, _, n = eda.rank(fit)
+        t = eda.pbilc_target(pop, order, n)
+        opt = optax.inject_hyperparams(optax.sgd)(learning_rate=alpha)
+        new, _ = eda.pbilc_update_mean(mean, t, opt.init(mean), opt)
+        return t, new, mean - alpha * (mean - t)
+
+    def eq14(pop, fit, std, alpha):
+        order, _, n = eda.rank(fit)
+        return eda.pbilc_update_std(std, pop, order, n, q, alpha)
+
+    return jax.jit(eq13), jax.jit(eq14)
+
+
+@settings(max_examples=50, **SETTINGS)
+@given(generations())
+def test_eq13_functions_alone(case):
+    """pbilc_target is x_best + x_2nd - x_worst over the finitely ranked (exactly, in float32);
+    pbilc_update_mean is eq. 13 (float64 reference) and bit for bit mu - alpha (mu - t)."""
+    p, q, _, alpha, mean, _, pop, fit = case
+    order, n = _ranked(fit)
+    eq13, _ = _eq_fns(q)
+    t, new, hand = eq13(jnp.asarray(pop), jnp.asarray(fit), jnp.asarray(mean),
+                        jnp.float32(alpha))
+    if n == 0:
+        return  # meaningless by contract; tell refuses the update
+    best, second, worst = pop[order[0]], pop[order[min(1, n - 1)]], pop[order[n - 1]]
+    np.testing.assert_array_equal(t, (best + second) - worst)
+    np.testing.assert_array_equal(new, hand)
+    a = float(np.float32(alpha))
+    expect = (1 - a) * mean.astype(np.float64) + a * np.asarray(t, np.float64)
+    np.testing.assert_allclose(new, expect, rtol=1e-5, atol=_tol(expect, mean, t))
+
+
+@settings(max_examples=50, **SETTINGS)
+@given(generations())
+def test_eq14_function_alone(case):
+    """pbilc_update_std is (1 - alpha) sigma + alpha * std (ddof 0) of the min(n, Q) best finite."""
+    p, q, _, alpha, _, std, pop, fit = case
+    order, n = _ranked(fit)
+    _, eq14 = _eq_fns(q)
+    sigma = eq14(jnp.asarray(pop), jnp.asarray(fit), jnp.asarray(std), jnp.float32(alpha))
+    if n == 0:
+        return
+    a = float(np.float32(alpha))
+    _, sd = _moments(pop, order, n, q)
+    expect = (1 - a) * std.astype(np.float64) + a * sd
+    np.testing.assert_allclose(sigma, expect, rtol=1e-5, atol=_tol(expect, std, sd, pop) * 0.2)
+    assert np.all(np.isfinite(np.asarray(sigma)))
 
 
 @settings(max_examples=50, **SETTINGS)
