@@ -3,7 +3,8 @@
 Each generation, the R runs' populations ``[R, P, D]`` are flattened into one ``[R * P, D]``
 batch for the objective (so a native backend gets one large, well-threaded batch and MJX one large
 vmap), and ``ask`` / ``tell`` are vmapped over the runs with the learning rate a traced value in
-each run's state: no recompile per learning rate.
+each run's state: no recompile per learning rate. Which strategies qualify is the registry's word
+(:data:`edagait_jax.eda.STRATEGY_INFO`: ``vmappable``, ``traced_alpha``).
 
 Keys follow :func:`edagait_jax.optimize.optimize` exactly (``key_init, key = split(key)``, then
 ``key, key_ask = split(key)`` each generation), so run r of a sweep samples the same populations
@@ -20,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from edagait_jax.eda import Strategy
+from edagait_jax.eda import STRATEGY_INFO, Strategy
 
 
 def vmapped_runs(
@@ -37,8 +38,10 @@ def vmapped_runs(
 
     Args:
       objective: host function ``x [N, D]`` (numpy) -> ``fitness [N]`` or ``(fitness, aux)``.
-      strategy: an EDA whose ``init`` accepts a ``learning_rate`` (pbilc, umda, emna).
-      seeds, learning_rates: one entry per run (equal lengths).
+      strategy: a registered EDA whose runs vmap (``STRATEGY_INFO[name].vmappable``).
+      seeds, learning_rates: one entry per run (equal lengths). The learning rates reach
+        ``init`` where alpha is traced (``STRATEGY_INFO[name].traced_alpha``: pbilc, umda,
+        emna); a strategy without one (cma_es, ga) ignores them, as its lone runs do.
       mean, std: the shared initial distribution.
       num_generations: generations of every run.
       callback: called as ``callback(generation, best_so_far [R])`` after each generation.
@@ -46,16 +49,28 @@ def vmapped_runs(
     Returns:
       ``(states, best_history [G, R])``: the final states (a pytree with a leading run axis) and
       every run's best-so-far cost per generation.
+
+    Raises:
+      ValueError: on unequal or empty ``seeds`` / ``learning_rates``, or a strategy that is not
+        registered as vmappable.
     """
     if len(seeds) != len(learning_rates) or not seeds:
         raise ValueError("seeds and learning_rates must be non-empty and of equal length")
+    info = STRATEGY_INFO.get(strategy.name)
+    if info is None or not info.vmappable:
+        vmappable = sorted(n for n, i in STRATEGY_INFO.items() if i.vmappable)
+        raise ValueError(f"strategy {strategy.name!r} does not vmap; use one of {vmappable}")
     r, p, d = len(seeds), strategy.population_size, strategy.num_dims
     keys = jnp.stack([jax.random.key(int(s)) for s in seeds])
     split = jax.jit(jax.vmap(jax.random.split))
     both = split(keys)
     key_init, keys = both[:, 0], both[:, 1]
     alphas = jnp.asarray(learning_rates, jnp.float32)
-    states = jax.vmap(lambda k, a: strategy.init(k, mean, std, learning_rate=a))(key_init, alphas)
+    if info.traced_alpha:
+        states = jax.vmap(lambda k, a: strategy.init(k, mean, std, learning_rate=a))(key_init,
+                                                                                     alphas)
+    else:
+        states = jax.vmap(lambda k: strategy.init(k, mean, std))(key_init)
     ask = jax.jit(jax.vmap(strategy.ask))
     tell = jax.jit(jax.vmap(strategy.tell))
     history = []

@@ -1,4 +1,5 @@
-"""Time one PBILc generation (ask + tell, jitted) against population size P and dimension D.
+"""Time one EDA generation (ask + tell, jitted; PBILc by default) against population size P and
+dimension D.
 
 The fitness is drawn uniformly at random inside the jitted function (O(P) work), so the figure is
 the EDA's own cost: sampling ``[P, D]``, ranking ``[P]``, eqs. 13-14. Compile time is measured
@@ -10,6 +11,7 @@ Usage::
     python experiments/bench_eda.py            # P in 10..1e6, D in 10, 100, 1000
     python experiments/bench_eda.py --quick    # P <= 1e5, fewer repeats
     python experiments/bench_eda.py --out DIR  # CSV in DIR/bench_eda.csv
+    python experiments/bench_eda.py --strategy umda   # any name of eda.STRATEGY_INFO
 """
 
 from __future__ import annotations
@@ -30,9 +32,11 @@ POPULATIONS = (10, 100, 1_000, 10_000, 100_000, 1_000_000)
 DIMENSIONS = (10, 100, 1000)
 
 
-def bench_one(population_size: int, num_dims: int, repeats: int) -> dict[str, float]:
+def bench_one(population_size: int, num_dims: int, repeats: int,
+              strategy: str = "pbilc") -> dict[str, float]:
     """Compile and time one (P, D) combination; returns seconds."""
-    s = eda.pbilc(num_dims, population_size, max(2, population_size // 2), learning_rate=0.1)
+    s = eda.make_strategy(strategy, num_dims=num_dims, population_size=population_size,
+                          num_selected=max(2, population_size // 2), learning_rate=0.1)
 
     @jax.jit
     def generation(key, state):
@@ -60,11 +64,12 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("runs/bench_eda"))
     parser.add_argument("--repeats", type=int, default=None)
     parser.add_argument("--max-bytes", type=float, default=4e9)
+    parser.add_argument("--strategy", choices=sorted(eda.STRATEGY_INFO), default="pbilc")
     args = parser.parse_args()
     pops = [p for p in POPULATIONS if not args.quick or p <= 100_000]
     repeats = args.repeats or (3 if args.quick else 7)
     device = jax.devices()[0]
-    print(f"jax {jax.__version__}, {device.platform} ({device.device_kind}), "
+    print(f"{args.strategy}: jax {jax.__version__}, {device.platform} ({device.device_kind}), "
           f"{platform.processor() or platform.machine()}, repeats={repeats}")
     header = f"{'P':>9} {'D':>6} {'compile s':>10} {'median ms':>11} {'ms/1e6 P*D':>11}"
     print(header)
@@ -74,11 +79,11 @@ def main() -> None:
             if p * d * 4 > args.max_bytes:
                 print(f"{p:>9} {d:>6}   skipped (P*D*4 = {p * d * 4 / 1e9:.1f} GB)")
                 continue
-            r = bench_one(p, d, repeats)
+            r = bench_one(p, d, repeats, args.strategy)
             per = 1e3 * r["median_s"] / (p * d / 1e6)
             print(f"{p:>9} {d:>6} {r['compile_s']:>10.3f} {1e3 * r['median_s']:>11.3f} "
                   f"{per:>11.3f}", flush=True)
-            rows.append({"population_size": p, "num_dims": d, **r,
+            rows.append({"strategy": args.strategy, "population_size": p, "num_dims": d, **r,
                          "jax": jax.__version__, "backend": device.platform})
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / "bench_eda.csv"

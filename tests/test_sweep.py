@@ -2,9 +2,10 @@
 
 import jax
 import numpy as np
+import pytest
 
 from edagait_jax.biped.gait import GaitConfig
-from edagait_jax.eda import pbilc
+from edagait_jax.eda import make_strategy, pbilc
 from edagait_jax.optimize import optimize
 from edagait_jax.problem import BipedProblem
 from edagait_jax.sweep import vmapped_runs
@@ -29,3 +30,25 @@ def test_vmapped_runs_equal_lone_runs():
         np.testing.assert_allclose(np.asarray(states.mean)[r], np.asarray(alone.state.mean),
                                    rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(history[-1, r], float(alone.state.best_fitness), rtol=1e-5)
+
+
+def _sphere(x):
+    return np.sum(np.asarray(x, np.float64) ** 2, axis=-1).astype(np.float32)
+
+
+def test_vmapped_runs_of_an_evosax_strategy():
+    """CMA-ES has no alpha (registry: traced_alpha False) but its runs vmap: the learning rates
+    are ignored, and run r equals the same seed run alone."""
+    es = make_strategy("cma_es", num_dims=3, population_size=6)
+    states, history = vmapped_runs(_sphere, es, [0, 1], [0.01, 0.5], np.ones(3), 0.5, 5)
+    assert history.shape == (5, 2)
+    for r, seed in enumerate([0, 1]):
+        alone = optimize(_sphere, es, jax.random.key(seed), np.ones(3), 0.5, 5, progress=False,
+                         jit_objective=False)
+        np.testing.assert_allclose(history[-1, r], float(alone.state.best_fitness), rtol=1e-5)
+
+
+def test_vmapped_runs_refuses_an_unregistered_strategy():
+    eda = pbilc(3, 6, 3)._replace(name="not_registered")
+    with pytest.raises(ValueError, match="does not vmap"):
+        vmapped_runs(_sphere, eda, [0], [0.1], np.ones(3), 0.5, 1)
