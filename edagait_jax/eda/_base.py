@@ -50,8 +50,6 @@ class EDAState:
     opt_state: Any  # optax state of the mean optimizer (eq. 13); EmptyState for UMDA-c
 
 
-
-
 # ----------------------------------------------------------------------------------------------
 # Validation and shared helpers.
 
@@ -118,6 +116,8 @@ def _prepare_mean_std(mean: Any, std: Any, num_dims: int) -> tuple[jax.Array, ja
     if not isinstance(mean, jax.core.Tracer) and not np.all(np.isfinite(np.asarray(mean))):
         raise ValueError("mean must be finite")
     return mean, jnp.broadcast_to(std, (num_dims,))
+
+
 def _clip(x: jax.Array, lower: Any, upper: Any) -> jax.Array:
     if lower is None and upper is None:
         return x
