@@ -149,8 +149,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run one optimization per combination of --seeds, --learning-rates and "
                     "--populations (selected = population/2), in this process, without "
                     "checkpoints: the runs of one population size are vmapped together (one "
-                    "batched evaluation of all their gaits per generation; pbilc, umda, emna), "
-                    "others run one after another. Prints a table and writes OUT/sweep.csv.",
+                    "batched evaluation of all their gaits per generation) where the "
+                    "strategy's runs vmap (eda.STRATEGY_INFO), others run one after another. "
+                    "Prints a table and writes OUT/sweep.csv.",
         epilog="example:\n  edagait sweep --seeds 0,1,2 --learning-rates 0.01,0.05 "
                "--populations 20,40 --generations 50\n",
     )
@@ -404,6 +405,7 @@ def cmd_sweep(args: argparse.Namespace, argv: list[str]) -> int:
     import numpy as np
 
     from edagait_jax import runs
+    from edagait_jax.eda import STRATEGY_INFO
     from edagait_jax.sweep import vmapped_runs
 
     base = config_from_args(argparse.Namespace(
@@ -427,7 +429,7 @@ def cmd_sweep(args: argparse.Namespace, argv: list[str]) -> int:
     rows = []
     _print(f"edagait: sweep of {len(grid)} runs x {base.eda.generations} generations "
            f"(backend {prob.backend}) -> {out / 'sweep.csv'}")
-    vmappable = base.eda.strategy in ("pbilc", "umda", "emna")
+    vmappable = STRATEGY_INFO[base.eda.strategy].vmappable
     groups: dict[int, list] = {}
     for cfg in grid:  # runs of one population size share shapes: vmapped together
         groups.setdefault(cfg.eda.population if vmappable else id(cfg), []).append(cfg)

@@ -31,6 +31,7 @@ from typing import Any
 
 from edagait_jax.biped.gait import GaitConfig
 from edagait_jax.biped.spec import ROBOT_WEIGHT, BipedSpec
+from edagait_jax.eda import STRATEGY_INFO
 from edagait_jax.objective.cost import ObjectiveConfig
 from edagait_jax.sim.precision import PRECISIONS
 
@@ -38,7 +39,7 @@ __all__ = ["BACKENDS", "PRESETS", "STRATEGY_NAMES", "ConfigError", "EDAConfig", 
            "preset"]
 
 BACKENDS = ("auto", "mjx", "mujoco")
-STRATEGY_NAMES = ("pbilc", "umda", "emna", "cma_es", "ga")  # edagait_jax.eda.STRATEGIES
+STRATEGY_NAMES = tuple(STRATEGY_INFO)  # the registered strategies (edagait_jax.eda)
 
 
 class ConfigError(ValueError):
