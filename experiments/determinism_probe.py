@@ -34,7 +34,7 @@ def probe(population: int = 4096, repeat: int = 3, sigma: float = 0.02, seed: in
     from edagait_jax.biped.model import load_model
     from edagait_jax.biped.spec import BipedSpec
     from edagait_jax.sim import precision as P
-    from edagait_jax.sim.mjx import make_controls_fn
+    from edagait_jax.sim.controls import make_controls_fn
 
     spec, gait = BipedSpec(), GaitConfig(num_steps=1)
     controls = make_controls_fn(spec, gait)

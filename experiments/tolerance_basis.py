@@ -20,7 +20,7 @@ import numpy as np
 from edagait_jax.biped.gait import GaitConfig
 from edagait_jax.objective.zmp import support_schedule
 from edagait_jax.problem import BipedProblem
-from edagait_jax.sim.mjx import make_controls_fn
+from edagait_jax.sim.controls import make_controls_fn
 
 
 def main() -> int:

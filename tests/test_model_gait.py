@@ -15,6 +15,7 @@ from edagait_jax.biped import gait as G
 from edagait_jax.biped.kinematics import leg_ik, make_forward_kinematics
 from edagait_jax.biped.model import build_mjcf, check_model, foot_contact_points, load_model
 from edagait_jax.biped.spec import JOINT_NAMES, BipedSpec
+from edagait_jax.sim.controls import actuator_limits, make_controls_fn, make_cycle_fn
 
 SPEC = BipedSpec()
 GAIT = G.GaitConfig()
@@ -162,3 +163,31 @@ def test_mjcf_is_radian_and_parses():
     xml = build_mjcf(SPEC)
     assert '<compiler angle="radian"' in xml
     mujoco.MjModel.from_xml_string(xml)
+
+
+def test_actuator_limits_are_the_models_ctrlrange():
+    lo, hi = actuator_limits(SPEC)
+    np.testing.assert_array_equal(np.stack([lo, hi], axis=1), load_model(SPEC).actuator_ctrlrange)
+
+
+def test_gait_file_cycle_is_what_the_simulators_are_driven_with():
+    """The cycle of a gait file (sim/controls.make_cycle_fn) and the simulators' controls over
+    the first two steps: the same initial state, and targets within float32 rounding (the cycle's
+    times are float32 arithmetic, its clipping float64; see make_cycle_fn), limits included."""
+    gait = GAIT.replace(num_steps=2)
+    rng = np.random.default_rng(0)
+    x = (G.nominal_decision(SPEC, gait) + rng.normal(0.0, 0.5, (4, 18))).astype(np.float32)
+    x[0] = np.nan  # NaN -> 0, then clipped
+    ctrl, qpos, qvel = jax.jit(jax.vmap(make_controls_fn(SPEC, gait)))(jnp.asarray(x))
+    cycle = make_cycle_fn(SPEC, gait)
+    lo, hi = actuator_limits(SPEC)
+    clipped = 0
+    for i in range(len(x)):
+        q_c, qpos_c, qvel_c = cycle(x[i])
+        assert q_c.shape == ctrl.shape[1:] and q_c.dtype == np.float64
+        assert np.all((q_c >= lo) & (q_c <= hi))
+        clipped += np.count_nonzero((q_c == lo) | (q_c == hi))
+        np.testing.assert_allclose(q_c, np.asarray(ctrl[i]), rtol=0, atol=1e-5)  # 1.4e-6 seen
+        np.testing.assert_allclose(qpos_c, np.asarray(qpos[i]), rtol=0, atol=1e-6)
+        np.testing.assert_allclose(qvel_c, np.asarray(qvel[i]), rtol=0, atol=1e-5)
+    assert clipped > 0, "the gaits must exercise the target clipping"

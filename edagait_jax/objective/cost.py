@@ -119,8 +119,31 @@ class ObjectiveConfig:
         return dataclasses.replace(self, **changes)
 
 
+def zmp_deviation(zmp, desired):
+    """``f_i`` of eq. 12: ``1/2 (x_zmp,i - x_zmp,i^d)^2`` per sample ``[S]`` (m^2).
+
+    Departs from the paper in one line: the deviation is capped at 1 m, so that a gait whose ZMP
+    runs away (a fall) cannot overflow the mean.
+    """
+    dev = jnp.clip(zmp - desired, -1.0, 1.0)
+    return 0.5 * dev**2
+
+
+def joint_torque(torque):
+    """``g_i`` of eq. 12: ``sum_j |tau_ij|`` over the joints, ``torque [S, 6] -> [S]`` (N*m).
+
+    The paper writes the plain sum; a signed sum would let opposite torques cancel.
+    """
+    return jnp.sum(jnp.abs(torque), axis=-1)
+
+
 def combine(zmp_dev, torque, violation, beta_f, f_ref, g_ref):
-    """Eq. 12 plus the feasibility-first rule, for one gait (all scalars, traced)."""
+    """Eq. 12 plus the feasibility-first rule, for one gait (all scalars, traced).
+
+    ``zmp_dev`` and ``torque`` are the means of :func:`zmp_deviation` and :func:`joint_torque`
+    over the samples, ``f_ref, g_ref`` the nominal gait's (the normalization N). Returns
+    ``(fitness, C)``.
+    """
     beta_g = 1.0 - beta_f
     c = beta_f * zmp_dev / f_ref + beta_g * torque / g_ref
     c = jnp.where(jnp.isfinite(c), c, INFEASIBLE / 2)

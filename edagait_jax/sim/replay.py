@@ -1,10 +1,10 @@
 """The long replay: a gait played exactly as its ``best_gait.json`` plays it, in native MuJoCo.
 
 A gait file holds one two-step cycle of servo targets and the initial state; a player (plain
-``mujoco``, no edagait code) sets ``ctrl = targets[k % num_targets]`` at control step k. This module
-computes that cycle (:func:`make_cycle_fn`, shared with the gait file writer, so the two are the
-same numbers) and replays many gaits at once through ``mujoco.rollout`` for a long horizon
-(:class:`LongReplay`), reporting how many steps each walks before it falls.
+``mujoco``, no edagait code) sets ``ctrl = targets[k % num_targets]`` at control step k. The cycle
+comes from :func:`edagait_jax.sim.controls.make_cycle_fn`, shared with the gait file writer, so
+the two are the same numbers; :class:`LongReplay` replays many gaits at once through
+``mujoco.rollout`` for a long horizon, reporting how many steps each walks before it falls.
 
 Falling, as in the acceptance replay of the product: the hip (root) height drops below
 ``height_ratio`` of its starting value, the torso pitch leaves ``+-max_pitch``, or the state
@@ -18,54 +18,18 @@ import math
 import os
 from typing import NamedTuple
 
-import jax
-import jax.numpy as jnp
 import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
-from edagait_jax.biped.gait import (
-    GaitConfig,
-    decision_bounds,
-    make_initial_state,
-    make_target_fn,
-)
+from edagait_jax.biped.gait import GaitConfig
 from edagait_jax.biped.model import load_model
 from edagait_jax.biped.spec import BipedSpec
+from edagait_jax.sim.controls import make_cycle_fn
+
+__all__ = ["LongReplay", "ReplayResult", "make_cycle_fn"]
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
-
-
-def make_cycle_fn(spec: BipedSpec, gait: GaitConfig):
-    """``cycle(decision [D]) -> (targets [2 T / dt, 6], qpos [9], qvel [9])``, float64 numpy.
-
-    Exactly what the simulator is driven with: the decision clipped into the joint limits, the
-    spline targets at ``t = k dt`` for ``k < 2 T / dt`` (one two-step cycle; the gait repeats
-    with it) clipped to the actuators' ctrlrange, and the consistent initial state.
-    """
-    lower, upper = decision_bounds(spec)
-    n = 2 * gait.control_steps_per_step(spec.timestep)
-    t = jnp.arange(n) * spec.timestep
-    targets = make_target_fn(gait)
-    init = make_initial_state(spec, gait)
-    lo = np.array([r[0] for r in spec.joint_ranges] * 2)
-    hi = np.array([r[1] for r in spec.joint_ranges] * 2)
-
-    @jax.jit
-    def _cycle(decision):
-        d = jnp.clip(jnp.nan_to_num(decision, nan=0.0), lower, upper).astype(jnp.float32)
-        # Full float32 matmuls (no TF32 on GPUs), like the evaluators' servo targets.
-        with jax.default_matmul_precision("highest"):
-            q, _ = targets(d, t)
-            qpos, qvel = init(d)
-        return q, qpos, qvel
-
-    def cycle(decision):
-        q, qpos, qvel = jax.device_get(_cycle(jnp.asarray(decision, jnp.float32)))
-        return (np.clip(np.asarray(q, np.float64), lo, hi), np.asarray(qpos, np.float64),
-                np.asarray(qvel, np.float64))
-
-    return cycle
 
 
 class ReplayResult(NamedTuple):
