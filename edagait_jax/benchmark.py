@@ -112,17 +112,17 @@ def bench_native(problem: BipedProblem, p: int, reps: int = 3) -> list[dict]:
     problem.reset_compiled()
     x = _population(problem, p)
     _block(problem.raw_metrics(x))  # compiles the JAX pre/post-processing for this P
-    nat = problem._native
-    ctrl, qpos, qvel = (np.asarray(a, np.float64) for a in nat["prepare"](jnp.asarray(x)))
-    init = nat["rollout"].initial_states(qpos, qvel)
-    roll = nat["rollout"]
+    sim = problem.simulator
+    ctrl, qpos, qvel = sim.controls(x)
+    roll = sim.rollout
+    init = roll.initial_states(qpos, qvel)
     full, raw = [], []
     for _ in range(reps):
         t0 = time.perf_counter()
         _block(problem.raw_metrics(x))
         full.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
-        mj_rollout.rollout(roll.model, roll._datas, init, ctrl)
+        mj_rollout.rollout(roll.model, roll.datas, init, ctrl)
         raw.append(time.perf_counter() - t0)
     steps = ctrl.shape[1]
     sim_s = steps * problem.spec.timestep

@@ -7,7 +7,7 @@ Two subprocesses, each with 2 forced CPU devices, call
 all-gather across processes, then runs 2 generations of PBILc whose population is evaluated on
 that global mesh (``jax.device_put`` of the identical host population onto
 ``NamedSharding(mesh, P("pop"))``, a chunked ``lax.map`` of a vmapped objective, as
-``BipedProblem._mjx_metrics`` does), and the same run on its first local device alone. The two
+``MjxSimulator.evaluate`` does), and the same run on its first local device alone. The two
 processes must agree with each other and with the one-device run. The objective is a cheap
 function, not MJX, to keep the test at ~15 s; see docs/multi_device.md for the problem itself.
 Skipped when the installed jax has no CPU collectives.
@@ -52,7 +52,7 @@ def _child(process_id: int, port: int) -> None:
                     spec=str(getattr(s, "spec", "")))
 
     mesh = Mesh(np.asarray(jax.devices()), ("pop",))
-    pop_sharding = NamedSharding(mesh, PS(None, "pop"))  # [chunks, chunk, D] as in problem.py
+    pop_sharding = NamedSharding(mesh, PS(None, "pop"))  # [chunks, chunk, D] as in sim/mjx.py
 
     def objective(x):  # x [chunk, D] -> [chunk]: a shifted, rotated ellipsoid
         z = x - 1.0

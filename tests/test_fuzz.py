@@ -135,7 +135,7 @@ def test_one_bad_individual_leaves_the_others_unchanged(problem, kind, index):
     """A simulator blow-up (or an absurd decision) in one individual changes no other row:
     the batch with the bad individual equals, row for row, the batch without it."""
     x = _perturbed_nominal(problem)
-    rollout = problem._native["rollout"]
+    rollout = problem.simulator.rollout
 
     def poisoned(ctrl, qpos, qvel):
         ctrl, qpos, qvel = np.array(ctrl), np.array(qpos), np.array(qvel)
@@ -153,11 +153,11 @@ def test_one_bad_individual_leaves_the_others_unchanged(problem, kind, index):
         bad[index] = np.where(np.arange(18) % 2 == 0, np.nan, np.inf)
         f_bad, m_bad = problem.evaluate(bad)
     else:
-        problem._native["rollout"] = poisoned
+        problem.simulator.rollout = poisoned
         try:
             f_bad, m_bad = problem.evaluate(bad)
         finally:
-            problem._native["rollout"] = rollout
+            problem.simulator.rollout = rollout
         assert float(np.asarray(m_bad["unstable"])[index]) == 1.0  # a genuine blow-up
     f_bad = np.asarray(f_bad)
     assert not np.isnan(f_bad[index]) and f_bad[index] >= INFEASIBLE
@@ -187,3 +187,24 @@ def test_native_biped_run_is_bit_reproducible(problem):
         if k != "elapsed":
             np.testing.assert_array_equal(a.history[k], b.history[k], err_msg=k)
     assert np.all(np.isfinite(a.history["best_so_far"]))
+
+
+def test_native_simulator_pads_smaller_batches_to_the_compiled_one(problem):
+    """The simulator pads a smaller batch to the largest it has run (copies of the last gait)
+    and drops the padding: its rows equal those of the full batch, bit for bit; and the
+    problem's metrics are its per-gait metrics of the simulator's trajectories."""
+    sim = problem.simulator
+    x = _perturbed_nominal(problem, seed=1)
+    full = jax.device_get(problem.raw_metrics(x))
+    assert sim.batch == P
+    part = jax.device_get(problem.raw_metrics(x[:5]))
+    assert sim.batch == P  # padded, not recompiled for 5
+    traj = sim.trajectories(x)
+    again = jax.device_get(jax.jit(jax.vmap(problem.gait_metrics))(jnp.asarray(x), traj))
+    for k in full:
+        assert part[k].shape == (5,)
+        np.testing.assert_array_equal(part[k], full[k][:5], err_msg=k)
+        np.testing.assert_array_equal(again[k], full[k], err_msg=k)
+    samples = sim.simulate(x[:3])
+    n = problem.gait.samples_per_step * problem.gait.num_steps
+    assert samples.qpos.shape == (3, n, 9) and samples.unstable.shape == (3,)

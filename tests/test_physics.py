@@ -63,7 +63,7 @@ def _simulate(backend):
             traj = jax.device_get(jax.jit(jax.vmap(problem.trajectory_fn()))(jnp.asarray(x)))
     else:
         traj = problem.native_trajectories(x)
-    metrics = jax.jit(jax.vmap(problem._metrics))(jnp.asarray(x), traj)
+    metrics = jax.jit(jax.vmap(problem.gait_metrics))(jnp.asarray(x), traj)
     return problem, x, jax.device_get(traj), jax.device_get(metrics)
 
 

@@ -13,46 +13,29 @@ double precision and must be called under ``jax.enable_x64(True)``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 from mujoco import mjx
 
-from edagait_jax.biped.gait import GaitConfig, make_initial_state, make_target_fn
+from edagait_jax.biped.gait import GaitConfig
 from edagait_jax.biped.model import load_model
 from edagait_jax.biped.spec import BipedSpec
 from edagait_jax.sim import precision as P
-from edagait_jax.sim.trajectory import Samples
+from edagait_jax.sim.base import Simulator, pad_rows
+from edagait_jax.sim.controls import control_times, make_controls_fn
+from edagait_jax.sim.trajectory import Samples, make_trajectory_fn
 
-
-def control_times(spec: BipedSpec, gait: GaitConfig) -> np.ndarray:
-    """Start times of every control step of a rollout ``[N]`` (N = steps * steps per step)."""
-    n = gait.control_steps_per_step(spec.timestep) * gait.num_steps
-    return np.arange(n) * spec.timestep
-
-
-def make_controls_fn(spec: BipedSpec, gait: GaitConfig):
-    """``controls(decision [D]) -> [N, 6]`` servo targets at every control step (clipped to the
-    actuators' ctrlrange, i.e. the GC2 joint limits), and the consistent initial state."""
-    t = jnp.asarray(control_times(spec, gait))
-    targets = make_target_fn(gait)
-    init = make_initial_state(spec, gait)
-    lo = np.array([r[0] for r in spec.joint_ranges] * 2)
-    hi = np.array([r[1] for r in spec.joint_ranges] * 2)
-
-    def controls(decision):
-        # The spline's two small matmuls at full float32 on every device (no TF32): the servo
-        # targets of a decision vector must not depend on where they are computed.
-        with jax.default_matmul_precision("highest"):
-            q, _ = targets(decision, t)
-            qpos, qvel = init(decision)
-            return jnp.clip(q, lo, hi), qpos, qvel
-
-    return controls
+__all__ = ["MjxSimulator", "control_times", "make_controls_fn", "make_mjx_rollout"]
 
 
 def make_mjx_rollout(spec: BipedSpec, gait: GaitConfig, precision: str = "highest"):
     """Return ``rollout(decision [D]) -> Samples`` (jit/vmap-able) simulated by MJX.
+
+    The decision is clipped into the joint limits and drives the servos as
+    :func:`~edagait_jax.sim.controls.make_controls_fn` says.
 
     Args:
       spec, gait: the robot and the gait timing.
@@ -106,3 +89,91 @@ def make_mjx_rollout(spec: BipedSpec, gait: GaitConfig, precision: str = "highes
         return Samples(time=time, qpos=qp, qvel=qv, qacc=qa, sensordata=sd, unstable=~finite)
 
     return rollout
+
+
+class MjxSimulator(Simulator):
+    """Batched MJX simulation: ``vmap`` of :func:`make_mjx_rollout` in ``lax.map`` chunks,
+    sharded over devices, one jitted program per ``per_gait`` function.
+
+    Attributes:
+      rollout: ``rollout(decision [D]) -> Samples`` (traced; jit/vmap-able).
+      trajectory: ``trajectory(decision [D]) -> Trajectory`` (traced; jit/vmap-able).
+      chunk: the largest chunk compiled so far (0 before the first call).
+
+    Args:
+      spec, gait: the robot and the gait timing.
+      precision: MJX numerics (:mod:`edagait_jax.sim.precision`; ``"auto"`` is resolved here).
+      chunk_size: at most this many gaits at once; ``lax.map`` loops over the chunks, so memory
+        stays bounded whatever P (about 40 kB of device memory per gait in a chunk). ``None``:
+        the whole population in one vmap.
+      shard: with several devices (all of every process under ``jax.distributed``), split each
+        chunk over all of them (a 1-D ``Mesh`` named ``"pop"``; decisions and results sharded,
+        the model replicated). Under several processes the results are gathered onto every host.
+
+    Padding: P gaits are padded (copies of the last gait, results dropped) to a whole number of
+    chunks, each chunk a multiple of the device count and at least as large as the largest chunk
+    compiled so far (capped at ``chunk_size``): a smaller population reuses the compiled shape.
+    """
+
+    def __init__(self, spec: BipedSpec, gait: GaitConfig, *, precision: str = "highest",
+                 chunk_size: int | None = 32768, shard: bool = True):
+        if chunk_size is not None and not (isinstance(chunk_size, int) and chunk_size >= 1):
+            raise ValueError(f"chunk_size must be None or an int >= 1, got {chunk_size!r}")
+        self.spec, self.gait = spec, gait
+        self.precision = P.resolve_precision(P.check_precision(precision))
+        self.chunk_size = chunk_size
+        # All devices of all processes (jax.distributed): the same list as local_devices() on
+        # one host.
+        devices = jax.devices() if shard else jax.local_devices()
+        self.devices = devices if (shard and len(devices) > 1) else devices[:1]
+        self.rollout = make_mjx_rollout(spec, gait, self.precision)  # decision [D] -> Samples
+        to_traj = make_trajectory_fn(spec, load_model(spec))
+        self.trajectory = lambda d: to_traj(self.rollout(d))  # decision [D] -> Trajectory
+        self.chunk = 0  # the largest chunk compiled so far
+        # One jitted program over the chunks per function (the rollout, or a per_gait function).
+        self._programs: dict[Callable, Callable] = {}
+
+    def reset(self) -> None:
+        self.chunk = 0
+        self._programs.clear()
+
+    def simulate(self, decisions) -> Samples:
+        return self._batched(decisions, self.rollout, lambda: self.rollout)
+
+    def evaluate(self, decisions, per_gait):
+        """Chunked (``lax.map``) and, with several devices, sharded MJX evaluation of
+        ``decisions [P, D]``: rollout, trajectory and ``per_gait`` in one jitted program."""
+        return self._batched(decisions, per_gait,
+                             lambda: lambda d: per_gait(d, self.trajectory(d)))
+
+    def _program(self, key, make_per_decision):
+        if key not in self._programs:
+            batched = jax.vmap(make_per_decision())
+            kwargs = {}
+            if jax.process_count() > 1:  # gather the few kB of metrics onto every host
+                mesh = jax.sharding.Mesh(np.asarray(self.devices), ("pop",))
+                kwargs["out_shardings"] = jax.sharding.NamedSharding(
+                    mesh, jax.sharding.PartitionSpec())
+            self._programs[key] = jax.jit(lambda xs: jax.lax.map(batched, xs), **kwargs)
+        return self._programs[key]
+
+    def _batched(self, decisions, key, make_per_decision):
+        """``decisions [P, D]`` padded into chunks, mapped by the program of ``key``, unpadded."""
+        x = jnp.asarray(decisions, jnp.float32)
+        p, d = x.shape
+        ndev = len(self.devices)
+        chunk = p if self.chunk_size is None else min(self.chunk_size, p)
+        chunk = -(-chunk // ndev) * ndev  # a multiple of the device count
+        # Reuse the compiled chunk shape for smaller populations (pad instead of recompiling).
+        chunk = max(chunk, min(self.chunk, self.chunk_size or 1 << 62))
+        self.chunk = chunk
+        n = -(-p // chunk)
+        xs = pad_rows(x, n * chunk).reshape(n, chunk, d)
+        if ndev > 1:
+            mesh = jax.sharding.Mesh(np.asarray(self.devices), ("pop",))
+            xs = jax.device_put(xs, jax.sharding.NamedSharding(
+                mesh, jax.sharding.PartitionSpec(None, "pop")))
+        program = self._program(key, make_per_decision)
+        with P.x64_scope(self.precision):  # float64: traced and run with 64-bit types, then reset
+            out = program(xs)
+        return jax.tree.map(lambda v: v.reshape((n * chunk,) + v.shape[2:])[:p], out)

@@ -1,9 +1,9 @@
 """Native MuJoCo backend: ``mujoco.rollout`` on all CPU threads.
 
-The servo targets and the initial state come from the same JAX functions as the MJX backend;
-the rollout runs in double precision in MuJoCo's C engine, one thread per core; the recorded
-states and sensors are cut down to the sample poses and handed to the shared JAX trajectory and
-metrics code.
+The servo targets and the initial state come from the same JAX functions as the MJX backend
+(:mod:`edagait_jax.sim.controls`); the rollout runs in double precision in MuJoCo's C engine, one
+thread per core; the recorded states and sensors are cut down to the sample poses and handed to
+the shared JAX trajectory and metrics code (:class:`NativeSimulator`).
 
 Divergence: MuJoCo resets a simulation whose accelerations blow up ("Nan, Inf or huge value in
 QACC") and carries on from the reset state, which would look like a robot standing still. A reset
@@ -18,7 +18,10 @@ counters are no use here: the rollout resets each ``MjData`` before every rollou
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 
+import jax
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
@@ -26,7 +29,9 @@ from mujoco import rollout as mj_rollout
 from edagait_jax.biped.gait import GaitConfig
 from edagait_jax.biped.model import load_model
 from edagait_jax.biped.spec import BipedSpec
-from edagait_jax.sim.trajectory import Samples
+from edagait_jax.sim.base import Simulator, pad_rows
+from edagait_jax.sim.controls import make_controls_fn
+from edagait_jax.sim.trajectory import Samples, Trajectory, make_trajectory_fn
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
@@ -45,7 +50,7 @@ class NativeRollout:
         self.dt = spec.timestep
         self.stride = gait.sample_stride(self.dt)
         self.num_threads = num_threads or os.cpu_count() or 1
-        self._datas = [mujoco.MjData(self.model) for _ in range(self.num_threads)]
+        self.datas = [mujoco.MjData(self.model) for _ in range(self.num_threads)]
         self.nstate = mujoco.mj_stateSize(self.model, STATE_SPEC)
         d = mujoco.MjData(self.model)
         self._qpos_adr = self._field_offset(d, "qpos")
@@ -98,7 +103,7 @@ class NativeRollout:
         qvel0 = np.asarray(qvel0, dtype=np.float64)
         p, n, _ = ctrl.shape
         state, sensordata = mj_rollout.rollout(
-            self.model, self._datas, self.initial_states(qpos0, qvel0), ctrl,
+            self.model, self.datas, self.initial_states(qpos0, qvel0), ctrl,
             persistent_pool=False,
         )
         nq, nv = self.model.nq, self.model.nv
@@ -117,3 +122,64 @@ class NativeRollout:
             qacc=qacc.astype(np.float32), sensordata=sensordata[:, idx].astype(np.float32),
             unstable=unstable,
         )
+
+
+class NativeSimulator(Simulator):
+    """Batched native simulation: the JAX controls (jitted, vmapped), ``mujoco.rollout`` on every
+    CPU thread in float64, then ``per_gait`` jitted and vmapped over the batch.
+
+    Args:
+      spec, gait: the robot and the gait timing.
+      num_threads: rollout threads (default: every CPU core).
+
+    Padding: P gaits are padded (copies of the last gait, results dropped) to the largest batch
+    simulated so far: a few extra rollouts cost far less than compiling the JAX controls and
+    post-processing again for a new shape.
+
+    Attributes:
+      rollout: the :class:`NativeRollout` that runs the C rollouts (``ctrl, qpos0, qvel0 ->
+        Samples``).
+      batch: the largest batch simulated so far (0 before the first call).
+    """
+
+    def __init__(self, spec: BipedSpec, gait: GaitConfig, num_threads: int | None = None):
+        self.spec, self.gait = spec, gait
+        self.rollout = NativeRollout(spec, gait, num_threads)
+        self._controls = jax.jit(jax.vmap(make_controls_fn(spec, gait)))
+        self._to_trajectory = jax.jit(jax.vmap(make_trajectory_fn(spec, self.rollout.model)))
+        self.batch = 0
+        self._programs: dict[Callable, Callable] = {}  # per_gait -> jit(vmap(per_gait))
+
+    def reset(self) -> None:
+        self.batch = 0
+        self._programs.clear()
+
+    def controls(self, decisions):
+        """``decisions [P, D]`` -> ``ctrl [P, N, 6], qpos [P, 9], qvel [P, 9]`` (float64 numpy):
+        what the rollout is driven with (:func:`~edagait_jax.sim.controls.make_controls_fn`)."""
+        ctrl, qpos, qvel = self._controls(jnp.asarray(decisions, jnp.float32))
+        return tuple(np.asarray(a, np.float64) for a in (ctrl, qpos, qvel))
+
+    def _padded(self, decisions):
+        """The padded decisions ``[batch, D]``, their Samples, and P."""
+        x = jnp.asarray(decisions, jnp.float32)
+        p = x.shape[0]
+        self.batch = max(p, self.batch)
+        x = pad_rows(x, self.batch)
+        return x, self.rollout(*self.controls(x)), p
+
+    def simulate(self, decisions) -> Samples:
+        _, samples, p = self._padded(decisions)
+        return jax.tree.map(lambda a: a[:p], samples)
+
+    def trajectories(self, decisions) -> Trajectory:
+        _, samples, p = self._padded(decisions)
+        return jax.tree.map(lambda a: a[:p], self._to_trajectory(samples))
+
+    def evaluate(self, decisions, per_gait):
+        x, samples, p = self._padded(decisions)
+        traj = self._to_trajectory(samples)  # its own program: the numbers of a lone trajectory
+        if per_gait not in self._programs:
+            self._programs[per_gait] = jax.jit(jax.vmap(per_gait))
+        out = self._programs[per_gait](x, traj)
+        return jax.tree.map(lambda a: a[:p], out)
