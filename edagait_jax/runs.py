@@ -41,6 +41,7 @@ from edagait_jax.biped.gait import (
     ROLES,
 )
 from edagait_jax.biped.spec import JOINT_NAMES
+from edagait_jax.checkpoint import CHECKPOINTS_DIR
 from edagait_jax.config import ConfigError, RunConfig
 
 CONFIG_FILE = "config.json"
@@ -50,7 +51,6 @@ GAIT_FILE = "best_gait.json"
 GAIT_DEG_FILE = "best_gait_degrees.json"
 MODEL_FILE = "model.xml"
 FIGURES_DIR = "figures"
-CHECKPOINTS_DIR = "checkpoints"
 GAIT_FORMAT = "edagait-gait/1"
 DEFERRED_COST = 750.0  # edagait_jax.confirm.DEFERRED: a best gait never confirmed
 
@@ -109,18 +109,19 @@ def prepare_out_dir(path: Path, overwrite: bool) -> Path:
 
 
 def latest_checkpoint(run_dir: Path) -> int | None:
-    """The generation of the newest checkpoint that resume will restore, or None if none.
+    """The generation of the checkpoint that resume will restore, or None if none can be.
 
-    Same choice as :func:`edagait_jax.optimize.optimize` with ``resume=True``: the newest
-    committed checkpoint whose files match its sha256 manifest (or that has no manifest, a
-    checkpoint of an older version); a corrupt newer one is skipped (resume then moves it aside).
+    The store's own choice (:func:`edagait_jax.checkpoint.latest_valid`), looked at without
+    reporting or moving anything: a corrupt newer checkpoint is skipped (resume then reports
+    it and moves it aside); None when there is no checkpoint or none passes.
     """
-    from edagait_jax.optimize import checkpoint_steps, verify_checkpoint
+    from edagait_jax.checkpoint import CheckpointError, latest_valid
 
-    for step in reversed(checkpoint_steps(run_dir)):
-        if verify_checkpoint(Path(run_dir) / CHECKPOINTS_DIR / str(step)) in (None, "no manifest"):
-            return step
-    return None
+    try:
+        chosen = latest_valid(run_dir, quarantine=False)
+    except CheckpointError:
+        return None
+    return None if chosen is None else chosen.generation
 
 
 # ----------------------------------------------------------------------------------------------
@@ -436,7 +437,7 @@ def truncate_csv(path: Path, keep: Callable[[dict], bool]) -> list[dict]:
 def one_cycle(cfg: RunConfig, decision: np.ndarray) -> dict[str, np.ndarray]:
     """Servo targets over one full two-step cycle and the initial state of ``decision [D]``.
 
-    Exactly what the simulator is driven with (:func:`edagait_jax.sim.replay.make_cycle_fn`, the
+    Exactly what the simulator is driven with (:func:`edagait_jax.sim.controls.make_cycle_fn`, the
     same function the long-replay confirmation plays, so a gait file replays bit for bit as it
     was confirmed).
     """
@@ -446,7 +447,7 @@ def one_cycle(cfg: RunConfig, decision: np.ndarray) -> dict[str, np.ndarray]:
 
 @functools.lru_cache(maxsize=8)
 def _cycle_fn(spec, gait):
-    from edagait_jax.sim.replay import make_cycle_fn
+    from edagait_jax.sim.controls import make_cycle_fn
 
     return make_cycle_fn(spec, gait)
 

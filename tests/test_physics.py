@@ -94,7 +94,10 @@ def test_standing_robot_zmp_and_cop_at_the_com_projection(sim):
     np.testing.assert_allclose(fz[settled], weight, rtol=1e-2)  # the floor carries the weight
     assert np.max(np.abs(zmp[settled] - com_x[settled])) < 1e-3  # 1 mm
     assert np.max(np.abs(cop[settled] - com_x[settled])) < 1e-3
-    assert np.max(np.abs(traj.qvel[1][settled])) < 1e-2  # it really stands still
+    # It really stands still: every joint and root speed under 0.02 rad/s (0.3 % of the servo's
+    # 6.54 rad/s) once settled. Measured: the position servos' residual ringing on the contacts
+    # peaks at 0.0068 rad/s natively, 0.0079 in float32 MJX (CPU), 0.0102 in float64 MJX (H100).
+    assert np.max(np.abs(traj.qvel[1][settled])) < 2e-2
 
 
 def test_nominal_gait_walks_ten_steps(sim):
