@@ -8,9 +8,7 @@ and exits with status 2, before anything is written.
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
-import math
 import sys
 import time
 from pathlib import Path
@@ -205,6 +203,13 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--backends", nargs="+", choices=("mjx", "mujoco"), default=["mjx", "mujoco"])
     b.add_argument("--time-budget", type=float, default=1e9, help="seconds; skip the rest")
     b.add_argument("--no-physics-check", action="store_true")
+    b.add_argument("--reps", type=_positive_int, default=3, help="timed calls per row (3)")
+    b.add_argument("--native-max-population", type=_positive_int, default=16384,
+                   help="largest P run natively (16384)")
+    b.add_argument("--million", action="store_true",
+                   help="also evaluate P = 1,000,000 with MJX, chunked (GPU memory check)")
+    b.add_argument("--chunk-size", type=_positive_int, default=32768,
+                   help="MJX chunk for --million (32768)")
     b.add_argument("--out", metavar="DIR", default="runs/bench", help="output folder")
     return p
 
@@ -269,16 +274,17 @@ def _parse_sets(items: list[str]) -> dict[str, str]:
 
 
 def config_from_args(args: argparse.Namespace) -> RunConfig:
-    cfg = preset(args.preset)
-    flags = {}
-    for name, key in FLAG_KEYS.items():
-        v = getattr(args, name, None)
-        if v is not None:
-            flags[key] = v
+    """The config of ``optimize``'s arguments: preset, then the named options, then ``--set``."""
+    flags = {key: getattr(args, name, None) for name, key in FLAG_KEYS.items()}
+    return config_with_overrides(args.preset, flags, args.set)
+
+
+def config_with_overrides(preset_name: str, flags: dict[str, Any], sets: list[str]) -> RunConfig:
+    """Preset, then the given dotted keys (None = not given), then ``--set KEY=VALUE`` items."""
+    flags = {k: v for k, v in flags.items() if v is not None}
     if "eda.population" in flags and "eda.selected" not in flags:
         flags["eda.selected"] = max(2, flags["eda.population"] // 2)
-    cfg = cfg.with_overrides(flags)
-    return cfg.with_overrides(_parse_sets(args.set))
+    return preset(preset_name).with_overrides(flags).with_overrides(_parse_sets(sets))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -396,90 +402,23 @@ def cmd_render(args: argparse.Namespace, argv: list[str]) -> int:
     return 0
 
 
-SWEEP_COLUMNS = ("population", "selected", "learning_rate", "seed", "best_cost", "zmp_dev",
-                 "torque", "steps_walked", "distance", "replay_steps_walked", "replay_distance",
-                 "evaluations", "wall_s", "evals_per_s")
-
-
 def cmd_sweep(args: argparse.Namespace, argv: list[str]) -> int:
-    import numpy as np
+    from edagait_jax.runs import sweeps
 
-    from edagait_jax import runs
-    from edagait_jax.eda import STRATEGY_INFO
-    from edagait_jax.sweep import vmapped_runs
-
-    base = config_from_args(argparse.Namespace(
-        preset=args.preset, set=args.set, generations=args.generations, beta_f=args.beta_f,
-        sigma0=args.sigma0, backend=args.backend, population=None, selected=None,
-        learning_rate=None, seed=None, strategy=None, checkpoint_every=None))
-    pops = args.populations or [base.eda.population]
-    grid = []
-    for p, a, s in itertools.product(pops, args.learning_rates, args.seeds):
-        grid.append(base.with_overrides({"eda.population": p, "eda.selected": max(2, p // 2),
-                                         "eda.learning_rate": a, "eda.seed": s}))
+    base = config_with_overrides(args.preset, {
+        "eda.generations": args.generations, "objective.beta_f": args.beta_f,
+        "eda.sigma0": args.sigma0, "eda.backend": args.backend}, args.set)
     out = Path(args.out) if args.out else Path("runs") / time.strftime("sweep-%Y%m%d-%H%M%S")
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out} exists and is not a directory")
-    if (out / "sweep.csv").exists():
-        raise UsageError(f"--out {out} already holds a sweep.csv")
-    prob = runs.make_problem(base)
-    prob.ensure_reference()
-    out.mkdir(parents=True, exist_ok=True)
-    nominal = np.asarray(prob.nominal(), np.float32)
-    rows = []
-    _print(f"edagait: sweep of {len(grid)} runs x {base.eda.generations} generations "
-           f"(backend {prob.backend}) -> {out / 'sweep.csv'}")
-    vmappable = STRATEGY_INFO[base.eda.strategy].vmappable
-    groups: dict[int, list] = {}
-    for cfg in grid:  # runs of one population size share shapes: vmapped together
-        groups.setdefault(cfg.eda.population if vmappable else id(cfg), []).append(cfg)
-    done = 0
-    for group in groups.values():
-        strategy = runs.make_strategy(group[0], prob)
-        t0 = time.perf_counter()
-        states, _ = vmapped_runs(runs.host_objective(prob), strategy,
-                                 [c.eda.seed for c in group],
-                                 [c.eda.learning_rate for c in group], nominal,
-                                 group[0].eda.sigma0, group[0].eda.generations)
-        wall = time.perf_counter() - t0
-        best = np.asarray(states.best_solution)
-        for cfg, m in zip(group, runs.evaluate_gaits(prob, best), strict=True):
-            evals = cfg.eda.generations * cfg.eda.population
-            row = dict(population=cfg.eda.population, selected=cfg.eda.selected,
-                       learning_rate=cfg.eda.learning_rate, seed=cfg.eda.seed,
-                       best_cost=m["cost"], zmp_dev=m["zmp_dev"], torque=m["torque"],
-                       steps_walked=m["steps_walked"], distance=m["distance"],
-                       replay_steps_walked=m.get("replay_steps_walked", float("nan")),
-                       replay_distance=m.get("replay_distance", float("nan")),
-                       evaluations=evals, wall_s=round(wall / len(group), 3),
-                       evals_per_s=round(evals * len(group) / wall, 1))
-            rows.append(row)
-            done += 1
-            if not args.no_progress:
-                _print(f"  [{done}/{len(grid)}] P={row['population']} "
-                       f"alpha={row['learning_rate']} seed={row['seed']}: best cost "
-                       f"{row['best_cost']:.4f}")
-        if not args.no_progress:
-            _print(f"  {len(group)} runs of P={group[0].eda.population} vmapped together: "
-                   f"{wall:.1f} s")
-    runs.write_csv(out / "sweep.csv", SWEEP_COLUMNS, rows)
-    _print(format_table(rows, SWEEP_COLUMNS))
-    _print(f"edagait: wrote {out / 'sweep.csv'}")
+    try:
+        sweeps.check_sweep_dir(out)
+    except sweeps.RunError as e:
+        raise UsageError(str(e)) from None
+    log = None if args.no_progress else _print
+    rows = sweeps.run_sweep(base, args.populations or [base.eda.population],
+                            args.learning_rates, args.seeds, out, log=_print, progress=log)
+    _print(sweeps.format_table(rows, sweeps.SWEEP_COLUMNS))
+    _print(f"edagait: wrote {out / sweeps.SWEEP_FILE}")
     return 0
-
-
-def format_table(rows: list[dict], columns) -> str:
-    def cell(v):
-        if isinstance(v, float):
-            return f"{v:.4g}" if math.isfinite(v) else str(v)
-        return str(v)
-
-    cells = [[cell(r[c]) for c in columns] for r in rows]
-    widths = [max(len(c), *(len(r[i]) for r in cells)) if cells else len(c)
-              for i, c in enumerate(columns)]
-    lines = ["  ".join(c.rjust(w) for c, w in zip(columns, widths, strict=True))]
-    lines += ["  ".join(v.rjust(w) for v, w in zip(r, widths, strict=True)) for r in cells]
-    return "\n".join(lines)
 
 
 def cmd_benchmark(args: argparse.Namespace, argv: list[str]) -> int:
@@ -497,7 +436,9 @@ def cmd_benchmark(args: argparse.Namespace, argv: list[str]) -> int:
         raise UsageError(f"--populations must all be >= 2, got {pops}")
     benchmark.run(pops, backends=tuple(args.backends), solvers=tuple(solvers),
                   out_dir=args.out, time_budget_s=args.time_budget,
-                  check_physics=not args.no_physics_check)
+                  native_max_population=args.native_max_population, reps=args.reps,
+                  check_physics=not args.no_physics_check, million=args.million,
+                  chunk_size=args.chunk_size)
     return 0
 
 

@@ -22,9 +22,9 @@ import jax
 import numpy as np
 
 from edagait_jax import runs
-from edagait_jax.cli import format_table
 from edagait_jax.config import preset
 from edagait_jax.optimize import optimize
+from edagait_jax.runs.sweeps import format_table
 
 ROOT = Path(__file__).resolve().parents[1]
 COLUMNS = ("population", "selected", "generations", "evaluations", "wall_s", "evals_per_s",

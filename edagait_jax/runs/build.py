@@ -1,0 +1,129 @@
+"""Objects from a config: the problem, the strategy, the host objective, gait metrics."""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import functools
+import io
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from edagait_jax.biped.gait import NUM_DIMS
+from edagait_jax.config import ConfigError, RunConfig
+from edagait_jax.runs.files import AUX_NAMES, REPORT_METRICS
+
+# ----------------------------------------------------------------------------------------------
+# Problem, strategy, objective from a config.
+
+
+_PROBLEMS: dict[Any, Any] = {}
+_STRATEGIES: dict[Any, Any] = {}
+
+
+def make_problem(cfg: RunConfig, reference: tuple[float, float] | None = None,
+                 backend: str | None = None):
+    """The BipedProblem of a config (raises ConfigError when the robot cannot be built).
+
+    Problems are cached per (spec, gait, objective, backend, precision) within the process, so
+    that repeated runs (sweeps, resume, tests) reuse the compiled JAX functions; the cached one
+    keeps the reference it computed from its nominal gait. A given ``reference`` (a run's or a
+    gait file's) comes back on a shallow copy that shares the simulator and its compiled
+    programs, so the cached problem is never changed under other callers.
+    """
+    with contextlib.redirect_stdout(io.StringIO()):  # mujoco.mjx prints "Failed to import warp"
+        from edagait_jax.problem import BipedProblem
+
+    key = (cfg.spec, cfg.gait, cfg.objective, backend or cfg.eda.backend, cfg.eda.precision)
+    if key not in _PROBLEMS:
+        _PROBLEMS[key] = _build_problem(BipedProblem, cfg, backend)
+        if len(_PROBLEMS) > 8:
+            _PROBLEMS.pop(next(iter(_PROBLEMS)))
+    prob = _PROBLEMS[key]
+    if reference is not None:
+        prob = copy.copy(prob)
+        prob.reference = (float(reference[0]), float(reference[1]))
+    return prob
+
+
+def _build_problem(cls, cfg: RunConfig, backend: str | None):
+    try:
+        prob = cls(spec=cfg.spec, gait=cfg.gait, objective=cfg.objective,
+                   backend=backend or cfg.eda.backend, precision=cfg.eda.precision)
+        prob.nominal()  # IK of the nominal gait: fails when the geometry is out of reach
+        _ = prob.mjcf
+        # The reference of eq. 12: refuses (one line) when the nominal gait is infeasible.
+        prob.ensure_reference(cfg.eda.population)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    return prob
+
+
+def make_strategy(cfg: RunConfig, prob):
+    from edagait_jax.eda import make_strategy as _make
+
+    e = cfg.eda
+    key = (cfg.spec, e.strategy, e.population, e.selected, e.learning_rate, e.min_std)
+    if key in _STRATEGIES:
+        return _STRATEGIES[key]
+    kw = dict(num_dims=NUM_DIMS, population_size=e.population, num_selected=e.selected,
+              learning_rate=e.learning_rate, lower=prob.lower, upper=prob.upper,
+              min_std=e.min_std)
+    try:
+        strategy = _make(e.strategy, **kw)
+    except ValueError as err:
+        raise ConfigError(f"eda: {err}") from None
+    if len(_STRATEGIES) >= 16:
+        _STRATEGIES.pop(next(iter(_STRATEGIES)))
+    _STRATEGIES[key] = strategy
+    return strategy
+
+
+def host_objective(prob) -> Callable:
+    """``x [P, D]`` (numpy) -> ``(fitness [P], aux)``: eq. 12 plus the metrics logged per gen,
+    with the long-replay confirmation of :mod:`edagait_jax.confirm` (a gait becomes the best so
+    far only once it walks ``objective.replay_steps`` steps in native MuJoCo)."""
+    from edagait_jax.confirm import ConfirmedObjective
+
+    return ConfirmedObjective(prob, AUX_NAMES)
+
+
+def evaluate_gaits(prob, decisions: np.ndarray, *, replay: bool = True) -> list[dict[str, float]]:
+    """Metrics of each row of ``decisions [P, D]`` as dicts of floats (``cost`` = eq. 12).
+
+    With ``replay`` (and ``objective.replay_steps > 0``) each gait is also replayed for
+    ``replay_steps`` steps in native MuJoCo as its gait file plays: ``replay_steps_walked``,
+    ``replay_distance`` (m) and ``replay_walks`` (1.0 when it walked them all).
+    """
+    x = np.asarray(decisions, np.float32)
+    fitness, m = prob.evaluate(x)
+    long = None
+    if replay and prob.objective.replay_steps > 0:
+        long = long_replay(prob)(x)
+    out = []
+    for i in range(len(decisions)):
+        row = {"cost": float(np.asarray(fitness)[i])}
+        row.update({k: float(np.asarray(v)[i]) for k, v in m.items()})
+        if long is not None:
+            row.update(replay_steps_walked=float(long.steps_walked[i]),
+                       replay_distance=float(long.distance[i]),
+                       replay_walks=float(long.walks[i]))
+        out.append({k: row[k] for k in REPORT_METRICS if k in row})
+    return out
+
+
+def long_replay(prob):
+    """The :class:`~edagait_jax.sim.replay.LongReplay` of a problem's robot, gait and thresholds."""
+    o = prob.objective
+    return _long_replay(prob.spec, prob.gait, o.replay_steps, o.fall_height_ratio, o.fall_pitch)
+
+
+@functools.lru_cache(maxsize=8)
+def _long_replay(spec, gait, steps, height_ratio, max_pitch):
+    from edagait_jax.sim.replay import LongReplay
+
+    return LongReplay(spec, gait, steps, height_ratio=height_ratio, max_pitch=max_pitch)
+
+

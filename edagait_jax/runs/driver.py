@@ -1,0 +1,178 @@
+"""One run, start to finish: optimize (or resume) into a run directory and write every output."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from edagait_jax.config import RunConfig
+from edagait_jax.runs.build import evaluate_gaits, host_objective, make_problem, make_strategy
+from edagait_jax.runs.files import (
+    CHECKPOINTS_DIR,
+    CONFIG_FILE,
+    DEFERRED_COST,
+    DISTRIBUTION_FILE,
+    FIGURES_DIR,
+    GAIT_DEG_FILE,
+    GAIT_FILE,
+    METRICS_COLUMNS,
+    METRICS_FILE,
+    MODEL_FILE,
+    CsvAppender,
+    distribution_columns,
+    distribution_row,
+    latest_checkpoint,
+    logging_strategy,
+    read_csv,
+    record_to_row,
+    truncate_csv,
+    write_config,
+    write_csv,
+)
+from edagait_jax.runs.gaitfile import degrees_document, gait_document, write_gait
+
+# ----------------------------------------------------------------------------------------------
+# One run, start to finish.
+
+
+@dataclasses.dataclass
+class RunSummary:
+    run_dir: Path
+    generations: int
+    evaluations: int
+    best: dict[str, float]
+    nominal: dict[str, float]
+    wall_time: float
+    total_time: float
+    backend: str
+    figures: list[Path]
+
+    def text(self) -> str:
+        b, n = self.best, self.nominal
+        walks = b.get("replay_walks", 1.0) >= 1.0
+        if b["cost"] >= DEFERRED_COST or not walks:
+            why = (f"violation {b['violation']:.3g}" if b["cost"] >= 1000.0 else
+                   f"it falls at step {b.get('replay_steps_walked', float('nan')):.0f} of the "
+                   f"{self.replay_steps}-step replay")
+            verdict = (f"NO GAIT FOUND that meets every constraint and walks the "
+                       f"{self.replay_steps}-step replay (best cost {b['cost']:.4f}: {why}); "
+                       f"nominal {n['cost']:.4f}")
+        else:
+            gain = 100 * (1 - b["cost"] / n["cost"]) if n["cost"] else float("nan")
+            verdict = (f"Best cost {b['cost']:.4f} vs nominal {n['cost']:.4f} "
+                       f"({abs(gain):.1f} % {'lower' if gain >= 0 else 'higher'})")
+        replay = ""
+        if "replay_steps_walked" in b:
+            replay = (f"; long replay (plain MuJoCo): {b['replay_steps_walked']:.0f} of "
+                      f"{self.replay_steps} steps, {b['replay_distance']:.2f} m (nominal "
+                      f"{n.get('replay_steps_walked', float('nan')):.0f} steps, "
+                      f"{n.get('replay_distance', float('nan')):.2f} m); {self.num_replays} "
+                      f"long replays confirmed the best so far")
+        files = ", ".join([CONFIG_FILE, METRICS_FILE, DISTRIBUTION_FILE, MODEL_FILE, GAIT_FILE,
+                           f"{CHECKPOINTS_DIR}/", f"{FIGURES_DIR}/"])
+        return (
+            f"Done: {self.generations} generations ({self.evaluations} evaluations, "
+            f"{self.backend} backend) in {self.wall_time:.1f} s this call "
+            f"({self.total_time:.1f} s in all). {verdict}; ZMP deviation {b['zmp_dev']:.3g} m^2 "
+            f"(nominal {n['zmp_dev']:.3g}), mean summed |torque| {b['torque']:.3f} N*m "
+            f"(nominal {n['torque']:.3f}); steps walked {b['steps_walked']:.0f} of "
+            f"{self.steps_total} (nominal {n['steps_walked']:.0f}), distance "
+            f"{b['distance']:.3f} m (nominal {n['distance']:.3f} m){replay}. Files in "
+            f"{self.run_dir}: {files}."
+        )
+
+    steps_total: int = 0
+    replay_steps: int = 0
+    num_replays: int = 0
+
+
+def run_optimization(cfg: RunConfig, run_dir: Path, *, prob=None, resume: bool = False,
+                     progress: bool = True, degrees: bool = False, figures: bool = True,
+                     command: list[str] | None = None) -> RunSummary:
+    """Runs (or resumes) the EDA of ``cfg`` into ``run_dir`` and writes every output.
+
+    ``run_dir`` must already have been validated/prepared (:func:`prepare_out_dir`), or hold a
+    run when ``resume``. ``prob`` may be passed when already built (with its reference).
+    """
+    import jax
+
+    from edagait_jax.optimize import CheckpointError, checkpoint_steps, optimize
+
+    run_dir = Path(run_dir)
+    start = latest_checkpoint(run_dir) if resume else None
+    if resume and start is None and checkpoint_steps(run_dir):
+        # Every checkpoint is corrupt: fail before the config and CSVs are touched.
+        raise CheckpointError(f"no checkpoint under {run_dir / CHECKPOINTS_DIR} can be restored")
+    if prob is None:
+        prob = make_problem(cfg)
+    strategy = make_strategy(cfg, prob)
+    nominal = prob.nominal()
+    prob.ensure_reference(cfg.eda.population)
+    (run_dir / MODEL_FILE).write_text(prob.mjcf)
+    write_config(run_dir, cfg, prob, command=command, status="running")
+
+    metrics_path = run_dir / METRICS_FILE
+    dist_path = run_dir / DISTRIBUTION_FILE
+    start = start or 0
+    if resume:
+        old = truncate_csv(metrics_path, lambda r: r["generation"] <= start)
+        truncate_csv(dist_path, lambda r: r["generation"] < start)
+        offset = old[-1]["elapsed_s"] if old and old[-1]["generation"] == start else 0.0
+    else:
+        for p in (metrics_path, dist_path):
+            p.unlink(missing_ok=True)
+        offset = 0.0
+    metrics_out = CsvAppender(metrics_path, METRICS_COLUMNS)
+    dist_out = CsvAppender(dist_path, distribution_columns())
+    strategy = logging_strategy(strategy, dist_out)
+
+    def callback(record):
+        metrics_out.append(record_to_row(record, offset))
+
+    objective = host_objective(prob)
+    try:
+        result = optimize(
+            objective, strategy, jax.random.key(cfg.eda.seed),
+            np.asarray(nominal, np.float32), cfg.eda.sigma0, cfg.eda.generations,
+            run_dir=run_dir, checkpoint_every=cfg.eda.checkpoint_every, progress=progress,
+            jit_objective=False, callback=callback, resume=resume,
+        )
+        dist_out.append(distribution_row(result.state))
+    finally:
+        metrics_out.close()
+        dist_out.close()
+    rows = read_csv(metrics_path)
+    # Rewrite from the complete history (restored + new) so no generation is doubled or lost.
+    by_gen = {int(r["generation"]): r for r in rows}
+    final_rows = []
+    for rec in result.records:
+        g = int(rec["generation"])
+        final_rows.append(by_gen[g] if g in by_gen else record_to_row(rec, offset))
+    write_csv(metrics_path, METRICS_COLUMNS, final_rows)
+
+    best = np.asarray(result.state.best_solution, np.float64)
+    best_m, nom_m = evaluate_gaits(prob, np.stack([best, nominal]))
+    doc = gait_document(cfg, best, metrics=best_m, nominal_metrics=nom_m,
+                        reference=prob.reference, source=str(run_dir), degrees=degrees)
+    write_gait(run_dir / GAIT_FILE, doc)
+    if degrees:
+        write_gait(run_dir / GAIT_DEG_FILE, degrees_document(doc))
+    figs: list[Path] = []
+    if figures:
+        from edagait_jax import plots
+
+        figs = plots.run_figures(run_dir, cfg, prob, result.history, read_csv(dist_path), best,
+                                 nominal)
+    total = final_rows[-1]["elapsed_s"] if final_rows else result.wall_time
+    write_config(run_dir, cfg, prob, command=command, status="done",
+                 extra={"generations_done": len(final_rows), "wall_time_s": total})
+    return RunSummary(run_dir=run_dir, generations=len(final_rows),
+                      evaluations=len(final_rows) * cfg.eda.population, best=best_m,
+                      nominal=nom_m, wall_time=result.wall_time, total_time=total,
+                      backend=prob.backend, figures=figs, steps_total=cfg.gait.num_steps,
+                      replay_steps=cfg.objective.replay_steps,
+                      num_replays=getattr(objective, "num_replays", 0))
+
+

@@ -1,0 +1,178 @@
+"""The gait file ``best_gait.json``: one cycle of servo targets, the key poses, the metrics and
+the long replay of a gait; read back for ``evaluate``, ``render`` and plain-MuJoCo players."""
+
+from __future__ import annotations
+
+import functools
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import edagait_jax
+from edagait_jax.biped.gait import DECISION_NAMES, KEY_POSES, LEG_JOINTS, NUM_DIMS, ROLES
+from edagait_jax.biped.spec import JOINT_NAMES
+from edagait_jax.config import ConfigError, RunConfig
+from edagait_jax.runs.files import DEFERRED_COST, GAIT_FORMAT, RunError, _read_json, _write_json
+
+# ----------------------------------------------------------------------------------------------
+# best_gait.json
+
+
+def one_cycle(cfg: RunConfig, decision: np.ndarray) -> dict[str, np.ndarray]:
+    """Servo targets over one full two-step cycle and the initial state of ``decision [D]``.
+
+    Exactly what the simulator is driven with (:func:`edagait_jax.sim.controls.make_cycle_fn`, the
+    same function the long-replay confirmation plays, so a gait file replays bit for bit as it
+    was confirmed).
+    """
+    q, qpos, qvel = _cycle_fn(cfg.spec, cfg.gait)(decision)
+    return dict(targets=q, qpos=qpos, qvel=qvel)
+
+
+@functools.lru_cache(maxsize=8)
+def _cycle_fn(spec, gait):
+    from edagait_jax.sim.controls import make_cycle_fn
+
+    return make_cycle_fn(spec, gait)
+
+
+def gait_document(cfg: RunConfig, decision: np.ndarray, *, metrics: dict | None = None,
+                  nominal_metrics: dict | None = None, reference=None, source: str = "",
+                  degrees: bool = False) -> dict[str, Any]:
+    decision = np.asarray(decision, np.float64)
+    cyc = one_cycle(cfg, decision)
+    spec, gait = cfg.spec, cfg.gait
+    nested = decision.reshape(len(KEY_POSES), len(ROLES), len(LEG_JOINTS))
+    doc = {
+        "format": GAIT_FORMAT,
+        "edagait_version": edagait_jax.__version__,
+        "source": source,
+        "units": "radians, seconds, metres",
+        "joint_names": list(JOINT_NAMES),
+        "dt": spec.timestep,
+        "step_time": gait.step_time,
+        "cycle_time": 2 * gait.step_time,
+        "num_targets": int(cyc["targets"].shape[0]),
+        "key_poses": {
+            "values": {n: float(v) for n, v in zip(DECISION_NAMES, decision, strict=True)},
+            "nested": nested.tolist(),
+            "nested_axes": ["key_pose", "role", "joint"],
+            "key_pose_names": list(KEY_POSES),
+            "key_pose_times": [0.0, gait.t_a, gait.t_a + gait.t_b],
+            "roles": list(ROLES),
+            "joints": list(LEG_JOINTS),
+        },
+        "decision": decision.tolist(),
+        "initial_qpos": cyc["qpos"].tolist(),
+        "initial_qvel": cyc["qvel"].tolist(),
+        "qpos_names": ["root_x", "root_z", "root_pitch", *JOINT_NAMES],
+        "targets": cyc["targets"].tolist(),
+        "playback": "load model.xml; set qpos/qvel to initial_qpos/initial_qvel; at control "
+                    "step k set ctrl = targets[k % num_targets]; mj_step",
+        "metrics": metrics,
+        "nominal_metrics": nominal_metrics,
+        "long_replay": _long_replay_doc(cfg, metrics),
+        "reference": list(reference) if reference is not None else None,
+        "config": cfg.to_dict(),
+    }
+    if degrees:
+        doc["targets_deg"] = np.degrees(cyc["targets"]).tolist()
+    return doc
+
+
+def _long_replay_doc(cfg: RunConfig, metrics: dict | None) -> dict[str, Any] | None:
+    """The long plain-MuJoCo replay of the gait, as recorded in its gait file."""
+    if not metrics or "replay_steps_walked" not in metrics:
+        return None
+    n = cfg.objective.replay_steps
+    walks = metrics["replay_walks"] >= 1.0
+    feasible = metrics.get("cost", 0.0) < DEFERRED_COST
+    return {
+        "steps": n,
+        "steps_walked": int(metrics["replay_steps_walked"]),
+        "distance_m": metrics["replay_distance"],
+        "walks": bool(walks),
+        "found": bool(walks and feasible),
+        "note": (f"replayed {n} steps from this file in native MuJoCo: walks all of them"
+                 if walks else
+                 f"NO GAIT FOUND that walks {n} steps: this one falls at step "
+                 f"{int(metrics['replay_steps_walked'])}"),
+        "criterion": f"hip above {cfg.objective.fall_height_ratio:g} of its start height, "
+                     f"|torso pitch| < {math.degrees(cfg.objective.fall_pitch):.0f} deg, "
+                     f"finite state",
+    }
+
+
+def write_gait(path: Path, doc: dict) -> None:
+    _write_json(Path(path), doc)
+
+
+def load_gait(path: Path) -> tuple[np.ndarray, RunConfig, tuple[float, float] | None, dict]:
+    """Reads a gait file: ``(decision [D], config, reference or None, document)``.
+
+    Accepts a ``best_gait.json`` (uses ``decision`` or ``key_poses.values``); a file without a
+    ``config`` uses the default robot. Raises RunError on anything malformed.
+    """
+    path = Path(path)
+    doc = _read_json(path)
+    if not isinstance(doc, dict):
+        raise RunError(f"{path}: a gait file must be a JSON object")
+    values = doc.get("decision")
+    if values is None:
+        kp = doc.get("key_poses")
+        if isinstance(kp, dict) and isinstance(kp.get("values"), dict):
+            named = kp["values"]
+            missing = [n for n in DECISION_NAMES if n not in named]
+            if missing:
+                raise RunError(f"{path}: key_poses.values lacks {', '.join(missing)}")
+            values = [named[n] for n in DECISION_NAMES]
+        elif isinstance(kp, dict) and all(n in kp for n in DECISION_NAMES):
+            values = [kp[n] for n in DECISION_NAMES]
+        else:
+            raise RunError(f"{path}: no 'decision' list or 'key_poses' of the 18 key-pose angles")
+    try:
+        decision = np.asarray(values, np.float64)
+    except (TypeError, ValueError):
+        raise RunError(f"{path}: key poses must be numbers") from None
+    if decision.shape != (NUM_DIMS,):
+        raise RunError(f"{path}: expected {NUM_DIMS} key-pose angles, got shape "
+                       f"{list(decision.shape)}")
+    if not np.all(np.isfinite(decision)):
+        raise RunError(f"{path}: key poses must be finite numbers")
+    try:
+        cfg = RunConfig.from_dict(doc["config"]) if doc.get("config") is not None else RunConfig()
+    except ConfigError as e:
+        raise RunError(f"{path}: bad config: {e}") from None
+    ref = doc.get("reference")
+    if ref is not None:
+        try:
+            ref = (float(ref[0]), float(ref[1]))
+        except (TypeError, ValueError, IndexError, KeyError):
+            raise RunError(f"{path}: reference must be [f_ref, g_ref]") from None
+        if not (ref[0] > 0 and ref[1] > 0):
+            raise RunError(f"{path}: reference must be positive, got {list(ref)}")
+    return decision, cfg, ref, doc
+
+
+def _deg_qpos(q: list[float]) -> list[float]:
+    q = list(q)
+    return q[:2] + [math.degrees(v) for v in q[2:]]
+
+
+def degrees_document(doc: dict[str, Any]) -> dict[str, Any]:
+    """``best_gait_degrees.json``: a gait document with its angles in degrees, for reading."""
+    deg = dict(doc, units="degrees, seconds, metres",
+               targets=np.degrees(np.asarray(doc["targets"])).tolist(),
+               initial_qpos=_deg_qpos(doc["initial_qpos"]),
+               initial_qvel=_deg_qpos(doc["initial_qvel"]),
+               decision=np.degrees(np.asarray(doc["decision"], np.float64)).tolist())
+    deg.pop("targets_deg", None)
+    deg["key_poses"] = dict(doc["key_poses"],
+                            values={k: math.degrees(v)
+                                    for k, v in doc["key_poses"]["values"].items()},
+                            nested=np.degrees(np.asarray(doc["key_poses"]["nested"])).tolist())
+    deg["playback"] = ("degrees for reading; angles (not root x/z) converted; "
+                       "MuJoCo's model.xml expects radians: play best_gait.json")
+    return deg
