@@ -28,8 +28,7 @@ import dataclasses
 import functools
 import time
 from collections.abc import Callable
-from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import jax
 import jax.numpy as jnp
@@ -47,6 +46,9 @@ from edagait_jax.checkpoint import (  # re-exported: older imports name them her
     write_manifest,
 )
 from edagait_jax.eda import Strategy
+
+if TYPE_CHECKING:  # annotations only: the loop itself touches no path
+    from pathlib import Path
 
 __all__ = [
     "CHECKPOINTS_DIR",

@@ -14,6 +14,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+from plain_replay import replay_qpos
 
 from edagait_jax.cli import main
 from edagait_jax.config import PRESETS, ConfigError, EDAConfig, RunConfig
@@ -246,23 +247,6 @@ def test_help(cmd, capsys):
 # Acceptance: best_gait.json replays on model.xml with plain mujoco only.
 
 
-def replay(run_dir: Path, num_steps: int) -> tuple[np.ndarray, np.ndarray]:
-    """Plain-mujoco playback (no edagait import): returns qpos before and after each step."""
-    gait = json.loads((run_dir / "best_gait.json").read_text())
-    model = mujoco.MjModel.from_xml_path(str(run_dir / "model.xml"))
-    data = mujoco.MjData(model)
-    data.qpos[:] = gait["initial_qpos"]
-    data.qvel[:] = gait["initial_qvel"]
-    targets = np.asarray(gait["targets"])
-    n = round(num_steps * gait["step_time"] / gait["dt"])
-    qpos = [data.qpos.copy()]
-    for k in range(n):
-        data.ctrl[:] = targets[k % len(targets)]
-        mujoco.mj_step(model, data)
-        qpos.append(data.qpos.copy())
-    return np.asarray(qpos), targets
-
-
 def test_best_gait_replays_without_falling(tmp_path: Path):
     out = tmp_path / "walk"
     assert main(["optimize", "--population", "16", "--selected", "8", "--generations", "3",
@@ -270,7 +254,7 @@ def test_best_gait_replays_without_falling(tmp_path: Path):
                  "--out", str(out)]) == 0
     gait = json.loads((out / "best_gait.json").read_text())
     assert gait["metrics"]["cost"] < 1.0  # feasible and better than the nominal
-    qpos, _ = replay(out, 10)
+    qpos = replay_qpos(out, 10)
     z0 = qpos[0, 1]
     assert np.all(qpos[:, 1] > 0.7 * z0), qpos[:, 1].min() / z0
     assert np.all(np.abs(qpos[:, 2]) < np.radians(45)), np.degrees(np.abs(qpos[:, 2]).max())

@@ -16,9 +16,9 @@ of the whole product.
 import json
 from pathlib import Path
 
-import mujoco
 import numpy as np
 import pytest
+from plain_replay import replay_qpos
 
 from edagait_jax.cli import main
 
@@ -29,21 +29,6 @@ def paper_run(tmp_path_factory) -> Path:
     assert main(["optimize", "--preset", "paper", "--backend", "mujoco", "--no-progress",
                  "--no-figures", "--out", str(out)]) == 0
     return out
-
-
-def _plain_mujoco_replay(run_dir: Path, num_steps: int) -> np.ndarray:
-    gait = json.loads((run_dir / "best_gait.json").read_text())
-    model = mujoco.MjModel.from_xml_path(str(run_dir / "model.xml"))
-    data = mujoco.MjData(model)
-    data.qpos[:] = gait["initial_qpos"]
-    data.qvel[:] = gait["initial_qvel"]
-    targets = np.asarray(gait["targets"])
-    qpos = [data.qpos.copy()]
-    for k in range(round(num_steps * gait["step_time"] / gait["dt"])):
-        data.ctrl[:] = targets[k % len(targets)]
-        mujoco.mj_step(model, data)
-        qpos.append(data.qpos.copy())
-    return np.asarray(qpos)
 
 
 def test_paper_preset_beats_the_nominal_gait(paper_run):
@@ -60,7 +45,7 @@ def test_paper_preset_beats_the_nominal_gait(paper_run):
 
 
 def test_paper_gait_replays_100_steps_in_plain_mujoco(paper_run):
-    qpos = _plain_mujoco_replay(paper_run, 100)
+    qpos = replay_qpos(paper_run, 100)
     z0 = qpos[0, 1]
     assert np.all(qpos[:, 1] > 0.7 * z0), qpos[:, 1].min() / z0
     assert np.all(np.abs(qpos[:, 2]) < np.radians(45)), np.degrees(np.abs(qpos[:, 2]).max())

@@ -19,9 +19,9 @@ import math
 from pathlib import Path
 
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 import pytest
+from plain_replay import steps_walked
 
 from edagait_jax import runs
 from edagait_jax.biped.gait import GaitConfig
@@ -34,25 +34,6 @@ from edagait_jax.objective.cost import INFEASIBLE, ObjectiveConfig
 from edagait_jax.objective.zmp import contact_support
 from edagait_jax.problem import BipedProblem
 from edagait_jax.sim.replay import LongReplay, ReplayResult
-
-
-def plain_replay(run_dir: Path, num_steps: int) -> tuple[int, float]:
-    """Plays run_dir/best_gait.json on model.xml with nothing but mujoco; (steps, distance)."""
-    gait = json.loads((run_dir / "best_gait.json").read_text())
-    model = mujoco.MjModel.from_xml_path(str(run_dir / "model.xml"))
-    data = mujoco.MjData(model)
-    data.qpos[:] = gait["initial_qpos"]
-    data.qvel[:] = gait["initial_qvel"]
-    targets = np.asarray(gait["targets"])
-    per_step = round(gait["step_time"] / gait["dt"])
-    z0, x0 = data.qpos[1], data.qpos[0]
-    for k in range(num_steps * per_step):
-        data.ctrl[:] = targets[k % len(targets)]
-        mujoco.mj_step(model, data)
-        if not (np.all(np.isfinite(data.qpos)) and data.qpos[1] > 0.7 * z0
-                and abs(data.qpos[2]) < math.pi / 4):
-            return k // per_step, float(data.qpos[0] - x0)
-    return num_steps, float(data.qpos[0] - x0)
 
 
 def _write_gait_dir(tmp: Path, cfg: RunConfig, decision) -> Path:
@@ -70,7 +51,7 @@ def test_long_replay_plays_exactly_what_the_gait_file_plays(tmp_path):
     res = LongReplay(cfg.spec, cfg.gait, 30)(x)
     assert 0 < res.walks.sum() < len(x), res.steps_walked  # both verdicts are exercised
     for i in range(len(x)):
-        steps, dist = plain_replay(_write_gait_dir(tmp_path / str(i), cfg, x[i]), 30)
+        steps, dist = steps_walked(_write_gait_dir(tmp_path / str(i), cfg, x[i]), 30)
         assert res.steps_walked[i] == steps
         assert res.distance[i] == dist  # bit for bit: the same controls, model and state
 
@@ -151,7 +132,7 @@ def test_emitted_gait_of_a_short_run_walks_100_steps(tmp_path):
                  "--no-figures", "--out", str(out)]) == 0
     doc = json.loads((out / "best_gait.json").read_text())
     assert doc["long_replay"]["steps"] == 100
-    steps, dist = plain_replay(out, 100)
+    steps, dist = steps_walked(out, 100)
     assert doc["long_replay"]["found"], doc["long_replay"]
     assert steps == 100 and dist > 0.5 * 100 * 0.05
     assert doc["long_replay"]["steps_walked"] == steps
