@@ -69,31 +69,21 @@ def simulate_dense(cfg, decision: np.ndarray):
 
 
 def zmp_series(cfg, traj) -> dict[str, np.ndarray]:
-    """ZMP x (eq. 9), stable region (eq. 11), desired ZMP and CoP at every sample of ``traj``."""
-    import jax
+    """ZMP x (eq. 9), stable region (eq. 11), desired ZMP and CoP at every sample of ``traj``:
+    :func:`edagait_jax.objective.zmp.zmp_series`, the series the metrics are computed from."""
     import jax.numpy as jnp
 
-    from edagait_jax.objective.zmp import (
-        centre_of_pressure,
-        link_mass_inertia,
-        stable_region,
-        support_schedule,
-        zmp_x,
-    )
+    from edagait_jax.objective import zmp as Z
 
-    masses, inertias = (jnp.asarray(a, jnp.float32) for a in link_mass_inertia(cfg.spec))
+    masses, inertias = (jnp.asarray(a, jnp.float32) for a in Z.link_mass_inertia(cfg.spec))
     times = np.asarray(traj.time, np.float64)
-    sched = support_schedule(cfg.gait, times)
-    zmp, _ = jax.vmap(lambda c, a, th: zmp_x(masses, inertias, c, a, th))(
-        jnp.asarray(traj.com), jnp.asarray(traj.com_acc), jnp.asarray(traj.theta_acc))
-    cop, fz = centre_of_pressure(jnp.asarray(traj.contact_force), jnp.asarray(traj.contact_pos))
-    lo, hi = jax.vmap(lambda p, s, sr: stable_region(p, cfg.spec.contact_radius, s, sr))(
-        jnp.asarray(traj.foot_points), jnp.asarray(sched.single),
-        jnp.asarray(sched.stance_right))
-    lo, hi = np.asarray(lo), np.asarray(hi)
-    return dict(time=times, zmp=np.asarray(zmp), lo=lo, hi=hi, desired=0.5 * (lo + hi),
-                cop=np.asarray(cop), fz=np.asarray(fz), single=sched.single,
-                step=sched.step_index)
+    sched = Z.support_schedule(cfg.gait, times)
+    t = type(traj)(*(jnp.asarray(a) for a in traj))
+    z = {k: np.asarray(v) for k, v in Z.zmp_series(
+        masses, inertias, cfg.spec.contact_radius, t, jnp.asarray(sched.single),
+        jnp.asarray(sched.stance_right)).items()}
+    return dict(time=times, zmp=z["zmp"], lo=z["lo"], hi=z["hi"], desired=z["desired"],
+                cop=z["cop"], fz=z["fz"], single=sched.single, step=sched.step_index)
 
 
 def cycle_window(cfg, times: np.ndarray) -> tuple[np.ndarray, float]:

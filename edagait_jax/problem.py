@@ -33,7 +33,7 @@ from edagait_jax.biped.gait import (
 )
 from edagait_jax.biped.model import build_mjcf, load_model
 from edagait_jax.biped.spec import BipedSpec
-from edagait_jax.config import ConfigError
+from edagait_jax.config import BACKENDS, ConfigError
 from edagait_jax.objective.cost import ObjectiveConfig, combine
 from edagait_jax.objective.metrics import CONSTRAINT_NAMES, METRIC_NAMES, make_metrics_fn
 from edagait_jax.sim.base import Simulator
@@ -48,7 +48,6 @@ __all__ = [
     "make_metrics_fn", "make_simulator", "sample_times",
 ]
 
-BACKENDS = ("auto", "mjx", "mujoco")
 
 
 class NominalGaitError(ConfigError):

@@ -29,10 +29,10 @@ import sys
 from pathlib import Path
 
 from edagait_jax.cli import main as edagait
+from edagait_jax.plots import FIGURE_FILES
 
 ROOT = Path(__file__).resolve().parents[1]
-FIGS = ("fig4_q1_distribution.png", "fig5_torque.png", "fig6_zmp.png", "sticks.png",
-        "convergence.png")
+FIGS = tuple(FIGURE_FILES.values())  # the figure names, defined once in edagait_jax.plots
 
 
 def _pct(new: float, old: float) -> str:

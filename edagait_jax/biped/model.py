@@ -23,7 +23,11 @@ from edagait_jax.biped.spec import JOINT_NAMES, LINK_NAMES, BipedSpec
 
 FOOT_POINTS = ("heel_l", "toe_l", "heel_r", "toe_r")
 CONTACT_DATA = "found force pos normal tangent"
-CONTACT_SENSOR_DIM = 1 + 3 + 3 + 3 + 3  # found, force (contact frame), pos, normal, tangent
+# Where each datum sits in one contact sensor's block of sensordata (CONTACT_DATA's order): the
+# contact count, the force in the contact frame, the contact point, the frame's normal and tangent.
+CONTACT_FIELDS = {"found": slice(0, 1), "force": slice(1, 4), "pos": slice(4, 7),
+                  "normal": slice(7, 10), "tangent": slice(10, 13)}
+CONTACT_SENSOR_DIM = 13
 
 
 def _f(*xs: float) -> str:

@@ -23,12 +23,10 @@ from edagait_jax.objective.cost import (
 )
 from edagait_jax.objective.zmp import (
     GRAVITY,
-    centre_of_pressure,
     contact_support,
     link_mass_inertia,
-    stable_region,
     support_schedule,
-    zmp_x,
+    zmp_series,
 )
 from edagait_jax.sim.controls import clip_decision, sample_times
 from edagait_jax.sim.trajectory import Trajectory
@@ -75,13 +73,10 @@ def make_metrics_fn(spec: BipedSpec, gait: GaitConfig, objective: ObjectiveConfi
     o = objective
 
     def metrics(decision, traj: Trajectory):
-        zmp, den = jax.vmap(lambda c, a, th: zmp_x(masses, inertias, c, a, th))(
-            traj.com, traj.com_acc, traj.theta_acc)
-        cop, fz = centre_of_pressure(traj.contact_force, traj.contact_pos)
-        lo, hi = jax.vmap(lambda p, s, sr: stable_region(p, r, s, sr))(
-            traj.foot_points, single, stance_right)
-        zmp = jnp.clip(jnp.where(jnp.isfinite(zmp), zmp, 1e3), -1e3, 1e3)
-        desired = 0.5 * (lo + hi)  # the middle of the planned stable region (section VI)
+        z = zmp_series(masses, inertias, r, traj, single, stance_right)
+        cop, fz, lo, hi = z["cop"], z["fz"], z["lo"], z["hi"]
+        zmp = jnp.clip(jnp.where(jnp.isfinite(z["zmp"]), z["zmp"], 1e3), -1e3, 1e3)
+        desired = z["desired"]  # the middle of the planned stable region (section VI)
         f = zmp_deviation(zmp, desired)  # f_i of eq. 12
         g = joint_torque(traj.torque)  # g_i of eq. 12
         if o.zc_support == "contact":  # eq. 11 against the feet actually on the floor

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -106,3 +107,19 @@ def contact_support(foot_points, contact_found, radius: float):
     hi = jnp.max(jnp.where(on, xs, -jnp.inf)) + radius
     valid = jnp.any(on)
     return jnp.where(valid, lo, 0.0), jnp.where(valid, hi, 0.0), valid
+
+
+def zmp_series(masses, inertias, radius: float, traj, single, stance_right) -> dict:
+    """Per sample of one gait's trajectory ``[S]``: ZMP x (eq. 9) and its denominator, CoP x and
+    the total normal force, the planned stable region (eq. 11) and the desired ZMP, its middle.
+
+    ``traj``: a :class:`~edagait_jax.sim.trajectory.Trajectory` without the P axis; ``single``,
+    ``stance_right [S]``: the phase schedule at its sample times (:func:`support_schedule`).
+    The same numbers the metrics are computed from and Fig. 6 draws.
+    """
+    zmp, den = jax.vmap(lambda c, a, th: zmp_x(masses, inertias, c, a, th))(
+        traj.com, traj.com_acc, traj.theta_acc)
+    cop, fz = centre_of_pressure(traj.contact_force, traj.contact_pos)
+    lo, hi = jax.vmap(lambda p, s, sr: stable_region(p, radius, s, sr))(
+        traj.foot_points, single, stance_right)
+    return dict(zmp=zmp, den=den, cop=cop, fz=fz, lo=lo, hi=hi, desired=0.5 * (lo + hi))

@@ -60,15 +60,6 @@ class NativeRollout:
         mujoco.mj_getState(self.model, d, self._reset_state, STATE_SPEC)
         self.last_unstable = 0
 
-    @property
-    def last_warnings(self) -> int:
-        """Deprecated alias of :attr:`last_unstable` (rollouts MuJoCo reset in the last call).
-
-        It used to sum ``MjData.warning[mjWARN_BADQACC]`` over the thread datas, which
-        ``mujoco.rollout`` clears before each rollout, so it read 0 (or at most one per thread).
-        """
-        return self.last_unstable
-
     def _field_offset(self, d, field):
         # FULLPHYSICS = time, qpos, qvel, act, ...: locate the field by probing.
         d.time, d.qpos[:], d.qvel[:] = 0.0, 0.0, 0.0

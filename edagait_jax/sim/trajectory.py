@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import mujoco
 
 from edagait_jax.biped.kinematics import make_forward_kinematics
-from edagait_jax.biped.model import FOOT_POINTS, sensor_layout
+from edagait_jax.biped.model import CONTACT_FIELDS, CONTACT_SENSOR_DIM, FOOT_POINTS, sensor_layout
 from edagait_jax.biped.spec import JOINT_NAMES, BipedSpec
 
 
@@ -61,6 +61,8 @@ def make_trajectory_fn(spec: BipedSpec, model: mujoco.MjModel):
     fk = make_forward_kinematics(spec)
     layout = sensor_layout(model)
     contact = [layout[p] for p in FOOT_POINTS]
+    if any(sl.stop - sl.start != CONTACT_SENSOR_DIM for sl in contact):
+        raise ValueError(f"contact sensors must report {CONTACT_SENSOR_DIM} numbers each")
     torque = [layout[f"tau_{j}"] for j in JOINT_NAMES]
 
     def link_state(q, v, a):
@@ -79,10 +81,11 @@ def make_trajectory_fn(spec: BipedSpec, model: mujoco.MjModel):
     def to_trajectory(s: Samples) -> Trajectory:
         com, theta, com_acc, theta_acc, feet = jax.vmap(link_state)(s.qpos, s.qvel, s.qacc)
         sd = s.sensordata
-        blocks = jnp.stack([sd[:, sl] for sl in contact], axis=1)  # [S, 4, 13]
-        found = blocks[..., 0]
-        f_local, pos = blocks[..., 1:4], blocks[..., 4:7]
-        normal, tangent = blocks[..., 7:10], blocks[..., 10:13]
+        blocks = jnp.stack([sd[:, sl] for sl in contact], axis=1)  # [S, 4, CONTACT_SENSOR_DIM]
+        c = CONTACT_FIELDS
+        found = blocks[..., c["found"].start]
+        f_local, pos = blocks[..., c["force"]], blocks[..., c["pos"]]
+        normal, tangent = blocks[..., c["normal"]], blocks[..., c["tangent"]]
         bitangent = jnp.cross(normal, tangent)
         # Contact frame (normal, tangent, bitangent) -> world. The sensor reports the force that
         # the sphere (geom1) exerts on the floor (geom2); the floor's force on the robot is its
