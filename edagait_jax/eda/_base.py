@@ -237,3 +237,16 @@ def _gaussian_ask(num_dims: int, population_size: int, lower: Any, upper: Any) -
 
     return jax.jit(ask)
 
+
+
+def _check_constant_alpha_args(name: str, num_dims: int, population_size: int,
+                               num_selected: int, learning_rate: Any, lower: Any, upper: Any,
+                               min_std: float) -> tuple[Any, Any]:
+    """The argument checks of a strategy whose alpha is a constant; returns checked bounds."""
+    _check_sizes(num_dims, population_size, num_selected)
+    if callable(learning_rate):
+        raise ValueError(f"learning_rate of {name} must be a constant in (0, 1]")
+    _check_alpha(learning_rate)
+    lower, upper = _check_bounds(lower, upper, num_dims)
+    _check_min_std(min_std)
+    return lower, upper

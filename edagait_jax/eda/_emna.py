@@ -13,9 +13,7 @@ from edagait_jax.eda._base import (
     Strategy,
     _all_finite,
     _check_alpha,
-    _check_bounds,
-    _check_min_std,
-    _check_sizes,
+    _check_constant_alpha_args,
     _clip,
     _keep_if_failed,
     _prepare_mean_std,
@@ -71,12 +69,9 @@ def emna(
     Returns:
       A :class:`Strategy` whose state is an :class:`EMNAState`.
     """
-    _check_sizes(num_dims, population_size, num_selected)
-    if callable(learning_rate):
-        raise ValueError("learning_rate of emna must be a constant in (0, 1]")
-    _check_alpha(learning_rate)
-    lower, upper = _check_bounds(lower, upper, num_dims)
-    _check_min_std(min_std)
+    lower, upper = _check_constant_alpha_args("emna", num_dims, population_size,
+                                              num_selected, learning_rate, lower, upper,
+                                              min_std)
     if not np.isfinite(jitter) or jitter < 0:
         raise ValueError(f"jitter must be a finite number >= 0, got {jitter!r}")
     alpha0 = float(learning_rate)

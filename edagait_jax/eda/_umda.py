@@ -14,10 +14,8 @@ from edagait_jax.eda._base import (
     Strategy,
     _all_finite,
     _check_alpha,
-    _check_bounds,
-    _check_min_std,
+    _check_constant_alpha_args,
     _check_rel_min_std,
-    _check_sizes,
     _clip,
     _gaussian_ask,
     _initial_state,
@@ -63,12 +61,9 @@ def umda(
     Returns:
       A :class:`Strategy` whose state is an :class:`EDAState` (``opt_state`` is empty).
     """
-    _check_sizes(num_dims, population_size, num_selected)
-    if callable(learning_rate):
-        raise ValueError("learning_rate of umda must be a constant in (0, 1]")
-    _check_alpha(learning_rate)
-    lower, upper = _check_bounds(lower, upper, num_dims)
-    _check_min_std(min_std)
+    lower, upper = _check_constant_alpha_args("umda", num_dims, population_size,
+                                              num_selected, learning_rate, lower, upper,
+                                              min_std)
     _check_rel_min_std(rel_min_std)
 
     def init(key: jax.Array, mean: Any, std: Any, learning_rate: Any = None) -> EDAState:
