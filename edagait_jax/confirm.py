@@ -63,11 +63,11 @@ class ConfirmedObjective:
     @property
     def replay(self):
         if self._replay is None:
-            from edagait_jax.sim.replay import LongReplay
+            from edagait_jax.sim.replay import long_replay
 
             o = self.config
-            self._replay = LongReplay(self.problem.spec, self.problem.gait, o.replay_steps,
-                                      height_ratio=o.fall_height_ratio, max_pitch=o.fall_pitch)
+            self._replay = long_replay(self.problem.spec, self.problem.gait, o.replay_steps,
+                                       o.fall_height_ratio, o.fall_pitch)
         return self._replay
 
     def __call__(self, x, best_so_far=None):

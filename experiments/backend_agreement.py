@@ -24,6 +24,8 @@ import os
 import sys
 from pathlib import Path
 
+from edagait_jax.sim.precision import PRECISIONS
+
 
 def main(argv: list[str] | None = None) -> list[dict]:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -31,7 +33,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     ap.add_argument("--sigma", type=float, default=0.02, help="rad, around the nominal gait")
     ap.add_argument("--steps", type=int, default=4, help="walking steps simulated")
     ap.add_argument("--precision", nargs="+", default=["highest"],
-                    choices=("highest", "default", "float64"),
+                    choices=PRECISIONS,
                     help="one or more MJX precisions, evaluated one after the other")
     ap.add_argument("--repeat", type=int, default=1, help="MJX evaluations of the same gaits")
     ap.add_argument("--seed", type=int, default=0)

@@ -18,6 +18,8 @@ import os
 import sys
 from pathlib import Path
 
+from edagait_jax.sim.precision import PRECISIONS
+
 COLUMNS = ("precision", "deterministic_ops", "population", "physics_steps_per_s",
            "s_per_generation", "compile_s", "device", "xla_flags")
 
@@ -26,7 +28,7 @@ def main(argv=None) -> list[dict]:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--population", type=int, default=32768)
     ap.add_argument("--precision", nargs="+", default=["highest", "default", "float64"],
-                    choices=("highest", "default", "float64"))
+                    choices=PRECISIONS)
     ap.add_argument("--steps", type=int, default=4)
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--deterministic", action="store_true",

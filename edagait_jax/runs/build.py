@@ -115,15 +115,11 @@ def evaluate_gaits(prob, decisions: np.ndarray, *, replay: bool = True) -> list[
 
 
 def long_replay(prob):
-    """The :class:`~edagait_jax.sim.replay.LongReplay` of a problem's robot, gait and thresholds."""
+    """The :class:`~edagait_jax.sim.replay.LongReplay` of a problem's robot, gait and thresholds
+    (the same instance the confirmation of :mod:`edagait_jax.confirm` uses)."""
+    from edagait_jax.sim.replay import long_replay as _long_replay
+
     o = prob.objective
     return _long_replay(prob.spec, prob.gait, o.replay_steps, o.fall_height_ratio, o.fall_pitch)
-
-
-@functools.lru_cache(maxsize=8)
-def _long_replay(spec, gait, steps, height_ratio, max_pitch):
-    from edagait_jax.sim.replay import LongReplay
-
-    return LongReplay(spec, gait, steps, height_ratio=height_ratio, max_pitch=max_pitch)
 
 

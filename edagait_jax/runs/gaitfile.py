@@ -23,19 +23,14 @@ from edagait_jax.runs.files import DEFERRED_COST, GAIT_FORMAT, RunError, _read_j
 def one_cycle(cfg: RunConfig, decision: np.ndarray) -> dict[str, np.ndarray]:
     """Servo targets over one full two-step cycle and the initial state of ``decision [D]``.
 
-    Exactly what the simulator is driven with (:func:`edagait_jax.sim.controls.make_cycle_fn`, the
-    same function the long-replay confirmation plays, so a gait file replays bit for bit as it
-    was confirmed).
+    :func:`edagait_jax.sim.controls.make_cycle_fn`, the function the long-replay confirmation
+    plays, so a gait file replays bit for bit as it was confirmed (the simulators' own targets
+    agree with it to about 1e-6 rad, see that function).
     """
-    q, qpos, qvel = _cycle_fn(cfg.spec, cfg.gait)(decision)
-    return dict(targets=q, qpos=qpos, qvel=qvel)
-
-
-@functools.lru_cache(maxsize=8)
-def _cycle_fn(spec, gait):
     from edagait_jax.sim.controls import make_cycle_fn
 
-    return make_cycle_fn(spec, gait)
+    q, qpos, qvel = make_cycle_fn(cfg.spec, cfg.gait)(decision)
+    return dict(targets=q, qpos=qpos, qvel=qvel)
 
 
 def gait_document(cfg: RunConfig, decision: np.ndarray, *, metrics: dict | None = None,

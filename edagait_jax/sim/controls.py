@@ -18,6 +18,8 @@ the device.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -93,6 +95,7 @@ def make_controls_fn(spec: BipedSpec, gait: GaitConfig):
     return controls
 
 
+@functools.lru_cache(maxsize=8)
 def make_cycle_fn(spec: BipedSpec, gait: GaitConfig):
     """``cycle(decision [D]) -> (targets [2 T / dt, 6], qpos [9], qvel [9])``, float64 numpy.
 
@@ -103,6 +106,9 @@ def make_cycle_fn(spec: BipedSpec, gait: GaitConfig):
     they have been: its times are ``k * dt`` computed in float32 (at some k one float32 ulp from
     the rounded float64 times the simulators use), and the targets are clipped after the cast to
     float64 (a clipped target is the float64 limit, not its float32 rounding).
+
+    Cached per (spec, gait): the gait-file writer and every long replay of a process share one
+    compiled function, so what a file holds and what was replayed are the same numbers.
     """
     n = 2 * gait.control_steps_per_step(spec.timestep)
     t = jnp.arange(n) * spec.timestep

@@ -14,6 +14,7 @@ stops being finite (MuJoCo's divergence reset is caught by the time stamps, as i
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from typing import NamedTuple
@@ -27,7 +28,7 @@ from edagait_jax.biped.model import load_model
 from edagait_jax.biped.spec import BipedSpec
 from edagait_jax.sim.controls import make_cycle_fn
 
-__all__ = ["LongReplay", "ReplayResult", "make_cycle_fn"]
+__all__ = ["LongReplay", "ReplayResult", "long_replay", "make_cycle_fn"]
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
@@ -106,3 +107,11 @@ class LongReplay:
         last = np.clip(first, 0, n - 1)
         dist = np.nan_to_num(qpos[np.arange(p), last, 0] - x0, nan=0.0)
         return ReplayResult(steps.astype(int), dist, steps >= self.num_steps)
+
+
+@functools.lru_cache(maxsize=8)
+def long_replay(spec: BipedSpec, gait: GaitConfig, num_steps: int = 100,
+                height_ratio: float = 0.7, max_pitch: float = math.pi / 4) -> LongReplay:
+    """The process's one :class:`LongReplay` of a robot, gait timing and fall thresholds (its
+    model, thread datas and cycle function are built once)."""
+    return LongReplay(spec, gait, num_steps, height_ratio=height_ratio, max_pitch=max_pitch)
