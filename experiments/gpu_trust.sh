@@ -21,8 +21,13 @@
 # agreement.jsonl, probe.jsonl, determinism.txt, pytest.txt, summary.md (written last).
 # Scratch run directories go to $WORK (default: a fresh /tmp directory), not to $OUT.
 #
+#   5. (group "full", not in the default set) one whole optimize run at the default precision,
+#      P=32768, 20 generations, with its long-replay confirmation (optimize_full.txt).
+#
 # SMALL=1 shrinks every size (P, gait counts, generations) for a smoke test on a CPU; the
 # total budget is TOTAL_BUDGET seconds (default 520), PYTEST_RUNS the pytest repeats (3).
+# PARTS picks the groups to run (default "throughput agreement determinism pytest"; the
+# determinism group holds the probe and the optimize runs, "optimize" those runs alone).
 set -u -o pipefail
 
 OUT=${OUT:-runs/gpu_trust}
@@ -38,10 +43,14 @@ START=$(date +%s)
 BASE_FLAGS=$(printf '%s' "${XLA_FLAGS:-}" | sed -E 's/--xla_gpu_deterministic_ops(=[^ ]*)?//g')
 
 if [ "${SMALL:-0}" = 1 ]; then
-    P=64; N=40; STEPS=1; OPT_P=8; OPT_Q=4; GENS=2; HALF=1; PROBE_P=16; SCALE=4
+    P=64; N=40; STEPS=1; OPT_P=8; OPT_Q=4; GENS=2; HALF=1; PROBE_P=16; SCALE=4; FULL_GENS=2
 else
     P=32768; N=400; STEPS=4; OPT_P=256; OPT_Q=128; GENS=6; HALF=3; PROBE_P=32768; SCALE=1
+    FULL_GENS=20
 fi
+
+PARTS=${PARTS:-throughput agreement determinism pytest}
+want() { case " $PARTS " in *" $1 "*) return 0 ;; esac; return 1; }
 
 left() { echo $(( TOTAL - ($(date +%s) - START) )); }
 
@@ -76,17 +85,22 @@ block() {
 } 2>&1 | tee -a "$LOG"
 
 # 1. Throughput ------------------------------------------------------------------------------
+if want throughput; then
 block throughput 95 env XLA_FLAGS="$BASE_FLAGS" $PY experiments/precision_throughput.py \
     --population $P --steps $STEPS --precision highest default float64 --csv "$OUT/throughput.csv"
 block throughput_det 40 env XLA_FLAGS="$BASE_FLAGS" $PY experiments/precision_throughput.py \
     --population $P --steps $STEPS --precision highest --deterministic --csv "$OUT/throughput.csv"
+fi
 
 # 2. Agreement with native MuJoCo (repeat 2: also the in-process determinism check) -----------
+if want agreement; then
 block agreement 80 env XLA_FLAGS="$BASE_FLAGS" $PY experiments/backend_agreement.py \
     --num-gaits $N --sigma 0.02 --steps $STEPS --precision highest default float64 --repeat 2
 grep -h '^{' "$WORK/agreement.out" >> "$OUT/agreement.jsonl" 2>/dev/null
+fi
 
 # 3. Determinism -----------------------------------------------------------------------------
+if want determinism; then
 block agreement_det 35 env XLA_FLAGS="$BASE_FLAGS" $PY experiments/backend_agreement.py \
     --num-gaits $N --sigma 0.02 --steps $STEPS --precision highest --repeat 2 --deterministic
 grep -h '^{' "$WORK/agreement_det.out" >> "$OUT/agreement.jsonl" 2>/dev/null
@@ -96,16 +110,18 @@ block probe 30 env XLA_FLAGS="$BASE_FLAGS" $PY experiments/determinism_probe.py 
 cat "$WORK"/probe/probe_*.json 2>/dev/null | $PY -c \
     "import json,sys; print(json.dumps(json.loads(sys.stdin.read())))" >> "$OUT/probe.jsonl" \
     2>/dev/null
+fi
 
+if want determinism || want optimize; then
 OPT=(-m edagait_jax.cli optimize --backend mjx --deterministic --population $OPT_P
      --selected $OPT_Q --checkpoint-every $HALF --no-figures --no-progress --seed 0)
-block optimize_a 30 env XLA_FLAGS="$BASE_FLAGS" $PY "${OPT[@]}" --generations $GENS \
+block optimize_a 75 env XLA_FLAGS="$BASE_FLAGS" $PY "${OPT[@]}" --generations $GENS \
     --out "$WORK/opt_a"
-block optimize_b 30 env XLA_FLAGS="$BASE_FLAGS" $PY "${OPT[@]}" --generations $GENS \
+block optimize_b 75 env XLA_FLAGS="$BASE_FLAGS" $PY "${OPT[@]}" --generations $GENS \
     --out "$WORK/opt_b"
-block optimize_c 30 env XLA_FLAGS="$BASE_FLAGS" $PY "${OPT[@]}" --generations $HALF \
+block optimize_c 75 env XLA_FLAGS="$BASE_FLAGS" $PY "${OPT[@]}" --generations $HALF \
     --out "$WORK/opt_c"
-block resume_c 30 env XLA_FLAGS="$BASE_FLAGS" $PY -m edagait_jax.cli resume "$WORK/opt_c" \
+block resume_c 75 env XLA_FLAGS="$BASE_FLAGS" $PY -m edagait_jax.cli resume "$WORK/opt_c" \
     --generations $GENS --no-figures --no-progress
 $PY - "$WORK" >> "$OUT/determinism.txt" 2>&1 <<'EOF'
 import csv, json, sys
@@ -147,13 +163,27 @@ except Exception as e:
     print("numerics of opt_a: unavailable", e)
 EOF
 tee -a "$LOG" < "$OUT/determinism.txt" > /dev/null
+fi
 
 # 4. Physics tests at the default settings ---------------------------------------------------
+if want pytest; then
 for i in $(seq 1 "$PYTEST_RUNS"); do
     block "pytest_$i" 45 env XLA_FLAGS="$BASE_FLAGS" $PY -m pytest -q -p no:cacheprovider \
         tests/test_physics.py
     { echo "### run $i"; tail -n 25 "$WORK/pytest_$i.out" 2>/dev/null; } >> "$OUT/pytest.txt"
 done
+fi
+
+# 5. One whole optimize run at the default precision -----------------------------------------
+if want full; then
+block optimize_full 150 env XLA_FLAGS="$BASE_FLAGS" $PY -m edagait_jax.cli optimize --backend mjx \
+    --population $P --selected $(( P / 2 )) --generations $FULL_GENS --no-figures --no-progress \
+    --seed 0 --out "$WORK/opt_full"
+{ tail -n 3 "$WORK/optimize_full.out"
+  $PY -c "import json,sys; print('numerics:', json.dumps(json.load(open(sys.argv[1])).get('numerics')))" \
+      "$WORK/opt_full/config.json"; } > "$OUT/optimize_full.txt" 2>&1
+tee -a "$LOG" < "$OUT/optimize_full.txt" > /dev/null
+fi
 
 # Summary ------------------------------------------------------------------------------------
 $PY - "$OUT" "$WORK" > "$OUT/summary.md" 2>&1 <<'EOF'
@@ -197,6 +227,9 @@ for l in open(out / "probe.jsonl") if (out / "probe.jsonl").exists() else []:
         print(f"    {d['field']}: max |diff| {d['max_abs_diff']:.3g} in {d['gaits_differing']} gaits")
 print("\n## 3. Optimize runs in deterministic mode\n")
 print((out / "determinism.txt").read_text() if (out / "determinism.txt").exists() else "(none)")
+if (out / "optimize_full.txt").exists():
+    print("## 5. One whole optimize run at the default precision\n")
+    print((out / "optimize_full.txt").read_text())
 print("## 4. tests/test_physics.py\n")
 for f in sorted(work.glob("pytest_*.out")):
     lines = [l for l in f.read_text().splitlines() if l.strip()]
