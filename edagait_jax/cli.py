@@ -129,17 +129,30 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser(
         "evaluate", formatter_class=_Formatter,
-        help="simulate a gait file and print its metrics",
+        help="simulate a gait file (or the nominal gait) and print its metrics",
         description="Simulate the key poses of GAIT.json (a best_gait.json) on its robot "
                     "(the config stored in the file; the default robot otherwise) and print "
-                    "its metrics. The cost uses the file's normalization reference when it has "
-                    "one, else the nominal gait of that robot (cost 1).",
-        epilog="example:\n  edagait evaluate runs/paper/best_gait.json --json\n",
+                    "its metrics with their units and meaning. The cost uses the file's "
+                    "normalization reference when it has one, else the nominal gait of that "
+                    "robot (cost 1). With --nominal, score the nominal inverse-kinematics gait "
+                    "of the robot that --preset and --set describe instead (cost 1 by "
+                    "normalization).",
+        epilog="examples:\n  edagait evaluate runs/paper/best_gait.json --json\n"
+               "  edagait evaluate --nominal --set spec.total_mass=4.6\n",
     )
-    e.add_argument("gait", metavar="GAIT.json")
+    e.add_argument("gait", metavar="GAIT.json", nargs="?", default=None,
+                   help="a gait file written by optimize (best_gait.json)")
+    e.add_argument("--nominal", action="store_true",
+                   help="score the nominal gait of the --preset/--set robot, not a file")
+    e.add_argument("--preset", choices=sorted(PRESETS), default=None,
+                   help="with --nominal: the robot and gait of this preset (paper)")
+    e.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="with --nominal: any spec/gait/objective field by dotted key, as "
+                        "optimize takes it (repeatable)")
     e.add_argument("--backend", choices=BACKENDS, default="mujoco",
                    help="simulator (mujoco: native; mjx compiles for ~30 s on CPU)")
-    e.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    e.add_argument("--json", action="store_true",
+                   help="print JSON (metric names, values and units) instead of a table")
 
     s = sub.add_parser(
         "sweep", formatter_class=_Formatter,
@@ -306,6 +319,21 @@ def apply_process_numerics(cfg: RunConfig) -> None:
             raise UsageError(str(e)) from None
 
 
+def search_settings(cfg: RunConfig) -> str:
+    """``pbilc, P=40, Q=20, alpha=0.01, sigma0=0.02``: only the settings the strategy takes
+    (:data:`edagait_jax.eda.STRATEGY_INFO`; CMA-ES and the GA take no Q and no alpha)."""
+    from edagait_jax.eda import STRATEGY_INFO
+
+    e, takes = cfg.eda, STRATEGY_INFO[cfg.eda.strategy].kwargs
+    parts = [e.strategy, f"P={e.population}"]
+    if "num_selected" in takes:
+        parts.append(f"Q={e.selected}")
+    if "learning_rate" in takes:
+        parts.append(f"alpha={e.learning_rate}")
+    parts.append(f"sigma0={e.sigma0}")
+    return ", ".join(parts)
+
+
 def cmd_optimize(args: argparse.Namespace, argv: list[str]) -> int:
     from edagait_jax import runs
 
@@ -319,8 +347,7 @@ def cmd_optimize(args: argparse.Namespace, argv: list[str]) -> int:
     prob = runs.make_problem(cfg)  # validates the robot before anything is written
     runs.make_strategy(cfg, prob)
     out = runs.prepare_out_dir(out, args.overwrite)
-    _print(f"edagait: optimizing into {out} ({cfg.eda.strategy}, P={cfg.eda.population}, "
-           f"Q={cfg.eda.selected}, alpha={cfg.eda.learning_rate}, sigma0={cfg.eda.sigma0}, "
+    _print(f"edagait: optimizing into {out} ({search_settings(cfg)}, "
            f"{cfg.eda.generations} generations, backend {prob.backend})")
     summary = runs.run_optimization(cfg, out, prob=prob, progress=not args.no_progress,
                                     degrees=args.degrees, figures=not args.no_figures,
@@ -369,20 +396,31 @@ def _load_gait(path: str):
 def cmd_evaluate(args: argparse.Namespace, argv: list[str]) -> int:
     from edagait_jax import runs
 
-    decision, cfg, ref, _ = _load_gait(args.gait)
-    prob = runs.make_problem(cfg, reference=ref, backend=args.backend)
+    if args.nominal == (args.gait is not None):
+        raise UsageError("evaluate takes GAIT.json or --nominal (one of them)")
+    if not args.nominal and (args.preset is not None or args.set):
+        raise UsageError("--preset and --set apply to --nominal only (GAIT.json carries the "
+                         "config of its robot)")
+    if args.nominal:
+        cfg = config_with_overrides(args.preset or "paper", {}, args.set)
+        prob = runs.make_problem(cfg, backend=args.backend)  # reference: this nominal gait
+        decision, name = prob.nominal(), "the nominal gait"
+    else:
+        decision, cfg, ref, _ = _load_gait(args.gait)
+        prob = runs.make_problem(cfg, reference=ref, backend=args.backend)
+        name = str(args.gait)
     (m,) = runs.evaluate_gaits(prob, decision[None])
     if args.json:
-        _print(json.dumps({"gait": str(args.gait), "backend": prob.backend,
-                           "reference": list(prob.reference), "metrics": m}, indent=2))
+        _print(json.dumps({"gait": "nominal" if args.nominal else str(args.gait),
+                           "backend": prob.backend, "reference": list(prob.reference),
+                           "metrics": m, "units": {k: runs.METRIC_UNITS[k][0] for k in m}},
+                          indent=2))
         return 0
-    units = dict(cost="(eq. 12, normalized)", cost_raw="(eq. 12 before the feasibility rule)",
-                 zmp_dev="m^2 (mean 1/2 dx^2)", torque="N*m (mean sum |tau|)",
-                 violation="(0 = feasible)", steps_walked=f"of {cfg.gait.num_steps}",
-                 distance="m", fall="(share of the rollout fallen)")
-    _print(f"{args.gait} on the {prob.backend} backend ({cfg.gait.num_steps} steps simulated):")
+    _print(f"{name} on the {prob.backend} backend ({cfg.gait.num_steps} steps simulated, "
+           f"{cfg.objective.replay_steps} in the long replay):")
     for k, v in m.items():
-        _print(f"  {k:<14} {v:>12.6g}  {units.get(k, '')}")
+        unit, meaning = runs.METRIC_UNITS[k]
+        _print(f"  {k:<19} {v:>12.6g} {'-' if unit == '1' else unit:<6} {meaning}")
     return 0
 
 

@@ -46,6 +46,7 @@ from edagait_jax.checkpoint import (  # re-exported: older imports name them her
     write_manifest,
 )
 from edagait_jax.eda import Strategy
+from edagait_jax.objective.cost import INFEASIBLE
 
 if TYPE_CHECKING:  # annotations only: the loop itself touches no path
     from pathlib import Path
@@ -112,9 +113,13 @@ def generation_metrics(
     Returns:
       Dict of scalars: ``generation``, ``evaluations`` (cumulative), ``best_cost`` (this
       generation, +inf if none finite), ``best_so_far``, ``mean_cost`` (over finite costs, NaN if
-      none), ``mean_sigma``, ``num_failed`` and ``aux_<name>`` of the generation's best.
+      none), ``mean_sigma``, ``num_failed`` (non-finite costs), ``num_feasible`` and
+      ``num_infeasible`` (costs below and not below ``INFEASIBLE``, the feasibility-first rule
+      of :mod:`edagait_jax.objective.cost`; a non-finite cost counts as infeasible, so the two
+      add up to P) and ``aux_<name>`` of the generation's best.
     """
     finite = jnp.isfinite(fitness)
+    num_feasible = jnp.sum(fitness < INFEASIBLE)
     ranked = jnp.where(finite, fitness, jnp.inf)
     i = jnp.argmin(ranked)
     n = jnp.sum(finite)
@@ -128,6 +133,8 @@ def generation_metrics(
         "mean_cost": mean_cost,
         "mean_sigma": jnp.mean(state.std),
         "num_failed": population.shape[0] - n,
+        "num_feasible": num_feasible,
+        "num_infeasible": population.shape[0] - num_feasible,
     }
     for name, value in aux.items():
         metrics[f"aux_{name}"] = jnp.asarray(value)[i]
@@ -224,9 +231,12 @@ def _is_typed(key: Any) -> bool:
 
 
 def _records_to_history(records: list[dict[str, Any]]) -> dict[str, np.ndarray]:
+    """Records as arrays; a metric missing from some records (restored from a checkpoint
+    written before the metric existed) is NaN there."""
     if not records:
         return {}
-    return {k: np.asarray([r[k] for r in records]) for k in records[0]}
+    keys = list(dict.fromkeys(k for r in records for k in r))
+    return {k: np.asarray([r.get(k, np.nan) for r in records]) for k in keys}
 
 
 def _history_to_records(history: dict[str, np.ndarray]) -> list[dict[str, Any]]:
@@ -275,8 +285,9 @@ def optimize(
 
     Returns:
       An :class:`OptimizeResult`. History metrics: generation, evaluations, best_cost,
-      best_so_far, mean_cost, mean_sigma, num_failed, aux_<name> of the best, elapsed (seconds
-      since this call started, so not reproducible across resumes).
+      best_so_far, mean_cost, mean_sigma, num_failed, num_feasible, num_infeasible,
+      aux_<name> of the best, elapsed (seconds since this call started, so not reproducible
+      across resumes).
     """
     if checkpoint_every < 1:
         raise ValueError(f"checkpoint_every must be >= 1, got {checkpoint_every}")

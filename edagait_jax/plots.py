@@ -2,7 +2,8 @@
 
 * fig4_q1_distribution.png: the Gaussian N(mu_1, sigma_1^2) of q1 (decision dimension 0,
   ``toe_off.swing.hip``) at about ten generations, as the paper's Fig. 4.
-* fig5_torque.png: the mean summed |joint torque| of each generation's best gait (Fig. 5).
+* fig5_torque.png: the mean summed |joint torque| of each generation's best gait and of the
+  best-so-far gait (Fig. 5), above the eq. 12 cost by which the best-so-far gait is chosen.
 * fig6_zmp.png: the ZMP x of the learned gait over one two-step cycle, with the stable region,
   the desired ZMP (its middle line) and the measured centre of pressure (Fig. 6).
 * sticks.png: sagittal stick figures of the learned gait at ten instants of one cycle.
@@ -26,6 +27,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from edagait_jax.biped.gait import DECISION_NAMES  # noqa: E402
+from edagait_jax.objective.cost import INFEASIBLE  # noqa: E402
+from edagait_jax.runs.files import distribution_value  # noqa: E402
 
 FIGURE_FILES = {
     "fig4": "fig4_q1_distribution.png",
@@ -119,8 +122,8 @@ def fig_q1_distribution(dist_rows: list[dict[str, float]], path: Path, dim: int 
                         count: int = 10) -> Path:
     """Fig. 4: Gaussian pdf of decision dimension ``dim`` at ~``count`` generations."""
     gens = np.asarray([r["generation"] for r in dist_rows])
-    mean = np.asarray([r[f"mean_{dim}"] for r in dist_rows])
-    std = np.asarray([r[f"std_{dim}"] for r in dist_rows])
+    mean = np.asarray([distribution_value(r, "mean", dim) for r in dist_rows])
+    std = np.asarray([distribution_value(r, "std", dim) for r in dist_rows])
     order = np.argsort(gens)
     gens, mean, std = gens[order], mean[order], std[order]
     picks = np.unique(np.round(np.linspace(0, len(gens) - 1, min(count, len(gens)))).astype(int))
@@ -142,33 +145,58 @@ def fig_q1_distribution(dist_rows: list[dict[str, float]], path: Path, dim: int 
     return _save(fig, path)
 
 
+FIG5_NOTE = ("The best-so-far gait is the one of lowest eq. 12 cost (ZMP deviation and torque\n"
+             "together), so its torque can rise while its cost falls. Generations without a "
+             "feasible gait yet have no cost.")
+
+
 def fig_torque(history: dict[str, np.ndarray], path: Path,
                nominal_torque: float | None = None) -> Path:
-    """Fig. 5: torque (mean over samples of sum_j |tau_j|) of each generation's best gait."""
+    """Fig. 5: torque (mean over samples of sum_j |tau_j|) during learning, with the cost.
+
+    Top: the torque of each generation's best gait and of the best-so-far gait; bottom: the
+    eq. 12 cost of the best-so-far gait, by which that gait is chosen (so a reader sees why its
+    torque can rise while the cost falls; :data:`FIG5_NOTE` is printed under the figure).
+    """
     g = np.asarray(history["generation"])
     tq = np.asarray(history["aux_torque"], np.float64)
-    fig, ax = plt.subplots(figsize=(7.5, 4.0))
+    has_cost = "best_cost" in history
+    fig, axes = plt.subplots(2 if has_cost else 1, 1, sharex=True, squeeze=False,
+                             figsize=(7.5, 6.0 if has_cost else 4.0),
+                             gridspec_kw={"height_ratios": [3, 2]} if has_cost else None)
+    ax = axes[0, 0]
     ax.plot(g, tq, lw=1.0, alpha=0.6, label="best gait of the generation")
     if len(tq) >= 5:
         w = max(3, len(tq) // 20)
         smooth = np.convolve(tq, np.ones(w) / w, mode="valid")
         ax.plot(g[w - 1:], smooth, lw=1.6, color="C0", label=f"running mean ({w} generations)")
-    if "best_cost" in history:
+    if has_cost:
         cost = np.asarray(history["best_cost"], np.float64)
-        best_tq, best_c, cur = np.empty_like(tq), np.inf, np.nan
+        best_tq, best_cost = np.empty_like(tq), np.empty_like(cost)
+        best_c, cur = np.inf, np.nan
         for i, (c, v) in enumerate(zip(cost, tq, strict=True)):
             if c < best_c:
                 best_c, cur = c, v
-            best_tq[i] = cur
+            best_tq[i], best_cost[i] = cur, best_c
         ax.plot(g, best_tq, lw=2.2, color="C3", drawstyle="steps-post",
-                label="best gait so far (lowest cost)")
+                label="best-so-far gait (chosen by eq. 12 cost)")
     if nominal_torque is not None:
         ax.axhline(nominal_torque, color="k", ls="--", lw=1, label="nominal (IK) gait")
-    ax.set_xlabel("generation")
     ax.set_ylabel("mean sum_j |tau_j| (N*m)")
     ax.set_title("Fig. 5: joint torque of the best gait during learning")
     ax.legend(fontsize=8, frameon=False)
     ax.grid(alpha=0.3)
+    if has_cost:
+        ax_c = axes[1, 0]
+        feasible = best_cost < INFEASIBLE / 2  # eq. 12 costs; infeasible ones left out
+        ax_c.plot(g, np.where(feasible, best_cost, np.nan), lw=2.2, color="C3",
+                  drawstyle="steps-post", label="best-so-far gait: cost, eq. 12")
+        ax_c.axhline(1.0, color="k", ls="--", lw=1, label="nominal gait (cost 1)")
+        ax_c.set_ylabel("cost, eq. 12 (normalized)")
+        ax_c.legend(fontsize=8, frameon=False)
+        ax_c.grid(alpha=0.3, which="both")
+        fig.text(0.5, -0.01, FIG5_NOTE, ha="center", va="top", fontsize=8)
+    axes[-1, 0].set_xlabel("generation")
     return _save(fig, path)
 
 

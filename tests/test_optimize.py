@@ -137,3 +137,26 @@ def test_resume_without_checkpoint_raises(strategy, tmp_path):
     """resume() on an empty run directory raises FileNotFoundError."""
     with pytest.raises(FileNotFoundError):
         resume(tmp_path, sphere_aux, strategy, 10)
+
+
+def test_counts_of_feasible_and_infeasible_costs(strategy):
+    """num_feasible / num_infeasible count the costs below / not below INFEASIBLE (a NaN is
+    infeasible) and add up to P; num_failed counts only the non-finite costs."""
+    from edagait_jax.objective.cost import INFEASIBLE
+    from edagait_jax.optimize import generation_metrics
+
+    fitness = jnp.array([0.5, INFEASIBLE, INFEASIBLE + 3.0, jnp.nan, 2.0, jnp.inf, 600.0,
+                         INFEASIBLE - 1.0, 0.1, 1e9])
+    state = strategy.init(None, MEAN0, 1.0)
+    m = generation_metrics(state, jnp.zeros((P, D)), fitness, {})
+    assert (int(m["num_feasible"]), int(m["num_infeasible"]), int(m["num_failed"])) == (5, 5, 2)
+
+
+def test_history_of_a_resumed_older_run_keeps_new_metrics():
+    """Records restored from a checkpoint written before a metric existed lack it: the history
+    keeps the metric, NaN in those generations, instead of dropping it."""
+    from edagait_jax.optimize import _records_to_history
+
+    h = _records_to_history([{"generation": 1}, {"generation": 2, "num_feasible": 7}])
+    np.testing.assert_array_equal(h["generation"], [1, 2])
+    assert np.isnan(h["num_feasible"][0]) and h["num_feasible"][1] == 7

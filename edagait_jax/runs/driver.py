@@ -70,8 +70,7 @@ class RunSummary:
                       f"{n.get('replay_steps_walked', float('nan')):.0f} steps, "
                       f"{n.get('replay_distance', float('nan')):.2f} m); {self.num_replays} "
                       f"long replays confirmed the best so far")
-        files = ", ".join([CONFIG_FILE, METRICS_FILE, DISTRIBUTION_FILE, MODEL_FILE, GAIT_FILE,
-                           f"{CHECKPOINTS_DIR}/", f"{FIGURES_DIR}/"])
+        files = ", ".join(self.files())
         return (
             f"Done: {self.generations} generations ({self.evaluations} evaluations, "
             f"{self.backend} backend) in {self.wall_time:.1f} s this call "
@@ -86,6 +85,14 @@ class RunSummary:
     steps_total: int = 0
     replay_steps: int = 0
     num_replays: int = 0
+
+    def files(self) -> list[str]:
+        """The run's files and folders that exist on disk (folders with a trailing slash)."""
+        names = [CONFIG_FILE, METRICS_FILE, DISTRIBUTION_FILE, MODEL_FILE, GAIT_FILE,
+                 GAIT_DEG_FILE]
+        found = [n for n in names if (self.run_dir / n).is_file()]
+        found += [f"{d}/" for d in (CHECKPOINTS_DIR, FIGURES_DIR) if (self.run_dir / d).is_dir()]
+        return found
 
 
 def run_optimization(cfg: RunConfig, run_dir: Path, *, prob=None, resume: bool = False,
@@ -116,17 +123,23 @@ def run_optimization(cfg: RunConfig, run_dir: Path, *, prob=None, resume: bool =
     metrics_path = run_dir / METRICS_FILE
     dist_path = run_dir / DISTRIBUTION_FILE
     start = start or 0
+    dist_columns = distribution_columns(prob.decision_names)
     if resume:
-        old = truncate_csv(metrics_path, lambda r: r["generation"] <= start)
-        truncate_csv(dist_path, lambda r: r["generation"] < start)
+        # Rewritten with today's columns, so the rows appended below line up with the header
+        # (a run written before num_feasible/num_infeasible gets nan there; one whose
+        # distribution.csv named the dimensions by index gets their names).
+        old = truncate_csv(metrics_path, lambda r: r["generation"] <= start, METRICS_COLUMNS)
+        by_index = {f"{stat}_{i}": f"{stat}_{n}" for stat in ("mean", "std")
+                    for i, n in enumerate(prob.decision_names)}
+        truncate_csv(dist_path, lambda r: r["generation"] < start, dist_columns, by_index)
         offset = old[-1]["elapsed_s"] if old and old[-1]["generation"] == start else 0.0
     else:
         for p in (metrics_path, dist_path):
             p.unlink(missing_ok=True)
         offset = 0.0
     metrics_out = CsvAppender(metrics_path, METRICS_COLUMNS)
-    dist_out = CsvAppender(dist_path, distribution_columns())
-    strategy = logging_strategy(strategy, dist_out)
+    dist_out = CsvAppender(dist_path, dist_columns)
+    strategy = logging_strategy(strategy, dist_out, prob.decision_names)
 
     def callback(record):
         metrics_out.append(record_to_row(record, offset))
@@ -139,7 +152,7 @@ def run_optimization(cfg: RunConfig, run_dir: Path, *, prob=None, resume: bool =
             run_dir=run_dir, checkpoint_every=cfg.eda.checkpoint_every, progress=progress,
             jit_objective=False, callback=callback, resume=resume,
         )
-        dist_out.append(distribution_row(result.state))
+        dist_out.append(distribution_row(result.state, prob.decision_names))
     finally:
         metrics_out.close()
         dist_out.close()

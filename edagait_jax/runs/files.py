@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 import edagait_jax
-from edagait_jax.biped.gait import NUM_DIMS
+from edagait_jax.biped.gait import DECISION_NAMES
 from edagait_jax.checkpoint import CHECKPOINTS_DIR
 from edagait_jax.config import RunConfig
 
@@ -34,6 +34,7 @@ __all__ = [
     "METRICS_COLUMNS",
     "AUX_NAMES",
     "REPORT_METRICS",
+    "METRIC_UNITS",
     "INT_COLUMNS",
     "RunError",
     "is_run_dir",
@@ -48,6 +49,7 @@ __all__ = [
     "write_csv",
     "CsvAppender",
     "distribution_columns",
+    "distribution_value",
     "distribution_row",
     "logging_strategy",
     "truncate_csv",
@@ -66,7 +68,8 @@ DEFERRED_COST = 750.0  # edagait_jax.confirm.DEFERRED: a best gait never confirm
 METRICS_COLUMNS = (
     "generation", "evaluations", "best_cost", "best_so_far", "mean_cost", "mean_sigma",
     "best_zmp_dev", "best_torque", "best_steps_walked", "best_distance", "best_replay_steps",
-    "num_failed",
+    "num_failed",  # non-finite costs (a simulator blow-up the objective could not score)
+    "num_feasible", "num_infeasible",  # cost below / not below objective.cost.INFEASIBLE
     "elapsed_s",
 )
 AUX_NAMES = ("zmp_dev", "torque", "violation", "steps_walked", "distance")
@@ -74,6 +77,32 @@ REPORT_METRICS = ("cost", "cost_raw", "zmp_dev", "torque", "violation", "steps_w
                   "distance", "fall", "zc", "scuff", "vc", "gc1", "gc2", "progress",
                   "zmp_cop_gap", "unstable", "replay_steps_walked", "replay_distance",
                   "replay_walks")
+#: Unit and one-line meaning of each of REPORT_METRICS (``edagait evaluate``).
+METRIC_UNITS: dict[str, tuple[str, str]] = {
+    "cost": ("1", "eq. 12 under the feasibility-first rule, normalized so that the nominal gait "
+                  "costs 1; >= 1000: infeasible, 750-1000: not confirmed by the long replay"),
+    "cost_raw": ("1", "eq. 12 before the feasibility rule: beta_f f/f_ref + beta_g g/g_ref"),
+    "zmp_dev": ("m^2", "f of eq. 12: mean over the sample poses of 1/2 (x_zmp - x_desired)^2"),
+    "torque": ("N*m", "g of eq. 12: mean over the sample poses of sum_j |tau_j|"),
+    "violation": ("1", "weighted sum of the constraint violations below; 0 = feasible"),
+    "steps_walked": ("steps", "steps walked before a fall, of gait.num_steps simulated"),
+    "distance": ("m", "forward travel of the hip over the rollout"),
+    "fall": ("share", "share of the rollout spent fallen (hip too low or torso pitched over)"),
+    "zc": ("m", "ZC, eq. 11: mean distance of the ZMP outside the support region"),
+    "scuff": ("share", "share of the mid-swing samples in which the swing foot touches down"),
+    "vc": ("rad/s", "VC, eq. 8: largest joint speed beyond the servo's limit"),
+    "gc1": ("m", "GC1, eq. 4: link positions at the key poses outside their bounds, summed"),
+    "gc2": ("rad", "GC2, eq. 5: key-pose angles beyond the joint limits, summed"),
+    "progress": ("steps", "shortfall of the distance below objective.min_progress_ratio of "
+                          "the nominal path, in step lengths"),
+    "zmp_cop_gap": ("m", "mean |ZMP - centre of pressure| while the feet carry > 20 % of the "
+                         "weight (a consistency check, not a constraint)"),
+    "unstable": ("0/1", "1 when the simulator blew up (NaN state or a reset)"),
+    "replay_steps_walked": ("steps", "steps walked in the long plain-MuJoCo replay "
+                                     "(objective.replay_steps)"),
+    "replay_distance": ("m", "forward travel of the hip in that replay"),
+    "replay_walks": ("0/1", "1 when the gait walked the whole replay"),
+}
 
 
 class RunError(Exception):
@@ -221,7 +250,8 @@ def _json_default(o: Any) -> Any:
 # metrics.csv and distribution.csv
 
 
-INT_COLUMNS = {"generation", "evaluations", "num_failed", "population", "selected", "seed"}
+INT_COLUMNS = {"generation", "evaluations", "num_failed", "num_feasible", "num_infeasible",
+               "population", "selected", "seed"}
 
 
 def _fmt(v: Any, column: str = "") -> str:
@@ -246,8 +276,17 @@ def record_to_row(record: dict[str, Any], elapsed_offset: float = 0.0) -> dict[s
         "best_distance": float(record.get("aux_distance", math.nan)),
         "best_replay_steps": float(record.get("aux_replay_steps", math.nan)),
         "num_failed": int(record.get("num_failed", 0)),
+        "num_feasible": _count(record, "num_feasible"),
+        "num_infeasible": _count(record, "num_infeasible"),
         "elapsed_s": round(float(record.get("elapsed", 0.0)) + elapsed_offset, 4),
     }
+
+
+def _count(record: dict[str, Any], name: str) -> float:
+    """An integer count of ``record``, NaN where it was not recorded (a generation restored from
+    a checkpoint written before the count existed)."""
+    v = record.get(name)
+    return math.nan if v is None or not math.isfinite(v) else int(v)
 
 
 def read_csv(path: Path) -> list[dict[str, float]]:
@@ -288,47 +327,70 @@ class CsvAppender:
         self._f.close()
 
 
-def distribution_columns(num_dims: int = NUM_DIMS) -> list[str]:
-    return (["generation"] + [f"mean_{i}" for i in range(num_dims)]
-            + [f"std_{i}" for i in range(num_dims)])
+def distribution_columns(names: tuple[str, ...] = DECISION_NAMES) -> list[str]:
+    """``generation``, then ``mean_<name>`` and ``std_<name>`` of each decision dimension
+    (``names``: the problem's ``decision_names``, e.g. ``mean_toe_off.swing.hip``)."""
+    return (["generation"] + [f"mean_{n}" for n in names] + [f"std_{n}" for n in names])
 
 
-def distribution_row(state) -> dict[str, float]:
+def distribution_row(state, names: tuple[str, ...] = DECISION_NAMES) -> dict[str, float]:
     mean = np.asarray(state.mean, np.float64)
     std = np.asarray(state.std, np.float64)
+    if not len(mean) == len(std) == len(names):
+        raise ValueError(f"{len(names)} decision names for a distribution of {len(mean)} dims")
     row: dict[str, Any] = {"generation": int(np.asarray(state.generation))}
-    row.update({f"mean_{i}": float(v) for i, v in enumerate(mean)})
-    row.update({f"std_{i}": float(v) for i, v in enumerate(std)})
+    row.update({f"mean_{n}": float(v) for n, v in zip(names, mean, strict=True)})
+    row.update({f"std_{n}": float(v) for n, v in zip(names, std, strict=True)})
     return row
 
 
-def logging_strategy(strategy, appender: CsvAppender):
+def distribution_value(row: dict[str, float], stat: str, dim: int,
+                       names: tuple[str, ...] = DECISION_NAMES) -> float:
+    """``stat`` (``mean`` or ``std``) of decision dimension ``dim`` in a distribution.csv row,
+    by name (``mean_toe_off.swing.hip``) or, in files written before the columns carried the
+    names, by index (``mean_0``)."""
+    named = f"{stat}_{names[dim]}"
+    return row[named] if named in row else row[f"{stat}_{dim}"]
+
+
+def logging_strategy(strategy, appender: CsvAppender, names: tuple[str, ...] = DECISION_NAMES):
     """The strategy with ``ask`` logging the distribution it samples from (host loop only)."""
     ask = strategy.ask
 
     def logged_ask(key, state):
-        appender.append(distribution_row(state))
+        appender.append(distribution_row(state, names))
         return ask(key, state)
 
     return strategy._replace(ask=logged_ask)
 
 
-def truncate_csv(path: Path, keep: Callable[[dict], bool]) -> list[dict]:
-    """Keeps the rows for which ``keep(row)``; returns them (file rewritten in place)."""
+def truncate_csv(path: Path, keep: Callable[[dict], bool],
+                 columns: list[str] | tuple[str, ...] | None = None,
+                 renames: dict[str, str] | None = None) -> list[dict]:
+    """Keeps the rows for which ``keep(row)``; returns them (file rewritten in place).
+
+    With ``columns``, the file is rewritten with exactly those columns, so that rows appended
+    afterwards line up with its header: an older file's columns are first renamed by
+    ``renames`` (old name -> new name), a column it lacks is ``nan`` in its rows, one it has
+    beyond ``columns`` is dropped.
+    """
     path = Path(path)
     if not path.is_file():
         return []
     with path.open(newline="") as f:
         reader = csv.DictReader(f)
-        columns = reader.fieldnames or []
+        fieldnames = reader.fieldnames or []
         rows = [r for r in reader]
+    if columns is not None:
+        renames = renames or {}
+        rows = [{renames.get(k, k): v for k, v in r.items()} for r in rows]
+        rows = [{c: r.get(c, "nan") for c in columns} for r in rows]
+        fieldnames = list(columns)
     kept = [r for r in rows if keep({k: float(v) for k, v in r.items()})]
     tmp = Path(str(path) + ".tmp")
     with tmp.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=columns)
+        w = csv.DictWriter(f, fieldnames=fieldnames)
         w.writeheader()
         w.writerows(kept)
     tmp.replace(path)
     return [{k: float(v) for k, v in r.items()} for r in kept]
-
-

@@ -108,12 +108,17 @@ def load_gait(path: Path) -> tuple[np.ndarray, RunConfig, tuple[float, float] | 
     """Reads a gait file: ``(decision [D], config, reference or None, document)``.
 
     Accepts a ``best_gait.json`` (uses ``decision`` or ``key_poses.values``); a file without a
-    ``config`` uses the default robot. Raises RunError on anything malformed.
+    ``config`` uses the default robot. A ``format`` other than :data:`GAIT_FORMAT` is refused (a
+    file without one is read as this format). Raises RunError on anything malformed.
     """
     path = Path(path)
     doc = _read_json(path)
     if not isinstance(doc, dict):
         raise RunError(f"{path}: a gait file must be a JSON object")
+    fmt = doc.get("format", GAIT_FORMAT)  # a hand-written file may leave it out
+    if fmt != GAIT_FORMAT:
+        raise RunError(f"{path}: unknown gait file format {fmt!r}; this edagait reads "
+                       f"{GAIT_FORMAT!r}")
     values = doc.get("decision")
     if values is None:
         kp = doc.get("key_poses")

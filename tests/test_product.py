@@ -1,0 +1,255 @@
+"""What a user reads: honest counts and summaries, gait-file formats, help and error messages.
+
+Tiny real runs on the native MuJoCo backend (2 generations of 8 gaits) through
+:func:`edagait_jax.cli.main`, as in tests/test_cli.py.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from edagait_jax import plots
+from edagait_jax.biped.gait import DECISION_NAMES
+from edagait_jax.cli import main
+from edagait_jax.objective.cost import INFEASIBLE
+from edagait_jax.runs import driver
+from edagait_jax.runs.files import METRICS_COLUMNS, read_csv
+
+P = 8
+TINY = ["--population", str(P), "--selected", "4", "--checkpoint-every", "1", "--backend",
+        "mujoco", "--no-progress"]
+
+
+def _rows(path: Path) -> tuple[list[str], list[dict[str, str]]]:
+    with path.open(newline="") as f:
+        reader = csv.DictReader(f)
+        return list(reader.fieldnames or []), list(reader)
+
+
+class _Recording:
+    """The run's host objective, keeping the fitness of every generation it scored."""
+
+    takes_best_so_far = True
+
+    def __init__(self, inner):
+        self.inner, self.fitness = inner, []
+
+    def __call__(self, x, best_so_far=None):
+        fitness, aux = self.inner(x, best_so_far=best_so_far)
+        self.fitness.append(np.array(fitness))
+        return fitness, aux
+
+    @property
+    def num_replays(self):
+        return self.inner.num_replays
+
+
+@pytest.fixture(scope="module")
+def recorded_run(tmp_path_factory):
+    """A 2-generation run at sigma0 = 0.05 rad (a mix of feasible and infeasible samples) with
+    the fitness values it handed to the strategy, and what it printed."""
+    out = tmp_path_factory.mktemp("runs") / "counted"
+    seen = []
+    real = driver.host_objective
+
+    def recording(prob):
+        seen.append(_Recording(real(prob)))
+        return seen[-1]
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(driver, "host_objective", recording)
+    try:
+        buf = io.StringIO()
+        with contextlib.redirect_stdout(buf):
+            rc = main(["optimize", *TINY, "--sigma0", "0.05", "--generations", "2", "--out",
+                       str(out), "--no-figures"])
+    finally:
+        mp.undo()
+    assert rc == 0
+    (objective,) = seen
+    return out, objective.fitness, buf.getvalue()
+
+
+# ----------------------------------------------------------------------------------------------
+# A. Honest summaries and counts.
+
+
+def test_metrics_counts_feasible_and_infeasible_gaits(recorded_run):
+    """metrics.csv: num_feasible + num_infeasible = P in every generation, and they equal the
+    counts of costs below / not below INFEASIBLE among the fitness values the run handed to
+    the strategy; num_failed stays the count of non-finite costs."""
+    out, fitness, _ = recorded_run
+    header, rows = _rows(out / "metrics.csv")
+    assert header == list(METRICS_COLUMNS)
+    assert len(rows) == len(fitness) == 2
+    for row, f in zip(rows, fitness, strict=True):
+        assert f.shape == (P,)
+        assert int(row["num_feasible"]) + int(row["num_infeasible"]) == P
+        assert int(row["num_feasible"]) == int(np.sum(f < INFEASIBLE))
+        assert int(row["num_infeasible"]) == int(np.sum(~(f < INFEASIBLE)))
+        assert int(row["num_failed"]) == int(np.sum(~np.isfinite(f)))
+    everything = np.concatenate(fitness)
+    # The run is informative: some samples infeasible, some not (so num_failed alone, 0 here,
+    # would not have told them apart).
+    assert np.any(everything >= INFEASIBLE) and np.any(everything < INFEASIBLE)
+
+
+def test_distribution_header_names_the_decisions(recorded_run):
+    """distribution.csv's columns carry the decision names (mean_toe_off.swing.hip, ...)."""
+    out, _, _ = recorded_run
+    header, rows = _rows(out / "distribution.csv")
+    assert header == (["generation"] + [f"mean_{n}" for n in DECISION_NAMES]
+                      + [f"std_{n}" for n in DECISION_NAMES])
+    assert [int(r["generation"]) for r in rows] == [0, 1, 2]
+
+
+def test_summary_lists_only_what_exists(recorded_run):
+    """Under --no-figures the end-of-run summary lists no figures/ folder (there is none), and
+    it lists the files that are there."""
+    out, _, printed = recorded_run
+    assert not (out / "figures").exists()
+    files = printed.split("Files in ")[1]
+    assert "figures/" not in files
+    for name in ("config.json", "metrics.csv", "distribution.csv", "model.xml",
+                 "best_gait.json", "checkpoints/"):
+        assert name in files, name
+    assert "best_gait_degrees.json" not in files  # written only with --degrees
+
+
+def test_start_line_shows_the_settings_of_the_strategy(recorded_run, tmp_path, capsys):
+    """PBILc's start line shows Q and alpha; a CMA-ES run's shows neither (it takes neither)."""
+    _, _, printed = recorded_run
+    first = printed.splitlines()[0]
+    assert "pbilc" in first and "Q=4" in first and "alpha=" in first
+    capsys.readouterr()
+    assert main(["optimize", *TINY, "--strategy", "cma_es", "--generations", "1", "--out",
+                 str(tmp_path / "cma"), "--no-figures"]) == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    assert first.startswith("edagait: optimizing into") and "cma_es" in first
+    assert "alpha" not in first and "Q=" not in first and "P=8" in first
+
+
+def _make_old_format(run: Path) -> None:
+    """Rewrites a run's CSVs as older versions wrote them: metrics.csv without the feasible and
+    infeasible counts, distribution.csv with mean_0..std_17 column names."""
+    header, rows = _rows(run / "metrics.csv")
+    old = [c for c in header if c not in ("num_feasible", "num_infeasible")]
+    with (run / "metrics.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=old, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    header, rows = _rows(run / "distribution.csv")
+    rename = {f"{s}_{n}": f"{s}_{i}" for s in ("mean", "std") for i, n in enumerate(DECISION_NAMES)}
+    with (run / "distribution.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow([rename.get(c, c) for c in header])
+        w.writerows([[r[c] for c in header] for r in rows])
+
+
+def test_old_run_files_still_load_and_resume_consistently(recorded_run, tmp_path):
+    """A run written before the new columns: its distribution.csv still draws Fig. 4, and a
+    resume rewrites both CSVs with today's header, so every row has every column (the old
+    generations' counts are nan, the new ones' add up to P)."""
+    run = tmp_path / "old"
+    shutil.copytree(recorded_run[0], run)
+    _make_old_format(run)
+    assert plots.fig_q1_distribution(read_csv(run / "distribution.csv"),
+                                     tmp_path / "fig4.png").is_file()
+    assert main(["resume", str(run), "--generations", "3", "--no-progress",
+                 "--no-figures"]) == 0
+    header, rows = _rows(run / "metrics.csv")
+    assert header == list(METRICS_COLUMNS)
+    assert [int(r["generation"]) for r in rows] == [1, 2, 3]
+    assert all(None not in r and len(r) == len(header) for r in rows)
+    assert rows[0]["num_feasible"] == rows[1]["num_feasible"] == "nan"
+    assert int(rows[2]["num_feasible"]) + int(rows[2]["num_infeasible"]) == P
+    header, rows = _rows(run / "distribution.csv")
+    assert header[1] == f"mean_{DECISION_NAMES[0]}" and len(header) == 1 + 2 * len(DECISION_NAMES)
+    assert [int(r["generation"]) for r in rows] == [0, 1, 2, 3]
+    assert all(r[f"std_{DECISION_NAMES[-1]}"] not in ("", "nan", None) for r in rows)
+
+
+def test_resume_appends_the_same_counts_as_a_straight_run(recorded_run, tmp_path):
+    """Resumed from generation 2 to 3, metrics.csv holds the counts a straight 3-generation run
+    of the same seed writes."""
+    resumed = tmp_path / "resumed"
+    shutil.copytree(recorded_run[0], resumed)
+    assert main(["resume", str(resumed), "--generations", "3", "--no-progress",
+                 "--no-figures"]) == 0
+    assert main(["optimize", *TINY, "--sigma0", "0.05", "--generations", "3", "--out",
+                 str(tmp_path / "straight"), "--no-figures"]) == 0
+    a, b = _rows(resumed / "metrics.csv")[1], _rows(tmp_path / "straight" / "metrics.csv")[1]
+    for col in ("num_feasible", "num_infeasible", "num_failed", "best_cost"):
+        assert [r[col] for r in a] == [r[col] for r in b], col
+
+
+def test_evaluate_nominal_scores_cost_one_with_units(capsys):
+    """evaluate --nominal scores the nominal gait without a file: cost 1 (eq. 12 is normalized
+    by that gait), each metric printed with its unit and meaning; --json keeps the names and
+    values and adds the units."""
+    capsys.readouterr()
+    assert main(["evaluate", "--nominal", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["gait"] == "nominal"
+    assert doc["metrics"]["cost"] == pytest.approx(1.0, abs=1e-6)
+    assert doc["units"]["zmp_dev"] == "m^2" and doc["units"]["torque"] == "N*m"
+    assert set(doc["units"]) == set(doc["metrics"])
+    assert main(["evaluate", "--nominal"]) == 0
+    table = {ln.split()[0]: ln for ln in capsys.readouterr().out.splitlines()[1:]}
+    assert float(table["cost"].split()[1]) == pytest.approx(1.0, abs=1e-6)
+    assert " m^2 " in table["zmp_dev"] and "eq. 12" in table["zmp_dev"]
+    assert " N*m " in table["torque"]
+
+
+def test_evaluate_nominal_of_a_chosen_robot(capsys):
+    """--set picks the robot: the nominal of the 4.6 kg robot also costs 1 (its own
+    normalization), with a larger torque than the 2 kg robot's."""
+    capsys.readouterr()
+    assert main(["evaluate", "--nominal", "--json"]) == 0
+    light = json.loads(capsys.readouterr().out)["metrics"]
+    assert main(["evaluate", "--nominal", "--json", "--set", "spec.total_mass=4.6"]) == 0
+    heavy = json.loads(capsys.readouterr().out)["metrics"]
+    assert heavy["cost"] == pytest.approx(1.0, abs=1e-6)
+    assert heavy["torque"] > 1.5 * light["torque"]
+
+
+def test_fig5_says_the_best_so_far_gait_is_chosen_by_cost(monkeypatch, tmp_path):
+    """Fig. 5 labels the best-so-far torque as that of the gait chosen by eq. 12 cost, draws
+    that gait's cost beside it and prints why its torque can rise while the cost falls."""
+    drawn = []
+    monkeypatch.setattr(plots, "_save", lambda fig, path: drawn.append(fig) or Path(path))
+    cost = np.array([1002.0, 0.9, 0.8, 0.85, 0.7, 0.7])
+    history = dict(generation=np.arange(1, 7), best_cost=cost,
+                   aux_torque=np.array([1.7, 1.5, 1.6, 1.4, 1.62, 1.3]))
+    plots.fig_torque(history, tmp_path / "fig5.png", nominal_torque=1.65)
+    (fig,) = drawn
+    top, bottom = fig.axes[:2]
+    labels = [t.get_text() for t in top.get_legend().get_texts()]
+    assert "best-so-far gait (chosen by eq. 12 cost)" in labels
+    assert "cost" in bottom.get_ylabel() and "eq. 12" in bottom.get_ylabel()
+    (line,) = [ln for ln in bottom.get_lines() if ln.get_label().startswith("best-so-far")]
+    y = np.asarray(line.get_ydata(), float)
+    assert np.isnan(y[0])  # no feasible gait yet in generation 1
+    np.testing.assert_allclose(y[1:], [0.9, 0.8, 0.8, 0.7, 0.7])
+    assert any("torque can rise while its cost falls" in t.get_text() for t in fig.texts)
+
+
+def test_gait_file_of_an_unknown_format_is_refused(recorded_run, tmp_path, capsys):
+    """A gait file whose format is not edagait-gait/1 is refused in one line naming it."""
+    doc = json.loads((recorded_run[0] / "best_gait.json").read_text())
+    doc["format"] = "edagait-gait/99"
+    path = tmp_path / "future.json"
+    path.write_text(json.dumps(doc))
+    capsys.readouterr()
+    assert main(["evaluate", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("edagait: error: ")
+    assert "edagait-gait/99" in err and "format" in err
