@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import time
 from pathlib import Path
@@ -29,18 +30,51 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
-class _Formatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
-    pass
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    """Help texts with ``(default: X)`` appended where X says something: not for a default of
+    None, False or an empty list (the help says what happens then), and not where the help
+    already names its default."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        d = action.default
+        if (d is None or d is False or d == [] or d is argparse.SUPPRESS
+                or "default" in text or "%(default)" in text):
+            return text
+        return f"{text} (default: {_show_default(d)})"
+
+
+def _show_default(value: Any) -> str:
+    if isinstance(value, list | tuple):
+        return (" " if all(isinstance(v, str) for v in value) else ",").join(
+            _show_default(v) for v in value)
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value).replace("%", "%%")  # argparse %-formats help texts
+
+
+def _integer(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+
+
+def _number(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
 
 
 def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    v = _integer(text)
     if v < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
     return v
+
+
+_KIND_WORDS = {int: "integers", float: "numbers"}
 
 
 def _list_of(kind):
@@ -49,7 +83,8 @@ def _list_of(kind):
             return [kind(t) for t in text.split(",") if t.strip()]
         except ValueError:
             raise argparse.ArgumentTypeError(
-                f"expected a comma-separated list of {kind.__name__}, got {text!r}") from None
+                f"expected a comma-separated list of {_KIND_WORDS.get(kind, 'values')}, "
+                f"got {text!r}") from None
 
     return parse
 
@@ -63,8 +98,10 @@ examples:
   edagait optimize --generations 50 --population 80 --selected 40 --set spec.total_mass=4.6
   edagait resume runs/paper --generations 300           # continue to 300 generations in all
   edagait evaluate runs/paper/best_gait.json --json
+  edagait evaluate --nominal --set spec.total_mass=4.6  # the nominal gait of a 4.6 kg robot
   edagait render runs/paper/best_gait.json --out sticks.png
   edagait sweep --seeds 0,1 --learning-rates 0.01,0.05 --generations 30
+  edagait benchmark --preset quick                      # simulator throughput on this machine
 
 Run `edagait COMMAND --help` for each command's options; docs/cli.md has the reference.
 """
@@ -96,7 +133,9 @@ def build_parser() -> argparse.ArgumentParser:
     from edagait_jax import __version__
 
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser,
+                           help="one of the commands below (`edagait COMMAND --help` for its "
+                                "options)")
 
     o = sub.add_parser(
         "optimize", formatter_class=_Formatter, epilog=OPT_EPILOG,
@@ -145,7 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--nominal", action="store_true",
                    help="score the nominal gait of the --preset/--set robot, not a file")
     e.add_argument("--preset", choices=sorted(PRESETS), default=None,
-                   help="with --nominal: the robot and gait of this preset (paper)")
+                   help="with --nominal: the robot and gait of this preset (default: paper)")
     e.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="with --nominal: any spec/gait/objective field by dotted key, as "
                         "optimize takes it (repeatable)")
@@ -166,20 +205,28 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="example:\n  edagait sweep --seeds 0,1,2 --learning-rates 0.01,0.05 "
                "--populations 20,40 --generations 50\n",
     )
-    s.add_argument("--preset", choices=sorted(PRESETS), default="paper")
-    s.add_argument("--seeds", type=_list_of(int), default=[0, 1], help="comma-separated")
+    s.add_argument("--preset", choices=sorted(PRESETS), default="paper",
+                   help="base settings of every run")
+    s.add_argument("--seeds", type=_list_of(int), default=[0, 1],
+                   help="comma-separated PRNG seeds")
     s.add_argument("--learning-rates", type=_list_of(float), default=[0.01, 0.05],
                    help="comma-separated alphas")
     s.add_argument("--populations", type=_list_of(int), default=None,
                    help="comma-separated P (default: the preset's)")
-    s.add_argument("--generations", type=_positive_int, default=None)
-    s.add_argument("--beta-f", type=float, default=None, help="beta_f (beta_g = 1 - beta_f)")
-    s.add_argument("--sigma0", type=float, default=None)
-    s.add_argument("--backend", choices=BACKENDS, default=None)
-    s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    s.add_argument("--generations", type=_positive_int, default=None,
+                   help="generations of each run (default: the preset's)")
+    s.add_argument("--beta-f", type=_number, default=None,
+                   help="weight of the ZMP term of eq. 12; beta_g = 1 - beta_f (default: the "
+                        "preset's)")
+    s.add_argument("--sigma0", type=_number, default=None,
+                   help="initial std (rad) around the nominal gait (default: the preset's)")
+    s.add_argument("--backend", choices=BACKENDS, default=None,
+                   help="simulator (default: the preset's, auto)")
+    s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="any config field by dotted key (repeatable)")
     s.add_argument("--out", metavar="DIR", default=None,
                    help="where sweep.csv goes (default: runs/sweep-<timestamp>)")
-    s.add_argument("--no-progress", action="store_true")
+    s.add_argument("--no-progress", action="store_true", help="no per-run progress lines")
 
     d = sub.add_parser(
         "render", formatter_class=_Formatter,
@@ -213,16 +260,20 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated P, overriding the preset")
     b.add_argument("--solvers", nargs="+", default=None, metavar="SOLVER",
                    help='e.g. Newton2/4 CG2/4 (suffix "-nolimits" drops joint-limit rows)')
-    b.add_argument("--backends", nargs="+", choices=("mjx", "mujoco"), default=["mjx", "mujoco"])
-    b.add_argument("--time-budget", type=float, default=1e9, help="seconds; skip the rest")
-    b.add_argument("--no-physics-check", action="store_true")
-    b.add_argument("--reps", type=_positive_int, default=3, help="timed calls per row (3)")
+    b.add_argument("--backends", nargs="+", choices=("mjx", "mujoco"), default=["mjx", "mujoco"],
+                   help="simulators to measure")
+    b.add_argument("--time-budget", type=_number, default=None, metavar="SECONDS",
+                   help="skip the rows left once this many seconds have passed (default: no "
+                        "limit)")
+    b.add_argument("--no-physics-check", action="store_true",
+                   help="skip the check that the nominal gait walks 10 steps at each solver")
+    b.add_argument("--reps", type=_positive_int, default=3, help="timed calls per row")
     b.add_argument("--native-max-population", type=_positive_int, default=16384,
-                   help="largest P run natively (16384)")
+                   help="largest P run natively")
     b.add_argument("--million", action="store_true",
                    help="also evaluate P = 1,000,000 with MJX, chunked (GPU memory check)")
     b.add_argument("--chunk-size", type=_positive_int, default=32768,
-                   help="MJX chunk for --million (32768)")
+                   help="MJX chunk for --million")
     b.add_argument("--out", metavar="DIR", default="runs/bench", help="output folder")
     return p
 
@@ -237,22 +288,25 @@ def _output_options(o: argparse.ArgumentParser) -> None:
 
 def _search_options(o: argparse.ArgumentParser) -> None:
     g = o.add_argument_group("search (default: the preset's value)")
-    g.add_argument("--generations", type=_positive_int, default=None, help="total generations")
-    g.add_argument("--population", type=int, default=None,
-                   help="gaits sampled per generation (paper: 40)")
-    g.add_argument("--selected", type=int, default=None,
+    g.add_argument("--generations", type=_positive_int, default=None,
+                   help="total generations (paper: 200)")
+    g.add_argument("--population", type=_integer, default=None,
+                   help="gaits sampled per generation; --selected follows as P/2 unless given "
+                        "(paper: 40)")
+    g.add_argument("--selected", type=_integer, default=None,
                    help="best gaits kept for the sigma update, eq. 14 (paper: 20)")
-    g.add_argument("--learning-rate", type=float, default=None, help="alpha (paper: 0.01)")
-    g.add_argument("--sigma0", type=float, default=None,
-                   help="initial std (rad) around the nominal gait (0.02)")
-    g.add_argument("--beta-f", type=float, default=None,
-                   help="weight of the ZMP term of eq. 12; beta_g = 1 - beta_f (0.5)")
-    g.add_argument("--seed", type=int, default=None, help="PRNG seed (0)")
+    g.add_argument("--learning-rate", type=_number, default=None, help="alpha (paper: 0.01)")
+    g.add_argument("--sigma0", type=_number, default=None,
+                   help="initial std (rad) around the nominal gait (paper: 0.02)")
+    g.add_argument("--beta-f", type=_number, default=None,
+                   help="weight of the ZMP term of eq. 12; beta_g = 1 - beta_f (paper: 0.5)")
+    g.add_argument("--seed", type=_integer, default=None, help="PRNG seed (paper: 0)")
     g.add_argument("--backend", choices=BACKENDS, default=None,
-                   help="simulator: auto = native mujoco on CPU, mjx on GPU")
-    g.add_argument("--strategy", choices=STRATEGY_NAMES, default=None, help="EDA (pbilc)")
+                   help="simulator: auto = native mujoco on CPU, mjx on GPU (paper: auto)")
+    g.add_argument("--strategy", choices=STRATEGY_NAMES, default=None,
+                   help="the EDA (paper: pbilc)")
     g.add_argument("--checkpoint-every", type=_positive_int, default=None,
-                   help="checkpoint every N generations (10)")
+                   help="checkpoint every N generations and at the last (paper: 10)")
     g.add_argument("--precision", choices=PRECISIONS, default=None,
                    help="MJX numerics: auto (default) = float64 on a GPU, highest on a CPU; "
                         "highest = float32 without TF32; default = JAX's default matmul "
@@ -274,6 +328,9 @@ FLAG_KEYS = {
     "checkpoint_every": "eda.checkpoint_every", "precision": "eda.precision",
     "deterministic": "eda.deterministic",
 }
+#: The option a user types for each config key that has one (``eda.population`` ->
+#: ``--population``), so that errors name what was typed.
+KEY_OPTIONS = {key: "--" + name.replace("_", "-") for name, key in FLAG_KEYS.items()}
 
 
 def _parse_sets(items: list[str]) -> dict[str, str]:
@@ -295,9 +352,23 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
 def config_with_overrides(preset_name: str, flags: dict[str, Any], sets: list[str]) -> RunConfig:
     """Preset, then the given dotted keys (None = not given), then ``--set KEY=VALUE`` items."""
     flags = {k: v for k, v in flags.items() if v is not None}
+    typed = {k: KEY_OPTIONS[k] for k in flags if k in KEY_OPTIONS}
     if "eda.population" in flags and "eda.selected" not in flags:
         flags["eda.selected"] = max(2, flags["eda.population"] // 2)
-    return preset(preset_name).with_overrides(flags).with_overrides(_parse_sets(sets))
+    try:
+        cfg = preset(preset_name).with_overrides(flags)
+    except ConfigError as e:  # name the options typed, not their config keys
+        raise UsageError(name_options(str(e), typed)) from None
+    return cfg.with_overrides(_parse_sets(sets))
+
+
+def name_options(message: str, options: dict[str, str]) -> str:
+    """``message`` with each config key of ``options`` replaced by its option:
+    ``eda.population = 1 is out of range`` -> ``--population 1 is out of range``."""
+    for key, option in options.items():
+        message = re.sub(rf"(?<![\w.-]){re.escape(key)} = ", f"{option} ", message)
+        message = re.sub(rf"(?<![\w.-]){re.escape(key)}(?![\w])", option, message)
+    return message
 
 
 # ----------------------------------------------------------------------------------------------
@@ -473,7 +544,8 @@ def cmd_benchmark(args: argparse.Namespace, argv: list[str]) -> int:
     if any(p < 2 for p in pops):
         raise UsageError(f"--populations must all be >= 2, got {pops}")
     benchmark.run(pops, backends=tuple(args.backends), solvers=tuple(solvers),
-                  out_dir=args.out, time_budget_s=args.time_budget,
+                  out_dir=args.out,
+                  time_budget_s=float("inf") if args.time_budget is None else args.time_budget,
                   native_max_population=args.native_max_population, reps=args.reps,
                   check_physics=not args.no_physics_check, million=args.million,
                   chunk_size=args.chunk_size)
@@ -490,8 +562,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-        if args.command is None:
-            parser.print_help()
+        if args.command is None:  # bare `edagait`: a short usage, not the whole help
+            print(f"{parser.format_usage().strip()}\n{PROG}: a command is needed, one of "
+                  f"{', '.join(sorted(_commands(parser)))} (`{PROG} --help` tells more)",
+                  file=sys.stderr, flush=True)
             return 2
         return COMMANDS[args.command](args, argv)
     except SystemExit as e:  # --help, --version
@@ -507,6 +581,12 @@ def main(argv: list[str] | None = None) -> int:
 
 def _one_line(e: BaseException) -> str:
     return " ".join(str(e).split())
+
+
+def _commands(parser: argparse.ArgumentParser) -> list[str]:
+    """The subcommand names of the parser."""
+    return [name for a in parser._actions if isinstance(a, argparse._SubParsersAction)
+            for name in a.choices]
 
 
 if __name__ == "__main__":

@@ -24,8 +24,10 @@ kinematics (imported on use).
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import json
 import math
+import re
 import typing
 from typing import Any
 
@@ -194,7 +196,30 @@ def _build(section: str, cls: type, values: dict[str, Any]) -> Any:
     except ConfigError:
         raise
     except (ValueError, TypeError) as e:
-        raise ConfigError(f"{section}: {e}") from None
+        raise ConfigError(_keys_not_classes(str(e), section, cls)) from None
+
+
+def _keys_not_classes(message: str, section: str, cls: type) -> str:
+    """A section's error in config keys, not class names: ``BipedSpec.total_mass must ...``
+    -> ``spec.total_mass must ...``; ``ObjectiveConfig: beta_f + ...`` -> ``objective: beta_f
+    + ...``."""
+    name = re.escape(cls.__name__)
+    message = re.sub(rf"\b{name}\.", f"{section}.", message)
+    message = re.sub(rf"\b{name}\b:?\s*", "", message)
+    return message if message.startswith(f"{section}.") else f"{section}: {message}"
+
+
+def unknown_key_message(key: str, valid: list[str]) -> str:
+    """One line for an unknown dotted key: the three closest valid keys, or how keys look."""
+    close = difflib.get_close_matches(key, valid, n=3)
+    if close:
+        return f"unknown config key {key!r}; did you mean {', '.join(close)}?"
+    return (f"unknown config key {key!r}; keys are SECTION.FIELD with SECTION one of "
+            f"{', '.join(SECTIONS)} (docs/cli.md lists the fields)")
+
+
+_JSON_TYPES = {dict: "an object", list: "an array", str: "a string", int: "a number",
+               float: "a number", bool: "true or false", type(None): "null"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -253,7 +278,8 @@ class RunConfig:
     def from_dict(cls, data: dict[str, Any]) -> RunConfig:
         """Builds a config from :meth:`to_dict` output; missing fields keep their defaults."""
         if not isinstance(data, dict):
-            raise ConfigError(f"config must be a JSON object, got {type(data).__name__}")
+            raise ConfigError(f"config must be a JSON object, got "
+                              f"{_JSON_TYPES.get(type(data), 'something else')}")
         flat = {}
         for section, values in data.items():
             if section not in SECTIONS:
@@ -270,15 +296,16 @@ class RunConfig:
         """A copy with dotted keys replaced; string values are parsed by the field's type.
 
         Raises:
-          ConfigError: on an unknown key (the message lists the valid keys), a value that does
-            not parse, or a value out of range (the message names field, value and range).
+          ConfigError: on an unknown key (the message names the closest valid keys), a value
+            that does not parse, or a value out of range (the message names key, value and
+            range).
         """
         overrides = dict(overrides or {})
         valid = self.keys()
         per_section: dict[str, dict[str, Any]] = {s: {} for s in SECTIONS}
         for key, raw in overrides.items():
             if key not in valid:
-                raise ConfigError(f"unknown config key {key!r}; valid keys: {', '.join(valid)}")
+                raise ConfigError(unknown_key_message(key, valid))
             section, name = key.split(".", 1)
             tp = _hints(SECTIONS[section])[name]
             per_section[section][name] = _parse_value(key, tp, raw)

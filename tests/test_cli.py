@@ -79,10 +79,12 @@ def test_config_rejects(overrides, needle):
         RunConfig().with_overrides(overrides)
 
 
-def test_unknown_key_lists_valid_keys():
+def test_unknown_key_names_the_closest_keys():
+    """An unknown key's error suggests the closest valid keys, not all of them."""
     with pytest.raises(ConfigError) as e:
         RunConfig().with_overrides({"spec.mass_total": "1"})
-    assert "spec.total_mass" in str(e.value) and "eda.population" in str(e.value)
+    assert "did you mean" in str(e.value) and "spec.total_mass" in str(e.value)
+    assert "eda.population" not in str(e.value)
     with pytest.raises(ConfigError):
         EDAConfig(population=10, selected=11)
 
@@ -187,6 +189,8 @@ def _bad_cases(tmp: Path) -> list[list[str]]:
     short.write_text(json.dumps({"decision": [0.1, 0.2]}))
     nan = tmp / "nan.json"
     nan.write_text('{"decision": [' + ", ".join(["NaN"] * 18) + "]}")
+    future = tmp / "future.json"
+    future.write_text(json.dumps({"format": "edagait-gait/2", "decision": [0.0] * 18}))
     return [
         ["optimize", "--bogus", "--out", out],
         ["optimize", "--set", "eda.nope=1", "--out", out],
@@ -207,6 +211,12 @@ def _bad_cases(tmp: Path) -> list[list[str]]:
         ["evaluate", str(short)],
         ["evaluate", str(nan)],
         ["evaluate", str(tmp)],
+        ["evaluate", str(future)],
+        ["evaluate"],
+        ["evaluate", "--nominal", str(short)],
+        ["evaluate", str(short), "--set", "spec.total_mass=4.6"],
+        ["evaluate", "--nominal", "--set", "spec.nope=1"],
+        ["benchmark", "--time-budget", "soon"],
         ["render", str(tmp / "missing.json"), "--out", str(tmp / "never.png")],
         ["resume", str(tmp / "no_run")],
     ]
@@ -236,7 +246,7 @@ def test_out_holding_a_run(run3: Path, capsys):
 
 
 @pytest.mark.parametrize("cmd", [[], ["optimize"], ["resume"], ["evaluate"], ["sweep"],
-                                 ["render"]])
+                                 ["render"], ["benchmark"]])
 def test_help(cmd, capsys):
     assert main([*cmd, "--help"]) == 0
     out = capsys.readouterr().out

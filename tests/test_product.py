@@ -6,6 +6,7 @@ Tiny real runs on the native MuJoCo backend (2 generations of 8 gaits) through
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import csv
 import io
@@ -18,7 +19,7 @@ import pytest
 
 from edagait_jax import plots
 from edagait_jax.biped.gait import DECISION_NAMES
-from edagait_jax.cli import main
+from edagait_jax.cli import build_parser, main
 from edagait_jax.objective.cost import INFEASIBLE
 from edagait_jax.runs import driver
 from edagait_jax.runs.files import METRICS_COLUMNS, read_csv
@@ -253,3 +254,105 @@ def test_gait_file_of_an_unknown_format_is_refused(recorded_run, tmp_path, capsy
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("edagait: error: ")
     assert "edagait-gait/99" in err and "format" in err
+
+
+# ----------------------------------------------------------------------------------------------
+# B. Help and errors that read well.
+
+CLASS_NAMES = ("BipedSpec", "GaitConfig", "ObjectiveConfig", "EDAConfig", "RunConfig",
+               "ValueError", "TypeError", "<class", "invalid int", "invalid float")
+
+
+def _parsers():
+    parser = build_parser()
+    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    return [("edagait", parser), *subs[0].choices.items()]
+
+
+def test_every_option_has_help_and_one_honest_default(capsys):
+    """Every option of every command has a help text; --help shows no
+    '(default: None)', '(default: False)', '(default: [])' or '1000000000.0', and no option
+    states its default twice."""
+    for name, parser in _parsers():
+        formatter = parser._get_formatter()
+        for action in parser._actions:
+            assert action.help or not action.option_strings, (name, action.dest)
+            text = formatter._get_help_string(action)
+            assert text.count("(default") <= 1, (name, text)
+        capsys.readouterr()
+        assert main([] if name == "edagait" else [name, "--help"]) in (0, 2)
+        out = capsys.readouterr().out if name != "edagait" else parser.format_help()
+        for bad in ("(default: None)", "(default: False)", "(default: [])", "1000000000.0",
+                    "1e+09"):
+            assert bad not in out, (name, bad)
+    assert "(default: 3)" in _help_of("benchmark") and "(default: no limit)" in _help_of(
+        "benchmark")
+
+
+def _help_of(command: str) -> str:
+    return dict(_parsers())[command].format_help()
+
+
+def test_bare_edagait_prints_a_short_usage(capsys):
+    """`edagait` alone: a usage line and the commands on stderr, exit status 2, no traceback."""
+    capsys.readouterr()
+    assert main([]) == 2
+    cap = capsys.readouterr()
+    lines = cap.err.strip().splitlines()
+    assert lines[0].startswith("usage: edagait") and len(lines) <= 3, cap.err
+    assert "optimize" in cap.err and "benchmark" in cap.err and "Traceback" not in cap.err
+    assert cap.out == ""
+
+
+def _error(argv: list[str], capsys) -> str:
+    capsys.readouterr()
+    assert main(argv) == 2, argv
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("edagait: error: "), err
+    for name in CLASS_NAMES:
+        assert name not in err, (argv, err)
+    return lines[0]
+
+
+def test_unknown_set_key_suggests_the_closest_keys(tmp_path, capsys):
+    """An unknown --set key: a short line with "did you mean" and at most the three closest
+    keys (difflib), not the list of every key."""
+    line = _error(["optimize", "--set", "spec.mass_total=4.6", "--out", str(tmp_path / "x")],
+                  capsys)
+    assert "did you mean" in line and "spec.total_mass" in line
+    suggested = line.split("did you mean")[1]
+    assert 1 <= suggested.count(".") <= 3 + 1  # three dotted keys and the closing '?'
+    assert "eda.population" not in line and len(line) < 160, line
+    line = _error(["optimize", "--set", "zzz.qqq=1", "--out", str(tmp_path / "x")], capsys)
+    assert "spec, gait, objective, eda" in line and len(line) < 160, line
+
+
+@pytest.mark.parametrize("argv, option, key", [
+    (["optimize", "--population", "1"], "--population", "eda.population"),
+    (["optimize", "--selected", "50"], "--selected", "eda.selected"),
+    (["optimize", "--learning-rate", "0"], "--learning-rate", "eda.learning_rate"),
+    (["optimize", "--beta-f", "1.5"], "--beta-f", "objective.beta_f"),
+    (["optimize", "--population", "x"], "--population", "eda.population"),
+    (["sweep", "--sigma0", "-1"], "--sigma0", "eda.sigma0"),
+    (["sweep", "--seeds", "a,b"], "--seeds", "eda.seed"),
+])
+def test_option_errors_name_the_option_typed(argv, option, key, tmp_path, capsys):
+    """A bad value of a named option: the error names that option, not its config key, and no
+    Python class."""
+    line = _error([*argv, "--out", str(tmp_path / "x")], capsys)
+    assert option in line and key not in line, line
+    if "--seeds" in argv:
+        assert "list of integers" in line, line  # not "of int"
+
+
+@pytest.mark.parametrize("item, key", [
+    ("objective.beta_f=1.5", "objective.beta_f"),
+    ("spec.total_mass=-3", "spec.total_mass"),
+    ("spec.iterations=0", "spec.iterations"),
+    ("gait.clearance=0.2", "gait.clearance"),
+])
+def test_set_errors_name_the_key_typed(item, key, tmp_path, capsys):
+    """A bad --set value: the error names the dotted key typed, never the class behind it."""
+    line = _error(["optimize", "--set", item, "--out", str(tmp_path / "x")], capsys)
+    assert key in line, line
