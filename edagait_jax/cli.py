@@ -283,7 +283,9 @@ def _output_options(o: argparse.ArgumentParser) -> None:
     o.add_argument("--degrees", action="store_true",
                    help="also write best_gait_degrees.json and a targets_deg field")
     o.add_argument("--no-progress", action="store_true", help="no progress bar")
-    o.add_argument("--no-figures", action="store_true", help="skip the figures")
+    o.add_argument("--no-figures", action="store_true", help="skip the figures (and the video)")
+    o.add_argument("--no-video", action="store_true",
+                   help="skip figures/gait.mp4, the short MuJoCo-rendered video of the gait")
 
 
 def _search_options(o: argparse.ArgumentParser) -> None:
@@ -422,7 +424,7 @@ def cmd_optimize(args: argparse.Namespace, argv: list[str]) -> int:
            f"{cfg.eda.generations} generations, backend {prob.backend})")
     summary = runs.run_optimization(cfg, out, prob=prob, progress=not args.no_progress,
                                     degrees=args.degrees, figures=not args.no_figures,
-                                    command=[PROG, *argv])
+                                    video=not args.no_video, command=[PROG, *argv])
     _print(summary.text())
     return 0
 
@@ -450,7 +452,8 @@ def cmd_resume(args: argparse.Namespace, argv: list[str]) -> int:
            f"(backend {prob.backend})")
     summary = runs.run_optimization(cfg, run_dir, prob=prob, resume=True,
                                     progress=not args.no_progress, degrees=args.degrees,
-                                    figures=not args.no_figures, command=[PROG, *argv])
+                                    figures=not args.no_figures, video=not args.no_video,
+                                    command=[PROG, *argv])
     _print(summary.text())
     return 0
 

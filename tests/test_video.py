@@ -10,14 +10,20 @@ thumbnails, a two-generation run.
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
 from PIL import Image
 
+from edagait_jax.cli import main
+from edagait_jax.config import RunConfig
 from edagait_jax.runs import video
 
 iio = pytest.importorskip("imageio.v3")
+# Reading an mp4 back starts ffmpeg through subprocess (fork, then exec at once), which JAX
+# warns about in any multithreaded process; the video module silences it the same way.
+pytestmark = pytest.mark.filterwarnings(r"ignore:os\.fork\(\) was called:RuntimeWarning")
 
 
 def _ramp(count: int, width: int, height: int) -> list[np.ndarray]:
@@ -111,3 +117,66 @@ def test_write_refuses_bad_paths_and_empty_clips(tmp_path):
     with pytest.raises(video.VideoError, match="no frames"):
         video.write_video([], tmp_path / "empty.gif", fps=10)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["dir.gif"]
+
+
+# ----------------------------------------------------------------------------------------------
+# The video of every run.
+
+TINY = ["--population", "8", "--selected", "4", "--checkpoint-every", "1", "--backend",
+        "mujoco", "--no-progress", "--sigma0", "0.02", "--generations", "2"]
+PNGS = ("fig4_q1_distribution.png", "fig5_torque.png", "fig6_zmp.png", "sticks.png",
+        "convergence.png")
+
+
+@pytest.fixture(scope="module")
+def gl():
+    if why := video.gl_unavailable_reason():
+        pytest.skip(f"no OpenGL backend for offscreen rendering on this machine: {why}")
+
+
+@pytest.fixture(scope="module")
+def run2(tmp_path_factory, gl) -> Path:
+    out = tmp_path_factory.mktemp("runs") / "run2"
+    assert main(["optimize", *TINY, "--out", str(out)]) == 0
+    return out
+
+
+def test_a_run_writes_its_video(run2: Path):
+    """A run's figures/ holds its video beside the PNGs: RUN_VIDEO_STEPS steps of the gait at
+    30 fps (real time) and 480x360, in which the robot moves."""
+    name = video.RUN_VIDEO_FILE if video.mp4_unavailable_reason() is None else \
+        video.RUN_VIDEO_FALLBACK
+    clip = run2 / "figures" / name
+    assert clip.is_file()
+    for png in PNGS:
+        assert (run2 / "figures" / png).is_file(), png
+    frames = iio.imread(clip, plugin="FFMPEG") if name.endswith(".mp4") else \
+        iio.imread(clip, index=None)[..., :3]
+    cfg = RunConfig()
+    w, h = video.RUN_VIDEO_SIZE
+    assert frames.shape == (video.frame_count(cfg, video.RUN_VIDEO_STEPS, 30.0), h, w, 3)
+    assert np.abs(frames[0].astype(float) - frames[len(frames) // 2]).mean() > 1.0
+
+
+def test_a_run_without_gl_says_why_in_one_line(tmp_path: Path, monkeypatch, capsys):
+    """Where no GL context can be made, the run still succeeds with every PNG figure, writes no
+    video and says why in one line on stderr (no traceback)."""
+    monkeypatch.setattr(video, "gl_unavailable_reason", lambda: "no EGL display (test)")
+    out = tmp_path / "run"
+    capsys.readouterr()
+    assert main(["optimize", *TINY, "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if "gait." in ln]
+    assert len(lines) == 1 and lines[0].startswith("edagait: no figures/gait."), err
+    assert lines[0].endswith("no EGL display (test)") and "Traceback" not in err
+    assert sorted(p.name for p in (out / "figures").iterdir()) == sorted(PNGS)
+
+
+@pytest.mark.parametrize("flag, expect", [("--no-figures", ()), ("--no-video", PNGS)])
+def test_no_figures_and_no_video(tmp_path: Path, flag, expect):
+    """--no-figures writes no figure and no video; --no-video writes the PNGs only."""
+    out = tmp_path / "run"
+    assert main(["optimize", *TINY, flag, "--out", str(out)]) == 0
+    figures = out / "figures"
+    found = sorted(p.name for p in figures.iterdir()) if figures.is_dir() else []
+    assert found == sorted(expect)

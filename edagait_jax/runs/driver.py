@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -97,11 +98,14 @@ class RunSummary:
 
 def run_optimization(cfg: RunConfig, run_dir: Path, *, prob=None, resume: bool = False,
                      progress: bool = True, degrees: bool = False, figures: bool = True,
-                     command: list[str] | None = None) -> RunSummary:
+                     video: bool = True, command: list[str] | None = None) -> RunSummary:
     """Runs (or resumes) the EDA of ``cfg`` into ``run_dir`` and writes every output.
 
     ``run_dir`` must already have been validated/prepared (:func:`prepare_out_dir`), or hold a
     run when ``resume``. ``prob`` may be passed when already built (with its reference).
+    With ``figures`` and ``video``, the figures include ``figures/gait.mp4`` where this machine
+    can render it (:func:`edagait_jax.runs.video.run_video`); where not, one line on stderr says
+    why and the run goes on.
     """
     import jax
 
@@ -178,6 +182,14 @@ def run_optimization(cfg: RunConfig, run_dir: Path, *, prob=None, resume: bool =
 
         figs = plots.run_figures(run_dir, cfg, prob, result.history, read_csv(dist_path), best,
                                  nominal)
+        if video:
+            from edagait_jax.runs.video import run_video
+
+            clip, why = run_video(run_dir, cfg, best)
+            if clip is not None:
+                figs.append(clip)
+            else:
+                print(f"edagait: {why}", file=sys.stderr, flush=True)
     total = final_rows[-1]["elapsed_s"] if final_rows else result.wall_time
     write_config(run_dir, cfg, prob, command=command, status="done",
                  extra={"generations_done": len(final_rows), "wall_time_s": total})

@@ -569,11 +569,14 @@ def run_video(run_dir: Path, cfg: RunConfig, decision: np.ndarray,
     written): the first :data:`RUN_VIDEO_STEPS` steps of the rollout that Fig. 6 and the stick
     strip draw (``traj``, :func:`edagait_jax.plots.simulate_dense`, computed if not given), in
     draft quality at :data:`RUN_VIDEO_SIZE`. Returns ``(path, "")`` or ``(None, why not)``;
-    never raises for a video that could not be made."""
+    never raises for a video that could not be made. A video of the run's from before (a
+    resumed run) that this one does not replace is removed: it shows another gait.
+    """
     from edagait_jax import plots
 
     out = Path(run_dir) / FIGURES_DIR
     name = RUN_VIDEO_FILE if mp4_unavailable_reason() is None else RUN_VIDEO_FALLBACK
+    written, why = None, ""
     try:
         if gl := gl_unavailable_reason():
             raise RenderUnavailable(gl)
@@ -582,11 +585,15 @@ def run_video(run_dir: Path, cfg: RunConfig, decision: np.ndarray,
         keep = frame_count(cfg, RUN_VIDEO_STEPS, DEFAULT_FPS)
         play = Playback(*(a[:keep] for a in play))
         out.mkdir(parents=True, exist_ok=True)
-        return render_playback(cfg, play, out / name, fps=DEFAULT_FPS, size=RUN_VIDEO_SIZE,
-                               draft=True), ""
+        written = render_playback(cfg, play, out / name, fps=DEFAULT_FPS, size=RUN_VIDEO_SIZE,
+                                  draft=True)
     except Exception as e:  # a run never fails because its video could not be made
         text = str(e) if isinstance(e, VideoError) else _one_line(e)
-        return None, f"no {FIGURES_DIR}/{name}: {' '.join(text.split())}"
+        why = f"no {FIGURES_DIR}/{name}: {' '.join(text.split())}"
+    for stale in (out / RUN_VIDEO_FILE, out / RUN_VIDEO_FALLBACK):
+        if stale != written and stale.is_file():
+            stale.unlink()
+    return written, why
 
 
 # ----------------------------------------------------------------------------------------------
