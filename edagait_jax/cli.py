@@ -230,16 +230,48 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser(
         "render", formatter_class=_Formatter,
-        help="stick-figure strip of a gait file",
-        description="Simulate GAIT.json natively and draw sagittal stick figures at ten "
-                    "instants of its last full two-step cycle into a PNG. (No MuJoCo-rendered "
-                    "video: offscreen OpenGL is not assumed to exist.)",
-        epilog="example:\n  edagait render runs/paper/best_gait.json --out sticks.png\n",
+        help="stick-figure strip or video of a gait file",
+        description="Draw the gait of GAIT.json (a best_gait.json). --out: sagittal stick "
+                    "figures at --frames instants of its last full two-step cycle (native "
+                    "simulation) in a PNG, at most 8 to a row. --video: the gait played from "
+                    "the file in MuJoCo for --steps steps and rendered by MuJoCo's offscreen "
+                    "renderer (EGL where MUJOCO_GL is unset), in real time at --fps, by a "
+                    "camera that follows the torso, with the stable region (green), the desired "
+                    "ZMP (dark line) and the ZMP (red inside the region, yellow outside) on the "
+                    "floor; .mp4 or .gif. Without --video, the strip goes next to the gait "
+                    "file.",
+        epilog="examples:\n  edagait render runs/paper/best_gait.json --out sticks.png\n"
+               "  edagait render runs/paper/best_gait.json --video gait.mp4 --steps 10\n"
+               "  edagait render runs/paper/best_gait.json --video gait.gif --size 400x300 "
+               "--fps 20\n",
     )
     d.add_argument("gait", metavar="GAIT.json")
     d.add_argument("--out", metavar="FILE", default=None,
-                   help="PNG path (default: next to the gait file, <name>_sticks.png)")
+                   help="PNG path of the stick strip (default without --video: next to the "
+                        "gait file, <name>_sticks.png)")
     d.add_argument("--frames", type=_positive_int, default=10, help="stick figures in the strip")
+    d.add_argument("--video", metavar="FILE", default=None,
+                   help="write a video of the gait: FILE.mp4 or FILE.gif")
+    d.add_argument("--steps", type=_positive_int, default=6, help="with --video: gait steps")
+    d.add_argument("--fps", type=_positive_number, default=30.0,
+                   help="with --video: frames per second of simulated time (real time)")
+    d.add_argument("--size", type=_video_size, default=(640, 480), metavar="WxH",
+                   help="with --video: width x height in pixels (default: 640x480)")
+
+    v = sub.add_parser(
+        "view", formatter_class=_Formatter,
+        help="play a gait file in the interactive MuJoCo viewer",
+        description="Play the gait of GAIT.json in the interactive mujoco.viewer, stepped in "
+                    "real time as the file plays, with the ZMP and the stable region on the "
+                    "floor; after --steps steps it starts again from the initial state, until "
+                    "the window is closed. Needs a display: without one (no DISPLAY or "
+                    "WAYLAND_DISPLAY) it says so in one line and exits with status 2 (render "
+                    "--video works without). On macOS run it under mjpython.",
+        epilog="example:\n  edagait view runs/paper/best_gait.json\n",
+    )
+    v.add_argument("gait", metavar="GAIT.json")
+    v.add_argument("--steps", type=_positive_int, default=100,
+                   help="steps played before it starts again")
 
     b = sub.add_parser(
         "benchmark", formatter_class=_Formatter,
@@ -498,19 +530,78 @@ def cmd_evaluate(args: argparse.Namespace, argv: list[str]) -> int:
     return 0
 
 
+def _positive_number(text: str) -> float:
+    v = _number(text)
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return v
+
+
+def _video_size(text: str) -> tuple[int, int]:
+    """``WIDTHxHEIGHT`` -> ``(width, height)``; the range is the video module's to check."""
+    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
+    if not m:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 640x480, got {text!r}")
+    return int(m.group(1)), int(m.group(2))
+
+
+def _video_error(e: Exception, clip: Path) -> str:
+    """A video module error as the command line reports it: the option before the path."""
+    return f"--video {e}" if str(e).startswith(str(clip)) else str(e)
+
+
 def cmd_render(args: argparse.Namespace, argv: list[str]) -> int:
     from edagait_jax import plots
+    from edagait_jax.runs import video
 
     decision, cfg, _, _ = _load_gait(args.gait)
     gait_path = Path(args.gait)
-    out = Path(args.out) if args.out else gait_path.with_name(gait_path.stem + "_sticks.png")
-    if out.suffix.lower() != ".png":
-        raise UsageError(f"--out {out}: only PNG output is supported")
-    if not out.parent.exists() and str(out.parent) not in ("", "."):
-        raise UsageError(f"--out {out}: directory {out.parent} does not exist")
-    path = plots.fig_sticks(cfg, decision, out, count=args.frames,
-                            title=f"{gait_path.name}: last full cycle")
-    _print(f"edagait: wrote {path}")
+    out = None
+    if args.out is not None or args.video is None:
+        out = Path(args.out) if args.out else gait_path.with_name(gait_path.stem + "_sticks.png")
+        if out.suffix.lower() != ".png":
+            raise UsageError(f"--out {out}: only PNG output is supported")
+        if not out.parent.exists() and str(out.parent) not in ("", "."):
+            raise UsageError(f"--out {out}: directory {out.parent} does not exist")
+    clip = None
+    if args.video is not None:
+        clip = Path(args.video)
+        if out is not None and clip.resolve() == out.resolve():
+            raise UsageError(f"--video and --out name the same file {clip}")
+        try:  # everything checked, GL included, before anything is written
+            video.check_render(cfg, clip, steps=args.steps, fps=args.fps, size=args.size)
+        except video.VideoError as e:
+            raise UsageError(_video_error(e, clip)) from None
+    if out is not None:
+        path = plots.fig_sticks(cfg, decision, out, count=args.frames,
+                                title=f"{gait_path.name}: last full cycle")
+        _print(f"edagait: wrote {path}")
+    if clip is not None:
+        try:
+            path = video.render_video(cfg, decision, clip, steps=args.steps, fps=args.fps,
+                                      size=args.size)
+        except video.VideoError as e:
+            raise UsageError(_video_error(e, clip)) from None
+        frames = video.frame_count(cfg, args.steps, args.fps)
+        _print(f"edagait: wrote {path} ({args.steps} step{'s' * (args.steps != 1)}, {frames} "
+               f"frames at {args.fps:g} fps, {args.size[0]}x{args.size[1]})")
+    return 0
+
+
+def cmd_view(args: argparse.Namespace, argv: list[str]) -> int:
+    from edagait_jax.runs import video
+
+    decision, cfg, _, _ = _load_gait(args.gait)
+
+    def started(viewer) -> None:
+        _print(f"edagait: playing {args.gait} in the MuJoCo viewer ({args.steps} steps, then "
+               f"again from the start); close the window to stop")
+
+    try:
+        video.view_gait(cfg, decision, steps=args.steps, on_start=started)
+    except video.VideoError as e:
+        raise UsageError(f"{e}; `{PROG} render GAIT.json --video out.mp4` needs no display"
+                         if isinstance(e, video.RenderUnavailable) else str(e)) from None
     return 0
 
 
@@ -556,7 +647,8 @@ def cmd_benchmark(args: argparse.Namespace, argv: list[str]) -> int:
 
 
 COMMANDS = {"benchmark": cmd_benchmark, "optimize": cmd_optimize, "resume": cmd_resume,
-            "evaluate": cmd_evaluate, "sweep": cmd_sweep, "render": cmd_render}
+            "evaluate": cmd_evaluate, "sweep": cmd_sweep, "render": cmd_render,
+            "view": cmd_view}
 
 
 def main(argv: list[str] | None = None) -> int:

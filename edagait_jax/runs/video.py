@@ -24,6 +24,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import importlib
+import math
 import os
 import secrets
 import sys
@@ -218,7 +219,12 @@ def frame_count(cfg: RunConfig, steps: int, fps: float) -> int:
     """Frames of a ``steps``-step video at ``fps`` (real time): one every ``1/fps`` s of the
     ``steps * step_time`` seconds from t = 0 (the end pose, the start of the next step, is not
     a frame of it)."""
-    return max(1, round(steps * cfg.gait.step_time * fps))
+    return _frames_in(steps * cfg.gait.step_time, fps)
+
+
+def _frames_in(duration: float, fps: float) -> int:
+    """Frames at t = f / fps < duration (at least one)."""
+    return max(1, math.ceil(duration * fps - 1e-9))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -299,13 +305,13 @@ def play_gait(cfg: RunConfig, decision: np.ndarray, steps: int):
 
 def playback(cfg: RunConfig, traj, fps: float) -> Playback:
     """The frames of a Trajectory recorded at every control step (:func:`play_gait`, or
-    :func:`edagait_jax.plots.simulate_dense`): one every ``1/fps`` s from t = 0,
-    ``round(duration * fps)`` of them (:func:`frame_count`)."""
+    :func:`edagait_jax.plots.simulate_dense`): one every ``1/fps`` s from t = 0 while t is
+    below its duration (:func:`frame_count`)."""
     time_ = np.asarray(traj.time, np.float64)
     dt = cfg.spec.timestep
     if time_.size > 1 and not np.allclose(np.diff(time_), dt, rtol=1e-3):
         raise ValueError("playback needs a trajectory recorded at every control step")
-    frames = max(1, round(time_.size * dt * fps))
+    frames = _frames_in(time_.size * dt, fps)
     idx = np.minimum(np.round(np.arange(frames) / (fps * dt)).astype(int), time_.size - 1)
     z = _zmp_of(cfg, traj)
     f64 = lambda k: np.asarray(z[k], np.float64)[idx]
