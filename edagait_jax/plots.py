@@ -228,24 +228,47 @@ def fig_zmp(cfg, decision: np.ndarray, path: Path, traj=None) -> Path:
     return _save(fig, path)
 
 
-def fig_sticks(cfg, decision: np.ndarray, path: Path, traj=None, count: int = 10,
-               title: str = "Learned gait: one cycle (two steps), sagittal view") -> Path:
-    """Stick figures at ``count`` instants of the last full cycle, one panel each."""
-    traj = simulate_dense(cfg, decision) if traj is None else traj
-    times = np.asarray(traj.time)
+STICKS_PER_ROW = 8  # at most this many stick figures side by side
+
+
+def stick_picks(cfg, times: np.ndarray, count: int) -> tuple[np.ndarray, float]:
+    """Indices of ``count`` instants evenly spread over the last full cycle of a rollout, and
+    the cycle's start time: ``t0 + k * 2T / count`` for k < count, so the end pose (the first
+    pose of the next cycle, equal to the first one of a periodic gait) is not repeated. At most
+    one instant per sample."""
     idx, t0 = cycle_window(cfg, times)
-    picks = idx[np.round(np.linspace(0, len(idx) - 1, count)).astype(int)]
+    count = max(1, min(int(count), len(idx)))
+    return idx[(np.arange(count) * len(idx)) // count], t0
+
+
+def stick_figure(cfg, traj, count: int = 10,
+                 title: str = "Learned gait: one cycle (two steps), sagittal view"):
+    """The stick figures of ``traj`` (a dense Trajectory without P) at ``count`` instants of its
+    last full cycle (:func:`stick_picks`): rows of at most :data:`STICKS_PER_ROW` panels, every
+    panel over the same x range, so the walk's progress shows. Returns the matplotlib figure."""
+    times = np.asarray(traj.time)
+    picks, t0 = stick_picks(cfg, times, count)
+    count = len(picks)
     pts = joint_positions(cfg.spec, np.asarray(traj.qpos)[picks])
-    half = 0.16
+    xs = np.concatenate([v[..., 0].ravel() for v in pts.values()])
+    x_lo, x_hi = float(np.min(xs)) - 0.02, float(np.max(xs)) + 0.02
     height = cfg.spec.torso_length + cfg.spec.leg_length + 0.03
-    panel = 1.5
-    fig, axes = plt.subplots(1, count, sharey=True,
-                             figsize=(panel * count, panel * height / (2 * half) * 0.8 + 0.8))
-    axes = np.atleast_1d(axes)
-    for j, ax in enumerate(axes):
+    rows = -(-count // STICKS_PER_ROW)
+    cols = -(-count // rows)
+    panel_h = 2.0  # inches
+    panel_w = float(np.clip(panel_h * (x_hi - x_lo) / (height + 0.01), 0.8, 4.0))
+    fig, axes = plt.subplots(rows, cols, sharex=True, sharey=True, squeeze=False,
+                             figsize=(panel_w * cols + 0.6, panel_h * rows + 0.7))
+    hip0 = pts["hip"][0, 0]
+    for j, ax in enumerate(axes.ravel()):
+        if j >= count:  # an empty place in the last row: the panel above shows the x axis
+            ax.set_visible(False)
+            axes.ravel()[j - cols].tick_params(labelbottom=True)
+            axes.ravel()[j - cols].set_xlabel("x (m)", fontsize=7)
+            continue
         p = {k: v[j] for k, v in pts.items()}
-        cx = p["hip"][0]
         ax.axhline(0.0, color="0.4", lw=1)
+        ax.axvline(hip0, color="0.6", lw=0.8, ls=":")
         for side, color in (("l", "C0"), ("r", "C3")):
             chain = np.stack([p["hip"], p[f"knee_{side}"], p[f"ankle_{side}"]])
             ax.plot(chain[:, 0], chain[:, 1], "-o", color=color, lw=2.2, ms=3)
@@ -254,15 +277,25 @@ def fig_sticks(cfg, decision: np.ndarray, path: Path, traj=None, count: int = 10
             ax.plot(foot[:, 0], foot[:, 1], "-", color=color, lw=1.8)
         torso = np.stack([p["hip"], p["head"]])
         ax.plot(torso[:, 0], torso[:, 1], "-", color="k", lw=4)
-        ax.set_xlim(cx - half, cx + half)
+        ax.set_xlim(x_lo, x_hi)
         ax.set_ylim(-0.01, height)
         ax.set_aspect("equal")
         ax.set_title(f"t={times[picks[j]] - t0:.2f} s", fontsize=8)
         ax.tick_params(labelsize=6)
+    for ax in axes[-1][: count - (rows - 1) * cols]:
         ax.set_xlabel("x (m)", fontsize=7)
-    axes[0].set_ylabel("z (m)")
-    fig.suptitle(f"{title}; blue = left leg, red = right leg", fontsize=10)
-    return _save(fig, path)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("z (m)", fontsize=7)
+    fig.suptitle(f"{title}\nblue = left leg, red = right leg, dotted line = the hip at the "
+                 f"first instant", fontsize=10)
+    return fig
+
+
+def fig_sticks(cfg, decision: np.ndarray, path: Path, traj=None, count: int = 10,
+               title: str = "Learned gait: one cycle (two steps), sagittal view") -> Path:
+    """Stick figures at ``count`` instants of the last full cycle (:func:`stick_figure`)."""
+    traj = simulate_dense(cfg, decision) if traj is None else traj
+    return _save(stick_figure(cfg, traj, count, title), path)
 
 
 def fig_convergence(history: dict[str, np.ndarray], path: Path) -> Path:
