@@ -9,7 +9,9 @@ thumbnails, a two-generation run.
 
 from __future__ import annotations
 
+import os
 import re
+import subprocess
 import sys
 import threading
 import time
@@ -180,6 +182,20 @@ def test_a_run_without_gl_says_why_in_one_line(tmp_path: Path, monkeypatch, caps
     assert len(lines) == 1 and lines[0].startswith("edagait: no figures/gait."), err
     assert lines[0].endswith("no EGL display (test)") and "Traceback" not in err
     assert sorted(p.name for p in (out / "figures").iterdir()) == sorted(PNGS)
+
+
+def test_run_video_falls_back_to_gif_and_drops_a_stale_clip(gl, tmp_path: Path, monkeypatch):
+    """Where mp4 cannot be written the run's video is figures/gait.gif, and a gait.mp4 left in
+    figures/ by an earlier state of the run (it shows another gait) is removed."""
+    monkeypatch.setattr(video, "mp4_unavailable_reason", lambda: "no ffmpeg (test)")
+    (tmp_path / "figures").mkdir()
+    (tmp_path / "figures" / "gait.mp4").write_bytes(b"an older best gait")
+    cfg = RunConfig()
+    path, why = video.run_video(tmp_path, cfg, nominal_decision(cfg.spec, cfg.gait))
+    assert why == "" and path == tmp_path / "figures" / "gait.gif"
+    assert sorted(p.name for p in (tmp_path / "figures").iterdir()) == ["gait.gif"]
+    w, h = video.RUN_VIDEO_SIZE
+    assert iio.imread(path, index=None).shape[1:3] == (h, w)
 
 
 @pytest.mark.parametrize("flag, expect", [("--no-figures", ()), ("--no-video", PNGS)])
@@ -356,6 +372,23 @@ def test_bad_render_and_view_inputs(gait_file: Path, tmp_path: Path, capsys):
         assert rc == 2, (argv, rc, err)
         assert len(lines) == 1 and lines[0].startswith("edagait: error: "), (argv, err)
         assert sorted(p.name for p in tmp_path.iterdir()) == before, argv
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="GLFW needs X11 or Wayland "
+                    "only on Linux")
+def test_render_without_any_gl_backend_exits_2_in_one_line(gait_file: Path, tmp_path: Path):
+    """With a GL backend that cannot start here (MUJOCO_GL=glfw and no display), `render
+    --video` exits with status 2 and one line naming MUJOCO_GL, before writing anything (a
+    fresh process: mujoco picks its backend when it is imported)."""
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    env["MUJOCO_GL"] = "glfw"
+    proc = subprocess.run([sys.executable, "-m", "edagait_jax.cli", "render", str(gait_file),
+                           "--video", str(tmp_path / "x.mp4"), "--out", str(tmp_path / "s.png")],
+                          env=env, capture_output=True, text=True, timeout=120)
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert proc.returncode == 2, proc.stderr
+    assert len(lines) == 1 and lines[0].startswith("edagait: error: no OpenGL backend"), lines
+    assert "MUJOCO_GL=glfw" in lines[0] and list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.skipif(sys.platform in ("darwin", "win32"), reason="DISPLAY is an X11/Wayland "

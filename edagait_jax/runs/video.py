@@ -410,13 +410,22 @@ class SceneRenderer:
         self.data = mujoco.MjData(model)
         g = model.vis.global_
         g.offwidth, g.offheight = max(g.offwidth, width), max(g.offheight, height)
-        try:
-            self.renderer = mujoco.Renderer(model, height=height, width=width,
-                                            max_geom=10000)
-        except Exception as e:  # ImportError, RuntimeError, mujoco.FatalError, EGL errors
+        self.renderer = None
+        with warnings.catch_warnings(record=True) as caught:  # GLFW reports through warnings
+            warnings.simplefilter("always")
+            try:
+                self.renderer = mujoco.Renderer(model, height=height, width=width,
+                                                max_geom=10000)
+            except Exception as e:  # ImportError, RuntimeError, mujoco.FatalError, EGL errors
+                error = e
+        if self.renderer is None:
+            said = "".join(f"{m}; " for m in dict.fromkeys(" ".join(str(w.message).split())
+                                                          for w in caught))
             raise RenderUnavailable(
-                f"no OpenGL backend for offscreen rendering (MUJOCO_GL={backend}): "
-                f"{_one_line(e)}; try MUJOCO_GL=egl, osmesa or glfw") from None
+                f"no OpenGL backend for offscreen rendering (MUJOCO_GL={backend}): {said}"
+                f"{_one_line(error)}; try MUJOCO_GL=egl, osmesa or glfw")
+        for w in caught:  # anything else, as it came
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
 
     def frame(self, qpos: np.ndarray, camera: mujoco.MjvCamera, decorate=None) -> np.ndarray:
         """The image ``[H, W, 3] uint8`` of configuration ``qpos``; ``decorate(scene)`` adds
