@@ -8,10 +8,11 @@ the torso, a checkered floor, and on the floor the planned stable region (eq. 11
 middle line (the desired ZMP) and the ZMP of eq. 9 (red inside the region, yellow outside), the
 series Fig. 6 draws (:func:`edagait_jax.plots.zmp_series`). It is written as mp4 (imageio with its
 ffmpeg plugin, which bundles an ffmpeg binary) or gif (Pillow), through a temporary file in the
-same folder renamed at the end, so a crash leaves no half-written video and nothing else is ever
-deleted. :func:`run_video` is the short clip of every run (``figures/gait.mp4``), which reports
-why instead of raising when it cannot be made. :func:`view_gait` steps the same playback in real
-time in the interactive ``mujoco.viewer``.
+same folder renamed at the end, so a crash leaves no half-written video and the file that was
+there, if any, as it was; writing removes nothing but its own temporary file. :func:`run_video`
+is the short clip of every run (``figures/gait.mp4``), which reports why instead of raising when
+it cannot be made (and drops the run's own older clip that it does not replace).
+:func:`view_gait` steps the same playback in real time in the interactive ``mujoco.viewer``.
 
 OpenGL: mujoco picks its backend from ``MUJOCO_GL`` when it is imported. Where the user set none,
 :func:`select_gl_backend` sets ``MUJOCO_GL=egl`` (headless; Mesa provides EGL on a machine
@@ -619,7 +620,8 @@ def view_gait(cfg: RunConfig, decision: np.ndarray, steps: int = 100, *,
               on_start=None) -> None:
     """Plays ``decision [D]`` in the interactive ``mujoco.viewer`` in real time, as its gait file
     plays, with the ZMP and the stable region drawn on the floor; after ``steps`` steps it starts
-    again from the initial state, until the window is closed.
+    again from the initial state, until the window is closed. ``on_start(viewer)`` is called
+    once the window is open (the command line prints a line there; tests close the window).
 
     Raises RenderUnavailable (one line) where no window can be opened.
     """
