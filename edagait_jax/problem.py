@@ -35,12 +35,18 @@ from edagait_jax.biped.model import build_mjcf, load_model
 from edagait_jax.biped.spec import BipedSpec
 from edagait_jax.config import BACKENDS, ConfigError
 from edagait_jax.objective.cost import ObjectiveConfig, combine
-from edagait_jax.objective.metrics import CONSTRAINT_NAMES, METRIC_NAMES, make_metrics_fn
+from edagait_jax.objective.metrics import (
+    CONSTRAINT_NAMES,
+    METRIC_NAMES,
+    make_fallen_fn,
+    make_metrics_fn,
+)
 from edagait_jax.sim.base import Simulator
 from edagait_jax.sim.controls import sample_times
 from edagait_jax.sim.mjx import MjxSimulator, make_mjx_rollout
 from edagait_jax.sim.native import NativeSimulator
 from edagait_jax.sim.precision import check_precision, resolve_precision
+from edagait_jax.sim.segmented import SegmentedMjxSimulator
 from edagait_jax.sim.trajectory import Trajectory, make_trajectory_fn
 
 __all__ = [
@@ -55,8 +61,23 @@ class NominalGaitError(ConfigError):
 
 
 def make_simulator(backend: str, spec: BipedSpec, gait: GaitConfig, *, precision: str = "auto",
-                   chunk_size: int | None = 32768, shard: bool = True) -> Simulator:
-    """The :class:`~edagait_jax.sim.base.Simulator` of a backend (``"mjx"`` or ``"mujoco"``)."""
+                   chunk_size: int | None = 32768, shard: bool = True, segments: int = 1,
+                   objective: ObjectiveConfig | None = None) -> Simulator:
+    """The :class:`~edagait_jax.sim.base.Simulator` of a backend (``"mjx"`` or ``"mujoco"``).
+
+    ``segments > 1`` (MJX only) picks the segmented evaluation, which drops the gaits that fell
+    by ``objective``'s fall test (:class:`~edagait_jax.sim.segmented.SegmentedMjxSimulator`).
+    """
+    if not (isinstance(segments, int) and segments >= 1):
+        raise ValueError(f"segments must be an int >= 1, got {segments!r}")
+    if backend == "mjx" and segments > 1:
+        if shard and len(jax.devices()) > 1:
+            raise ValueError("the segmented evaluation (segments > 1) runs on one device; "
+                             "pass shard=False or segments=1")
+        down = make_fallen_fn(objective or ObjectiveConfig())
+        fallen = lambda qpos, h0: jnp.any(down(qpos[:, 1], qpos[:, 2], h0))
+        return SegmentedMjxSimulator(spec, gait, fallen, segments=segments, precision=precision,
+                                     chunk_size=chunk_size)
     if backend == "mjx":
         return MjxSimulator(spec, gait, precision=precision, chunk_size=chunk_size, shard=shard)
     if backend == "mujoco":
@@ -89,6 +110,10 @@ class BipedProblem:
         full-precision matmuls; no TF32 on GPUs), ``"default"`` (JAX's default matmul precision:
         TF32 on Ampere/Hopper, faster, ranks gaits less like native MuJoCo) or ``"float64"`` (MJX
         in double precision). The native backend ignores it.
+      segments: MJX only: simulate the horizon in this many pieces and carry on only the gaits
+        still standing after each (:mod:`edagait_jax.sim.segmented`; ``1``, the default, is one
+        lockstep rollout). Costs of gaits that never fall are unchanged; a gait that fell keeps
+        an infeasible cost led by its exact fall time. One device.
     """
 
     spec: BipedSpec = dataclasses.field(default_factory=BipedSpec)
@@ -99,6 +124,7 @@ class BipedProblem:
     chunk_size: int | None = 32768
     shard: bool = True
     precision: str = "auto"
+    segments: int = 1
 
     def __post_init__(self):
         self.precision = resolve_precision(check_precision(self.precision))
@@ -116,7 +142,8 @@ class BipedProblem:
         self.gait_metrics: Callable = make_metrics_fn(self.spec, self.gait, self.objective)
         self.simulator: Simulator = make_simulator(
             self.backend, self.spec, self.gait, precision=self.precision,
-            chunk_size=self.chunk_size, shard=self.shard)
+            chunk_size=self.chunk_size, shard=self.shard, segments=self.segments,
+            objective=self.objective)
 
     # Static facts (class constants, not constructor arguments) -------------------------------
     num_dims: ClassVar[int] = NUM_DIMS
@@ -137,7 +164,7 @@ class BipedProblem:
         With precision ``"float64"``, jit and call it inside
         :func:`edagait_jax.sim.precision.x64_scope`.
         """
-        if isinstance(self.simulator, MjxSimulator):
+        if isinstance(self.simulator, MjxSimulator):  # the lockstep rollout, also when segmented
             return self.simulator.trajectory
         rollout = make_mjx_rollout(self.spec, self.gait, self.precision)
         to_traj = make_trajectory_fn(self.spec, load_model(self.spec))

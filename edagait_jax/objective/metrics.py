@@ -40,6 +40,20 @@ METRIC_NAMES = (
 )
 
 
+def make_fallen_fn(objective: ObjectiveConfig):
+    """``down(torso_height [S], torso_pitch [S], h0 []) -> bool [S]``: the fall test of each
+    sample (the hip axis below ``fall_height_ratio`` of its start height ``h0``, the torso
+    pitched beyond ``fall_pitch``, or a non-finite state), shared by the metrics and the
+    segmented evaluation (:mod:`edagait_jax.sim.segmented`)."""
+    ratio, pitch = objective.fall_height_ratio, objective.fall_pitch
+
+    def down(torso_height, torso_pitch, h0):
+        return ((torso_height < ratio * h0) | (jnp.abs(torso_pitch) > pitch)
+                | ~jnp.isfinite(torso_height))
+
+    return down
+
+
 def make_metrics_fn(spec: BipedSpec, gait: GaitConfig, objective: ObjectiveConfig):
     """``metrics(decision [D], traj: Trajectory) -> dict[str, scalar]`` for one gait.
 
@@ -71,6 +85,7 @@ def make_metrics_fn(spec: BipedSpec, gait: GaitConfig, objective: ObjectiveConfi
     weight = float(np.sum(masses)) * GRAVITY
     n = times.shape[0]
     o = objective
+    fall_test = make_fallen_fn(objective)
 
     def metrics(decision, traj: Trajectory):
         z = zmp_series(masses, inertias, r, traj, single, stance_right)
@@ -86,10 +101,7 @@ def make_metrics_fn(spec: BipedSpec, gait: GaitConfig, objective: ObjectiveConfi
             s_lo, s_hi, s_ok = lo, hi, jnp.ones_like(single)
         zc = C.zc_violation(zmp, s_lo, s_hi, s_ok, o.zc_margin)
         scuff = C.scuff_share(traj.contact_found, swing_left, mid_swing)
-        h0 = traj.torso_height[0]
-        down = ((traj.torso_height < o.fall_height_ratio * h0)
-                | (jnp.abs(traj.torso_pitch) > o.fall_pitch)
-                | ~jnp.isfinite(traj.torso_height))
+        down = fall_test(traj.torso_height, traj.torso_pitch, traj.torso_height[0])
         first = jnp.where(jnp.any(down), jnp.argmax(down), n)
         fall = (n - first) / n  # share of the rollout spent fallen
         steps_walked = jnp.where(jnp.any(down), step_index[jnp.minimum(first, n - 1)],

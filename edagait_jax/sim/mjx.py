@@ -14,6 +14,7 @@ double precision and must be called under ``jax.enable_x64(True)``.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -28,21 +29,40 @@ from edagait_jax.sim.base import Simulator, pad_rows
 from edagait_jax.sim.controls import control_times, make_controls_fn
 from edagait_jax.sim.trajectory import Samples, make_trajectory_fn
 
-__all__ = ["MjxSimulator", "control_times", "make_controls_fn", "make_mjx_rollout"]
+__all__ = ["MjxParts", "MjxSimulator", "control_times", "make_controls_fn", "make_mjx_parts",
+           "make_mjx_rollout", "samples_from_records"]
 
 
-def make_mjx_rollout(spec: BipedSpec, gait: GaitConfig, precision: str = "highest"):
-    """Return ``rollout(decision [D]) -> Samples`` (jit/vmap-able) simulated by MJX.
+class MjxParts(NamedTuple):
+    """The pieces of an MJX rollout, shared by the lockstep and the segmented evaluation.
 
-    The decision is clipped into the joint limits and drives the servos as
-    :func:`~edagait_jax.sim.controls.make_controls_fn` says.
-
-    Args:
-      spec, gait: the robot and the gait timing.
-      precision: one of :data:`~edagait_jax.sim.precision.PRECISIONS`. The rollout's ops are
-        traced under its matmul precision; with ``"float64"`` the model and data are float64 and
-        the rollout must be traced and called under ``jax.enable_x64(True)``.
+    Attributes:
+      start: ``start(decision [D]) -> (data, ctrl [n_samples, stride, nu])``: the initial
+        ``mjx.Data`` of the gait and its servo targets, one row of ``stride`` control steps per
+        sample pose.
+      advance: ``advance(data, ctrl [k, stride, nu]) -> (data, (time, qpos, qvel, qacc,
+        sensordata))``: ``k`` sample intervals of physics; the records have a leading ``[k]``.
+      n_samples, stride: sample poses per rollout, physics steps per sample interval.
+      carried, rebuild: ``carried(data) -> state`` keeps the leaves of ``mjx.Data`` that the
+        next step reads and a step changes (a tuple of arrays); ``rebuild(state) -> data`` puts
+        back the others as the constants of the initial data. A program that holds a rollout
+        between calls carries ``state``, so that XLA compiles its step as it does inside one
+        whole rollout, where a scan's unchanged carry elements are sunk into the loop as
+        constants and the elements nothing reads are dropped: carrying more (the whole
+        ``mjx.Data``) changes how the step is fused and its float rounding. The split rollout
+        is then bit-identical to the whole (``tests/test_segmented.py``).
     """
+
+    start: Callable
+    advance: Callable
+    n_samples: int
+    stride: int
+    carried: Callable
+    rebuild: Callable
+
+
+def make_mjx_parts(spec: BipedSpec, gait: GaitConfig, precision: str = "highest") -> MjxParts:
+    """The start and advance functions of an MJX rollout (see :func:`make_mjx_rollout`)."""
     P.check_precision(precision)
     mjm = load_model(spec)
     device = jax.local_devices()[0]  # this process's device (multi-host: not jax.devices()[0])
@@ -58,35 +78,103 @@ def make_mjx_rollout(spec: BipedSpec, gait: GaitConfig, precision: str = "highes
     def step(d, ctrl):
         return mjx.step(m, d.replace(ctrl=ctrl))
 
-    def rollout(decision) -> Samples:
-        P.require_x64(precision)
-        with P.matmul_scope(precision):  # scoped to the ops traced here
-            return _rollout(decision)
-
-    def _rollout(decision) -> Samples:
+    def start(decision):
         ctrl, qpos, qvel = controls(decision)
         ctrl = ctrl.astype(d0.ctrl.dtype)
         d = d0.replace(qpos=qpos.astype(d0.qpos.dtype), qvel=qvel.astype(d0.qvel.dtype))
+        return d, ctrl.reshape(n_samples, stride, ctrl.shape[-1])
 
-        def interval(d, ctrl_k):
-            # One scan over the stride's control steps; the first step's state, realized
-            # acceleration and sensors are kept in the carry (mjx.step is traced only once).
-            def body(carry, inp):
-                d, rec = carry
-                i, c = inp
-                d1 = step(d, c)
-                new = (d.time, d.qpos, d.qvel, (d1.qvel - d.qvel) / dt, d1.sensordata)
-                rec = jax.tree.map(lambda a, b: jnp.where(i == 0, a, b), new, rec)
-                return (d1, rec), None
+    def interval(d, ctrl_k):
+        # One scan over the stride's control steps; the first step's state, realized
+        # acceleration and sensors are kept in the carry (mjx.step is traced only once).
+        def body(carry, inp):
+            d, rec = carry
+            i, c = inp
+            d1 = step(d, c)
+            new = (d.time, d.qpos, d.qvel, (d1.qvel - d.qvel) / dt, d1.sensordata)
+            rec = jax.tree.map(lambda a, b: jnp.where(i == 0, a, b), new, rec)
+            return (d1, rec), None
 
-            blank = (d.time, d.qpos, d.qvel, d.qvel, d.sensordata)
-            (d2, rec), _ = jax.lax.scan(body, (d, blank), (jnp.arange(stride), ctrl_k))
-            return d2, rec
+        blank = (d.time, d.qpos, d.qvel, d.qvel, d.sensordata)
+        (d2, rec), _ = jax.lax.scan(body, (d, blank), (jnp.arange(stride), ctrl_k))
+        return d2, rec
 
-        _, (time, qp, qv, qa, sd) = jax.lax.scan(
-            interval, d, ctrl.reshape(n_samples, stride, ctrl.shape[-1]))
-        finite = jnp.all(jnp.isfinite(qp)) & jnp.all(jnp.isfinite(qv)) & jnp.all(jnp.isfinite(qa))
-        return Samples(time=time, qpos=qp, qvel=qv, qacc=qa, sensordata=sd, unstable=~finite)
+    def advance(d, ctrl):
+        return jax.lax.scan(interval, d, ctrl)
+
+    leaves0, treedef = jax.tree.flatten(d0)
+    with P.x64_scope(precision):
+        varying = _carried_leaves(step, d0)
+
+    def carried(d):
+        leaves = jax.tree.leaves(d)
+        return tuple(leaves[i] for i in varying)
+
+    def rebuild(state):
+        leaves = list(leaves0)
+        for i, v in zip(varying, state, strict=True):
+            leaves[i] = v
+        return jax.tree.unflatten(treedef, leaves)
+
+    return MjxParts(start=start, advance=advance, n_samples=n_samples, stride=stride,
+                    carried=carried, rebuild=rebuild)
+
+
+def _carried_leaves(step, d0) -> tuple[int, ...]:
+    """Indices of the leaves of ``mjx.Data`` that a rollout must carry from step to step: those
+    the step reads (directly, or to compute what the records need) and changes.
+
+    Found from the step's jaxpr: dead-code elimination from the recorded outputs (time, qpos,
+    qvel, sensordata) to a fixed point gives the leaves read; a leaf whose output is the very
+    input variable is passed through unchanged.
+    """
+    from jax._src.interpreters import partial_eval as pe  # dce_jaxpr: no public equivalent
+
+    leaves0, treedef = jax.tree.flatten(d0)
+    n = len(leaves0)
+    jaxpr = jax.make_jaxpr(step)(d0, d0.ctrl).jaxpr
+    # Leaf indices of the recorded fields.
+    marks = jax.tree.unflatten(treedef, list(range(n)))
+    recorded = {marks.time, marks.qpos, marks.qvel, marks.sensordata}
+    needed = set(recorded)
+    while True:
+        _, used_in = pe.dce_jaxpr(jaxpr, [i in needed for i in range(n)])
+        grown = needed | {i for i in range(n) if used_in[i]}
+        if grown == needed:
+            break
+        needed = grown
+    same = [a is b for a, b in zip(jaxpr.invars[:n], jaxpr.outvars, strict=True)]
+    return tuple(i for i in range(n) if i in needed and not same[i])
+
+
+def samples_from_records(records) -> Samples:
+    """``(time, qpos, qvel, qacc, sensordata)`` of :attr:`MjxParts.advance` -> :class:`Samples`
+    (``unstable`` where any state or acceleration is not finite)."""
+    time, qp, qv, qa, sd = records
+    finite = jnp.all(jnp.isfinite(qp)) & jnp.all(jnp.isfinite(qv)) & jnp.all(jnp.isfinite(qa))
+    return Samples(time=time, qpos=qp, qvel=qv, qacc=qa, sensordata=sd, unstable=~finite)
+
+
+def make_mjx_rollout(spec: BipedSpec, gait: GaitConfig, precision: str = "highest"):
+    """Return ``rollout(decision [D]) -> Samples`` (jit/vmap-able) simulated by MJX.
+
+    The decision is clipped into the joint limits and drives the servos as
+    :func:`~edagait_jax.sim.controls.make_controls_fn` says.
+
+    Args:
+      spec, gait: the robot and the gait timing.
+      precision: one of :data:`~edagait_jax.sim.precision.PRECISIONS`. The rollout's ops are
+        traced under its matmul precision; with ``"float64"`` the model and data are float64 and
+        the rollout must be traced and called under ``jax.enable_x64(True)``.
+    """
+    parts = make_mjx_parts(spec, gait, precision)
+
+    def rollout(decision) -> Samples:
+        P.require_x64(precision)
+        with P.matmul_scope(precision):  # scoped to the ops traced here
+            d, ctrl = parts.start(decision)
+            _, records = parts.advance(d, ctrl)
+            return samples_from_records(records)
 
     return rollout
 
