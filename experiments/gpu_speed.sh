@@ -1,0 +1,41 @@
+#!/usr/bin/env bash
+# All GPU speed measurements of experiments/gpu_speed.py in one call of at most ~9.5 minutes:
+#
+#     OUT=/path/to/results bash experiments/gpu_speed.sh      # SMALL=1: a CPU smoke test
+#
+# 1. one process, default XLA flags: profile, native MuJoCo, the variants, the segmented
+#    evaluation of a real optimization, the repeat check;
+# 2. one process each with --xla_gpu_deterministic_ops=true (and its profile) and with
+#    --xla_gpu_exclude_nondeterministic_ops=true: throughput and the repeat check.
+# Results: $OUT/speed.jsonl (one JSON line per measurement, as they come), $OUT/profile_*.md,
+# $OUT/log.txt. Each block has a time budget (cut at TOTAL_BUDGET seconds in all, default 560).
+set -u -o pipefail
+OUT=${OUT:-runs/gpu_speed}
+mkdir -p "$OUT"
+PY=${PYTHON:-python3}
+TOTAL=${TOTAL_BUDGET:-560}
+START=$(date +%s)
+LOG="$OUT/log.txt"
+EXTRA=()
+[ "${SMALL:-0}" = 1 ] && EXTRA=(--small)
+left() { echo $(( TOTAL - ($(date +%s) - START) )); }
+block() {  # block NAME BUDGET CMD...
+    local name=$1 budget=$2 remain; shift 2
+    remain=$(left)
+    if [ "$remain" -lt 20 ]; then echo "## $name: SKIPPED (budget spent)" | tee -a "$LOG"; return 0; fi
+    [ "$budget" -gt "$remain" ] && budget=$remain
+    echo "## $name (budget $budget s, $(date +%T))" | tee -a "$LOG"
+    timeout --kill-after=5 "$budget" "$@" 2>&1 | tee -a "$LOG"
+    echo "## $name: rc=${PIPESTATUS[0]}" | tee -a "$LOG"
+}
+{ nvidia-smi --query-gpu=name,driver_version --format=csv,noheader 2>/dev/null
+  echo "CPU threads: $(nproc)"; $PY -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"; } 2>&1 | tee -a "$LOG"
+block main 400 env XLA_FLAGS= $PY experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" \
+    --parts profile native variants segmented determinism --no-det-profile \
+    --variants baseline "highest (float32)" "no joint-limit rows" "Newton 1 iteration"
+block deterministic_ops 110 env XLA_FLAGS=--xla_gpu_deterministic_ops=true $PY \
+    experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" --parts determinism --tag deterministic_ops
+block exclude_nondeterministic 60 env XLA_FLAGS=--xla_gpu_exclude_nondeterministic_ops=true $PY \
+    experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" --parts determinism --no-det-profile \
+    --tag exclude_nondeterministic_ops
+echo "## done in $(( $(date +%s) - START )) s" | tee -a "$LOG"
