@@ -100,7 +100,8 @@ examples:
   edagait evaluate runs/paper/best_gait.json --json
   edagait evaluate --nominal --set spec.total_mass=4.6  # the nominal gait of a 4.6 kg robot
   edagait render runs/paper/best_gait.json --out sticks.png
-  edagait sweep --seeds 0,1 --learning-rates 0.01,0.05 --generations 30
+  edagait sweep --seeds 0,1 --learning-rates 0.01,0.05 --generations 30 --out runs/sweep
+  edagait compare runs/sweep --out sweep.png           # median and IQR of the seeds
   edagait benchmark --preset quick                      # simulator throughput on this machine
 
 Run `edagait COMMAND --help` for each command's options; docs/cli.md has the reference.
@@ -201,9 +202,14 @@ def build_parser() -> argparse.ArgumentParser:
                     "checkpoints: the runs of one population size are vmapped together (one "
                     "batched evaluation of all their gaits per generation) where the "
                     "strategy's runs vmap (eda.STRATEGY_INFO), others run one after another. "
-                    "Prints a table and writes OUT/sweep.csv.",
-        epilog="example:\n  edagait sweep --seeds 0,1,2 --learning-rates 0.01,0.05 "
-               "--populations 20,40 --generations 50\n",
+                    "Prints a table and writes OUT/sweep.csv, OUT/sweep.json and one run "
+                    "directory per run under OUT/runs/ (config.json, metrics.csv, "
+                    "best_gait.json, model.xml), which `edagait compare OUT` reads. Runs "
+                    "vmapped together are one program: program_wall_s is that program's wall "
+                    "time, shared by its runs_in_program runs.",
+        epilog="examples:\n  edagait sweep --seeds 0,1,2 --learning-rates 0.01,0.05 "
+               "--populations 20,40 --generations 50 --out runs/sweep\n"
+               "  edagait compare runs/sweep --out sweep.png   # median and IQR over the seeds\n",
     )
     s.add_argument("--preset", choices=sorted(PRESETS), default="paper",
                    help="base settings of every run")
@@ -225,8 +231,40 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="any config field by dotted key (repeatable)")
     s.add_argument("--out", metavar="DIR", default=None,
-                   help="where sweep.csv goes (default: runs/sweep-<timestamp>)")
+                   help="the sweep directory: sweep.csv, sweep.json, runs/<name>/ (default: "
+                        "runs/sweep-<timestamp>)")
+    s.add_argument("--overwrite", action="store_true",
+                   help="replace a sweep already in DIR (its sweep.csv, sweep.json and runs/)")
     s.add_argument("--no-progress", action="store_true", help="no per-run progress lines")
+
+    c = sub.add_parser(
+        "compare", formatter_class=_Formatter,
+        help="convergence curves and results of several runs side by side",
+        description="Overlay the best-so-far cost of each run (metrics.csv) in one PNG and "
+                    "print a table of each run's strategy and settings (config.json), "
+                    "generations, evaluations, best cost, ZMP deviation, torque and long-replay "
+                    "steps of its best gait (best_gait.json) and wall time. A RUN_DIR is a run "
+                    "directory of optimize or a sweep directory (standing for its runs). Runs "
+                    "whose configs differ only in the seed form a group, drawn as the median "
+                    "with its interquartile band and summarized by the median and IQR. Runs of "
+                    "different robots or objectives are refused unless --force (costs are "
+                    "normalized by each robot's nominal gait).",
+        epilog="examples:\n  edagait compare runs/paper runs/paper-seed1 --out paper.png\n"
+               "  edagait compare runs/sweep --x generations --json   # a sweep's runs\n",
+    )
+    c.add_argument("run_dirs", metavar="RUN_DIR", nargs="+",
+                   help="run directories (optimize) or sweep directories (sweep)")
+    c.add_argument("--out", metavar="FILE.png", default=None,
+                   help="the figure (default: runs/compare-<timestamp>.png)")
+    c.add_argument("--x", choices=("evaluations", "generations", "seconds"),
+                   default="evaluations", help="x axis of the curves")
+    c.add_argument("--json", action="store_true",
+                   help="print JSON (runs, groups, figure) instead of the tables")
+    c.add_argument("--no-groups", action="store_true",
+                   help="one curve per run, even for runs that differ only in the seed")
+    c.add_argument("--force", action="store_true",
+                   help="compare runs of different problems (robot, gait or objective) anyway, "
+                        "with a warning")
 
     d = sub.add_parser(
         "render", formatter_class=_Formatter,
@@ -612,15 +650,39 @@ def cmd_sweep(args: argparse.Namespace, argv: list[str]) -> int:
         "eda.generations": args.generations, "objective.beta_f": args.beta_f,
         "eda.sigma0": args.sigma0, "eda.backend": args.backend}, args.set)
     out = Path(args.out) if args.out else Path("runs") / time.strftime("sweep-%Y%m%d-%H%M%S")
+    populations = [base.eda.population] if args.populations is None else args.populations
     try:
-        sweeps.check_sweep_dir(out)
+        sweeps.check_grid(populations, args.learning_rates, args.seeds)
+        sweeps.check_sweep_dir(out, args.overwrite)
     except sweeps.RunError as e:
         raise UsageError(str(e)) from None
     log = None if args.no_progress else _print
-    rows = sweeps.run_sweep(base, args.populations or [base.eda.population],
-                            args.learning_rates, args.seeds, out, log=_print, progress=log)
+    try:
+        rows = sweeps.run_sweep(base, populations, args.learning_rates, args.seeds, out,
+                                overwrite=args.overwrite, command=[PROG, *argv], log=_print,
+                                progress=log)
+    except sweeps.RunError as e:
+        raise UsageError(str(e)) from None
     _print(sweeps.format_table(rows, sweeps.SWEEP_COLUMNS))
-    _print(f"edagait: wrote {out / sweeps.SWEEP_FILE}")
+    _print(sweeps.WALL_NOTE)
+    _print(f"edagait: wrote {out / sweeps.SWEEP_FILE} and {len(rows)} run directories under "
+           f"{out / sweeps.SWEEP_RUNS_DIR} (`{PROG} compare {out}` draws them)")
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace, argv: list[str]) -> int:
+    from edagait_jax.runs import compare
+
+    default = Path("runs") / time.strftime("compare-%Y%m%d-%H%M%S.png")
+    out = Path(args.out) if args.out else default
+    try:
+        result = compare.compare(args.run_dirs, out=out, x=args.x, force=args.force,
+                                 by_seed=not args.no_groups, make_folder=args.out is None)
+    except compare.RunError as e:
+        raise UsageError(str(e)) from None
+    for warning in result.warnings:
+        print(f"{PROG}: warning: {warning}", file=sys.stderr, flush=True)
+    _print(json.dumps(result.to_json(), indent=2) if args.json else result.text())
     return 0
 
 
@@ -647,8 +709,8 @@ def cmd_benchmark(args: argparse.Namespace, argv: list[str]) -> int:
 
 
 COMMANDS = {"benchmark": cmd_benchmark, "optimize": cmd_optimize, "resume": cmd_resume,
-            "evaluate": cmd_evaluate, "sweep": cmd_sweep, "render": cmd_render,
-            "view": cmd_view}
+            "evaluate": cmd_evaluate, "sweep": cmd_sweep, "compare": cmd_compare,
+            "render": cmd_render, "view": cmd_view}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -14,6 +14,7 @@ different batch (the native physics itself is per gait and identical).
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -22,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from edagait_jax.eda import STRATEGY_INFO, Strategy
+from edagait_jax.optimize import generation_metrics
 
 
 def vmapped_runs(
@@ -33,6 +35,8 @@ def vmapped_runs(
     std: Any,
     num_generations: int,
     callback: Callable[[int, np.ndarray], Any] | None = None,
+    *,
+    on_records: Callable[[list[dict[str, Any]]], Any] | None = None,
 ):
     """Run ``len(seeds)`` independent EDA runs, run r with ``seeds[r]`` and ``learning_rates[r]``.
 
@@ -45,6 +49,11 @@ def vmapped_runs(
       mean, std: the shared initial distribution.
       num_generations: generations of every run.
       callback: called as ``callback(generation, best_so_far [R])`` after each generation.
+      on_records: called after each generation with one record per run, the dict of host
+        scalars :func:`edagait_jax.optimize.optimize` hands its callback
+        (:func:`~edagait_jax.optimize.generation_metrics` of that run, ``aux_<name>`` of its
+        generation's best gait, and ``elapsed``: seconds since this call started, the time of
+        the whole vmapped program and so the same for every run).
 
     Returns:
       ``(states, best_history [G, R])``: the final states (a pytree with a leading run axis) and
@@ -60,6 +69,7 @@ def vmapped_runs(
     if info is None or not info.vmappable:
         vmappable = sorted(n for n, i in STRATEGY_INFO.items() if i.vmappable)
         raise ValueError(f"strategy {strategy.name!r} does not vmap; use one of {vmappable}")
+    t0 = time.perf_counter()
     r, p, d = len(seeds), strategy.population_size, strategy.num_dims
     keys = jnp.stack([jax.random.key(int(s)) for s in seeds])
     split = jax.jit(jax.vmap(jax.random.split))
@@ -73,6 +83,7 @@ def vmapped_runs(
         states = jax.vmap(lambda k: strategy.init(k, mean, std))(key_init)
     ask = jax.jit(jax.vmap(strategy.ask))
     tell = jax.jit(jax.vmap(strategy.tell))
+    metrics_fn = jax.jit(jax.vmap(generation_metrics))
     history = []
     for g in range(num_generations):
         both = split(keys)
@@ -83,11 +94,17 @@ def vmapped_runs(
             out = objective(x, best_so_far=np.asarray(states.best_fitness))
         else:
             out = objective(x)
-        fitness = out[0] if isinstance(out, tuple) else out
+        fitness, aux = (out[0], dict(out[1])) if isinstance(out, tuple) else (out, {})
         fitness = jnp.asarray(np.asarray(fitness, np.float32).reshape(r, p))
         states = tell(states, population, fitness)
         best = np.asarray(states.best_fitness)
         history.append(best)
         if callback is not None:
             callback(g + 1, best)
+        if on_records is not None:
+            aux = {k: jnp.asarray(np.asarray(v).reshape(r, p)) for k, v in aux.items()}
+            metrics = jax.device_get(metrics_fn(states, population, fitness, aux))
+            elapsed = time.perf_counter() - t0
+            on_records([{**{k: np.asarray(v)[i].item() for k, v in metrics.items()},
+                         "elapsed": elapsed} for i in range(r)])
     return states, np.asarray(history)

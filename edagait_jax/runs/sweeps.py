@@ -3,75 +3,208 @@
 Runs of one population size are vmapped together (one batched evaluation of all their gaits per
 generation, :func:`edagait_jax.sweep.vmapped_runs`) where the strategy's runs vmap
 (:data:`edagait_jax.eda.STRATEGY_INFO`), the others run one after another. Every run's best
-gait is scored again and replayed for the long replay; the rows go to ``OUT/sweep.csv``.
+gait is scored again and replayed for the long replay. The sweep directory ``OUT``::
+
+    sweep.json           the base config, the grid, the run names, status
+    sweep.csv            one row per run (SWEEP_COLUMNS)
+    runs/<name>/         one run directory per run, in the layout ``edagait compare`` reads:
+                         config.json, metrics.csv (one row per generation), best_gait.json,
+                         model.xml (no checkpoints, no distribution.csv, no figures)
+
+Wall time: the runs vmapped together are one program, so a run has no wall time of its own;
+``program_wall_s`` is the wall time of the whole program (shared by its ``runs_in_program``
+runs), and each run's ``elapsed_s`` in metrics.csv and ``wall_time_s`` in config.json are that
+program's too (config.json says so under ``sweep``).
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+import os
+import shutil
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
 
+import edagait_jax
 from edagait_jax.config import RunConfig
 from edagait_jax.runs.build import evaluate_gaits, host_objective, make_problem, make_strategy
-from edagait_jax.runs.files import RunError, write_csv
+from edagait_jax.runs.files import (
+    CONFIG_FILE,
+    GAIT_FILE,
+    METRICS_COLUMNS,
+    METRICS_FILE,
+    MODEL_FILE,
+    RunError,
+    _read_json,
+    _write_json,
+    is_run_dir,
+    record_to_row,
+    write_config,
+    write_csv,
+)
+from edagait_jax.runs.gaitfile import gait_document, write_gait
 
-__all__ = ["SWEEP_COLUMNS", "SWEEP_FILE", "RunError", "check_sweep_dir", "format_table",
-           "run_sweep"]
+__all__ = ["SWEEP_COLUMNS", "SWEEP_DOC", "SWEEP_FILE", "SWEEP_FORMAT", "SWEEP_RUNS_DIR",
+           "RunError", "check_grid", "check_sweep_dir", "format_table", "is_sweep_dir",
+           "run_name", "run_sweep", "sweep_run_dirs"]
 
 SWEEP_FILE = "sweep.csv"
+SWEEP_DOC = "sweep.json"
+SWEEP_RUNS_DIR = "runs"
+SWEEP_FORMAT = "edagait-sweep/1"
 SWEEP_COLUMNS = ("population", "selected", "learning_rate", "seed", "best_cost", "zmp_dev",
                  "torque", "steps_walked", "distance", "replay_steps_walked", "replay_distance",
-                 "evaluations", "wall_s", "evals_per_s")
+                 "evaluations", "runs_in_program", "program_wall_s", "program_evals_per_s",
+                 "run_dir")
+#: What the two program columns mean, printed under the table.
+WALL_NOTE = ("program_wall_s: wall time of the one program that ran runs_in_program runs "
+             "together (vmapped), shared by them, not a per-run time; program_evals_per_s: "
+             "that program's evaluations per second")
 
 
-def check_sweep_dir(out: Path) -> None:
-    """Raises RunError unless ``out`` may receive a sweep (creates nothing)."""
+def run_name(population: int, learning_rate: float, seed: int) -> str:
+    """The folder of one run under ``OUT/runs/``: ``P40_alpha0.01_seed0``."""
+    return f"P{population}_alpha{learning_rate:g}_seed{seed}"
+
+
+def is_sweep_dir(path: Path) -> bool:
+    """Whether ``path`` holds a sweep (its sweep.json or sweep.csv)."""
+    path = Path(path)
+    return (path / SWEEP_DOC).is_file() or (path / SWEEP_FILE).is_file()
+
+
+def sweep_run_dirs(path: Path) -> list[Path]:
+    """The run directories of the sweep in ``path``, in grid order (sweep.json), finished ones
+    only; runs of an older sweep without sweep.json in name order."""
+    path = Path(path)
+    names: list[str] = []
+    if (path / SWEEP_DOC).is_file():
+        doc = _read_json(path / SWEEP_DOC)
+        names = [str(n) for n in doc.get("runs", [])] if isinstance(doc, dict) else []
+    elif (path / SWEEP_RUNS_DIR).is_dir():
+        names = sorted(p.name for p in (path / SWEEP_RUNS_DIR).iterdir())
+    return [path / SWEEP_RUNS_DIR / n for n in names
+            if is_run_dir(path / SWEEP_RUNS_DIR / n)
+            and (path / SWEEP_RUNS_DIR / n / METRICS_FILE).is_file()]
+
+
+def check_grid(populations: Sequence[int], learning_rates: Sequence[float],
+               seeds: Sequence[int]) -> None:
+    """Raises RunError on an empty axis or a value listed twice (the options named)."""
+    for option, values in (("--populations", populations),
+                           ("--learning-rates", learning_rates), ("--seeds", seeds)):
+        if not values:
+            raise RunError(f"{option} is empty: the sweep grid has no run")
+        twice = sorted({v for v in values if list(values).count(v) > 1})
+        if twice:
+            raise RunError(f"{option} lists {', '.join(f'{v:g}' for v in twice)} more than "
+                           "once")
+
+
+def check_sweep_dir(out: Path, overwrite: bool = False) -> None:
+    """Raises RunError unless ``out`` may receive a sweep (creates nothing).
+
+    Refused: a file; a run directory of ``edagait optimize`` (its files would mix with the
+    sweep's); a non-empty directory that holds no sweep; a sweep, unless ``overwrite``.
+    """
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise RunError(f"--out {out} exists and is not a directory")
-    if (out / SWEEP_FILE).exists():
-        raise RunError(f"--out {out} already holds a {SWEEP_FILE}")
+    if out.is_dir():
+        if is_run_dir(out):
+            raise RunError(f"--out {out} holds an optimize run ({CONFIG_FILE}); a sweep would "
+                           "mix its files with the run's; choose another --out")
+        if is_sweep_dir(out):
+            if not overwrite:
+                raise RunError(f"--out {out} already holds a sweep ({SWEEP_FILE}); pass "
+                               "--overwrite to replace it")
+        elif any(out.iterdir()):
+            raise RunError(f"--out {out} is a non-empty directory that holds no sweep; choose "
+                           "another --out")
+    parent = out
+    while not parent.exists():
+        parent = parent.parent
+    if not os.access(parent, os.W_OK):
+        raise RunError(f"--out {out}: {parent} is not writable")
+
+
+def _prepare_sweep_dir(out: Path, overwrite: bool) -> None:
+    """Creates ``out``; with ``overwrite``, first removes the files of a sweep it holds (its
+    sweep.json, sweep.csv and runs/, nothing else)."""
+    check_sweep_dir(out, overwrite)
+    if overwrite and out.is_dir() and is_sweep_dir(out):
+        for name in (SWEEP_DOC, SWEEP_FILE):
+            (out / name).unlink(missing_ok=True)
+        if (out / SWEEP_RUNS_DIR).is_dir():
+            shutil.rmtree(out / SWEEP_RUNS_DIR)
+    (out / SWEEP_RUNS_DIR).mkdir(parents=True, exist_ok=True)
 
 
 def run_sweep(base: RunConfig, populations: Sequence[int], learning_rates: Sequence[float],
-              seeds: Sequence[int], out: Path, *, log: Callable[[str], None] | None = None,
+              seeds: Sequence[int], out: Path, *, overwrite: bool = False,
+              command: list[str] | None = None, log: Callable[[str], None] | None = None,
               progress: Callable[[str], None] | None = None) -> list[dict]:
-    """Runs the grid ``populations x learning_rates x seeds`` of ``base``; writes and returns
-    the table rows (``SWEEP_COLUMNS``)."""
+    """Runs the grid ``populations x learning_rates x seeds`` of ``base`` into ``out``; writes
+    and returns the table rows (``SWEEP_COLUMNS``).
+
+    Everything is checked (the grid, ``out``, every run's config, the robot) before anything is
+    written. Each run's directory (``out/runs/<name>``) is written when its program ends.
+    """
     from edagait_jax.eda import STRATEGY_INFO
     from edagait_jax.sweep import vmapped_runs
 
     out = Path(out)
-    check_sweep_dir(out)
+    check_grid(populations, learning_rates, seeds)
+    check_sweep_dir(out, overwrite)
     grid = [base.with_overrides({"eda.population": p, "eda.selected": max(2, p // 2),
                                  "eda.learning_rate": a, "eda.seed": s})
             for p, a, s in itertools.product(populations, learning_rates, seeds)]
     prob = make_problem(base)
     prob.ensure_reference()
-    out.mkdir(parents=True, exist_ok=True)
-    nominal = np.asarray(prob.nominal(), np.float32)
-    if log is not None:
-        log(f"edagait: sweep of {len(grid)} runs x {base.eda.generations} generations "
-            f"(backend {prob.backend}) -> {out / SWEEP_FILE}")
     vmappable = STRATEGY_INFO[base.eda.strategy].vmappable
     groups: dict[int, list] = {}
     for cfg in grid:  # runs of one population size share shapes: vmapped together
         groups.setdefault(cfg.eda.population if vmappable else id(cfg), []).append(cfg)
+    strategies = [make_strategy(group[0], prob) for group in groups.values()]
+    names = [run_name(c.eda.population, c.eda.learning_rate, c.eda.seed) for c in grid]
+    _prepare_sweep_dir(out, overwrite)
+    doc = {"format": SWEEP_FORMAT, "edagait_version": edagait_jax.__version__,
+           "base_config": base.to_dict(),
+           "grid": {"populations": list(populations), "learning_rates": list(learning_rates),
+                    "seeds": list(seeds)},
+           "runs": names, "runs_dir": SWEEP_RUNS_DIR, "status": "running",
+           "created": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    if command is not None:
+        doc["command"] = command
+    _write_json(out / SWEEP_DOC, doc)
+    nominal = np.asarray(prob.nominal(), np.float32)
+    if log is not None:
+        log(f"edagait: sweep of {len(grid)} runs x {base.eda.generations} generations "
+            f"(backend {prob.backend}) -> {out}")
     rows: list[dict] = []
-    for group in groups.values():
-        strategy = make_strategy(group[0], prob)
+    for group, strategy in zip(groups.values(), strategies, strict=True):
+        records: list[list[dict]] = [[] for _ in group]
+
+        def keep(per_run, records=records):
+            for mine, record in zip(records, per_run, strict=True):
+                mine.append(record)
+
         t0 = time.perf_counter()
         states, _ = vmapped_runs(host_objective(prob), strategy, [c.eda.seed for c in group],
                                  [c.eda.learning_rate for c in group], nominal,
-                                 group[0].eda.sigma0, group[0].eda.generations)
+                                 group[0].eda.sigma0, group[0].eda.generations,
+                                 on_records=keep)
         wall = time.perf_counter() - t0
         best = np.asarray(states.best_solution)
-        for cfg, m in zip(group, evaluate_gaits(prob, best), strict=True):
+        *scored, nominal_m = evaluate_gaits(prob, np.concatenate([best, nominal[None]]))
+        for i, (cfg, m) in enumerate(zip(group, scored, strict=True)):
+            name = run_name(cfg.eda.population, cfg.eda.learning_rate, cfg.eda.seed)
+            _write_run(out / SWEEP_RUNS_DIR / name, cfg, prob, best[i], m, nominal_m,
+                       records[i], wall, len(group), command)
             evals = cfg.eda.generations * cfg.eda.population
             row = dict(population=cfg.eda.population, selected=cfg.eda.selected,
                        learning_rate=cfg.eda.learning_rate, seed=cfg.eda.seed,
@@ -79,18 +212,43 @@ def run_sweep(base: RunConfig, populations: Sequence[int], learning_rates: Seque
                        steps_walked=m["steps_walked"], distance=m["distance"],
                        replay_steps_walked=m.get("replay_steps_walked", float("nan")),
                        replay_distance=m.get("replay_distance", float("nan")),
-                       evaluations=evals, wall_s=round(wall / len(group), 3),
-                       evals_per_s=round(evals * len(group) / wall, 1))
+                       evaluations=evals, runs_in_program=len(group),
+                       program_wall_s=round(wall, 3),
+                       program_evals_per_s=round(evals * len(group) / wall, 1),
+                       run_dir=f"{SWEEP_RUNS_DIR}/{name}")
             rows.append(row)
             if progress is not None:
                 progress(f"  [{len(rows)}/{len(grid)}] P={row['population']} "
                          f"alpha={row['learning_rate']} seed={row['seed']}: best cost "
                          f"{row['best_cost']:.4f}")
         if progress is not None:
-            progress(f"  {len(group)} runs of P={group[0].eda.population} vmapped together: "
-                     f"{wall:.1f} s")
+            progress(f"  {len(group)} run{'s' * (len(group) > 1)} of P={group[0].eda.population}"
+                     f" in one program{' (vmapped together)' * (len(group) > 1)}: {wall:.1f} s")
     write_csv(out / SWEEP_FILE, SWEEP_COLUMNS, rows)
+    doc.update(status="done", updated=time.strftime("%Y-%m-%dT%H:%M:%S"))
+    _write_json(out / SWEEP_DOC, doc)
     return rows
+
+
+def _write_run(run_dir: Path, cfg: RunConfig, prob, best: np.ndarray, metrics: dict,
+               nominal_metrics: dict, records: list[dict], wall: float, shared_by: int,
+               command: list[str] | None) -> None:
+    """One sweep run's directory: model.xml, metrics.csv, best_gait.json, config.json."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / MODEL_FILE).write_text(prob.mjcf)
+    write_csv(run_dir / METRICS_FILE, METRICS_COLUMNS, [record_to_row(r) for r in records])
+    write_gait(run_dir / GAIT_FILE,
+               gait_document(cfg, np.asarray(best, np.float64), metrics=metrics,
+                             nominal_metrics=nominal_metrics, reference=prob.reference,
+                             source=str(run_dir)))
+    note = ("this run was one of the runs_in_program runs vmapped together in one program: "
+            "wall_time_s and the elapsed_s of metrics.csv are that program's wall time, "
+            "shared by its runs" if shared_by > 1 else
+            "this run was a program of its own: wall_time_s is its wall time")
+    write_config(run_dir, cfg, prob, command=command, status="done",
+                 extra={"generations_done": len(records), "wall_time_s": round(wall, 4),
+                        "sweep": {"dir": "../..", "runs_in_program": shared_by,
+                                  "wall_time_shared": shared_by > 1, "note": note}})
 
 
 def format_table(rows: list[dict], columns) -> str:
