@@ -81,6 +81,9 @@ class EDAConfig:
         ``float64``); native MuJoCo ignores it.
       deterministic: bit-reproducible GPU kernels (``--xla_gpu_deterministic_ops=true``, set
         by the CLI before JAX starts; slower on GPUs; CPUs are deterministic anyway).
+      segments: MJX only: evaluate the horizon in this many pieces, carrying on only the gaits
+        still standing (1 = one lockstep rollout, the default; ``gait.num_steps`` = one piece
+        per step; see :mod:`edagait_jax.sim.segmented`); native MuJoCo ignores it.
     """
 
     strategy: str = "pbilc"
@@ -95,6 +98,7 @@ class EDAConfig:
     min_std: float = 0.0
     precision: str = "auto"
     deterministic: bool = False
+    segments: int = 1
 
     def __post_init__(self):
         _check(self.strategy in STRATEGY_NAMES, "eda.strategy", self.strategy,
@@ -120,6 +124,8 @@ class EDAConfig:
                f"one of {', '.join(PRECISIONS)}")
         _check(isinstance(self.deterministic, bool), "eda.deterministic", self.deterministic,
                "true or false")
+        _check(_is_int(self.segments) and self.segments >= 1, "eda.segments", self.segments,
+               "an integer >= 1")
 
 
 SECTIONS: dict[str, type] = {

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import functools
 import io
 from collections.abc import Callable
 from typing import Any
@@ -27,7 +26,8 @@ def make_problem(cfg: RunConfig, reference: tuple[float, float] | None = None,
                  backend: str | None = None):
     """The BipedProblem of a config (raises ConfigError when the robot cannot be built).
 
-    Problems are cached per (spec, gait, objective, backend, precision) within the process, so
+    Problems are cached per (spec, gait, objective, backend, precision, segments) within the
+    process, so
     that repeated runs (sweeps, resume, tests) reuse the compiled JAX functions; the cached one
     keeps the reference it computed from its nominal gait. A given ``reference`` (a run's or a
     gait file's) comes back on a shallow copy that shares the simulator and its compiled
@@ -36,7 +36,8 @@ def make_problem(cfg: RunConfig, reference: tuple[float, float] | None = None,
     with contextlib.redirect_stdout(io.StringIO()):  # mujoco.mjx prints "Failed to import warp"
         from edagait_jax.problem import BipedProblem
 
-    key = (cfg.spec, cfg.gait, cfg.objective, backend or cfg.eda.backend, cfg.eda.precision)
+    key = (cfg.spec, cfg.gait, cfg.objective, backend or cfg.eda.backend, cfg.eda.precision,
+           cfg.eda.segments)
     if key not in _PROBLEMS:
         _PROBLEMS[key] = _build_problem(BipedProblem, cfg, backend)
         if len(_PROBLEMS) > 8:
@@ -51,7 +52,8 @@ def make_problem(cfg: RunConfig, reference: tuple[float, float] | None = None,
 def _build_problem(cls, cfg: RunConfig, backend: str | None):
     try:
         prob = cls(spec=cfg.spec, gait=cfg.gait, objective=cfg.objective,
-                   backend=backend or cfg.eda.backend, precision=cfg.eda.precision)
+                   backend=backend or cfg.eda.backend, precision=cfg.eda.precision,
+                   segments=cfg.eda.segments)
         prob.nominal()  # IK of the nominal gait: fails when the geometry is out of reach
         _ = prob.mjcf
         # The reference of eq. 12: refuses (one line) when the nominal gait is infeasible.
