@@ -5,7 +5,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint venv clean
+.PHONY: demo test lint venv clean notebooks
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +24,11 @@ test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
 	EDAGAIT_NB_GENERATIONS=3 $(BIN)/python -m pytest --nbmake --nbmake-timeout=300 -q notebooks/
+
+## JupyterLab on notebooks/, in .venv with the notebooks extra (jupyterlab, ipykernel) added.
+notebooks: $(STAMP)
+	$(BIN)/python -m pip install -q -e '.[notebooks]'
+	$(BIN)/jupyter lab notebooks/
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
