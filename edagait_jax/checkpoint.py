@@ -11,7 +11,10 @@ The only orbax user of the package. Layout (see docs/reliability.md)::
 A save is atomic: orbax writes ``<gen>.orbax-checkpoint-tmp*`` and renames it to ``<gen>`` on
 commit (saves are synchronous), and only then is the manifest written (a temporary file,
 fsync, ``os.replace``). Orbax's manager lists only committed steps, so a half-written
-temporary directory is never chosen.
+temporary directory is never chosen. Ctrl-C (SIGINT) is held back while the store works
+(:func:`sigint_deferred`): a save, once begun, completes with its manifest, and the
+KeyboardInterrupt follows; a save that fails otherwise removes its temporary directory, and a
+resumed run removes those a killed process left (:meth:`CheckpointStore.remove_temporaries`).
 
 :meth:`CheckpointStore.latest_valid` is the one choice of the checkpoint a resume starts from:
 the newest committed checkpoint whose files match its manifest (or that has none) and that
@@ -21,10 +24,16 @@ Restoring reads orbax's OCDBT/zarr arrays and JSON metadata; no pickle.
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import hashlib
 import json
 import os
+import shutil
+import signal
+import threading
 import warnings
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -42,6 +51,7 @@ __all__ = [
     "CorruptCheckpointWarning",
     "checkpoint_steps",
     "latest_valid",
+    "sigint_deferred",
     "verify_checkpoint",
     "write_manifest",
 ]
@@ -50,6 +60,7 @@ CHECKPOINTS_DIR = "checkpoints"
 QUARANTINE_DIR = "checkpoints.corrupt"
 MANIFEST_FILE = "edagait_sha256.json"
 MAX_TO_KEEP = 3  # orbax keeps the 3 newest, so at most 2 corrupt ones can be skipped
+TMP_MARK = ".orbax-checkpoint-tmp"  # orbax's temporary directories: <gen>.orbax-checkpoint-tmp*
 
 
 class CheckpointError(RuntimeError):
@@ -147,6 +158,50 @@ def verify_checkpoint(step_dir: str | Path) -> str | None:
     return None
 
 
+# ----------------------------------------------------------------------------------------------
+# Ctrl-C.
+
+
+@contextlib.contextmanager
+def sigint_deferred() -> Iterator[None]:
+    """Holds SIGINT (Ctrl-C) back until the block is done, then raises ``KeyboardInterrupt``.
+
+    A KeyboardInterrupt raised inside an orbax save leaves its temporary directory behind, and
+    one raised inside orbax's event loop can be lost altogether (the save, and the run with
+    it, then go on as if nothing had been pressed). Inside the block a SIGINT is only noted;
+    when the block has finished, ``KeyboardInterrupt`` is raised. If the block raises, that
+    exception wins.
+
+    Acts only where Ctrl-C raises KeyboardInterrupt by itself: in the main thread while
+    Python's default SIGINT handler is installed. Elsewhere (another thread, a handler of the
+    program's own, SIGINT ignored) and inside an enclosing ``sigint_deferred`` it changes
+    nothing.
+    """
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler):
+        yield
+        return
+    caught: list[int] = []
+    signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    if caught:
+        raise KeyboardInterrupt
+
+
+def _deferring_sigint(method: Callable) -> Callable:
+    """``method`` run inside :func:`sigint_deferred`."""
+
+    @functools.wraps(method)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        with sigint_deferred():
+            return method(*args, **kwargs)
+
+    return wrapper
+
+
 def _one_line(e: BaseException, limit: int = 160) -> str:
     text = " ".join(f"{type(e).__name__}: {e}".split())
     return text if len(text) <= limit else text[: limit - 3] + "..."
@@ -179,6 +234,7 @@ class CheckpointStore:
         self.close()
 
     @property
+    @_deferring_sigint
     def manager(self) -> Any:
         """The orbax ``CheckpointManager`` of ``RUN_DIR/checkpoints`` (made on first use)."""
         if self._manager is None:
@@ -192,6 +248,7 @@ class CheckpointStore:
             self._manager = ocp.CheckpointManager(self.directory.absolute(), options=options)
         return self._manager
 
+    @_deferring_sigint
     def close(self) -> None:
         """Waits for orbax and closes its manager (a later call opens a new one)."""
         if self._manager is not None:
@@ -202,6 +259,7 @@ class CheckpointStore:
     def step_dir(self, step: int) -> Path:
         return self.directory / str(step)
 
+    @_deferring_sigint
     def steps(self) -> list[int]:
         """Generations with a committed checkpoint, ascending.
 
@@ -216,9 +274,32 @@ class CheckpointStore:
         """:func:`verify_checkpoint` of ``checkpoints/<step>``: None, "no manifest" or why not."""
         return verify_checkpoint(self.step_dir(step))
 
+    def temporaries(self) -> list[Path]:
+        """Orbax's temporary directories under ``checkpoints/`` (``<gen>.orbax-checkpoint-tmp*``:
+        saves that never committed), by name."""
+        if not self.directory.is_dir():
+            return []
+        return sorted(p for p in self.directory.iterdir() if TMP_MARK in p.name)
+
+    @_deferring_sigint
+    def remove_temporaries(self) -> list[Path]:
+        """Removes every temporary directory of :meth:`temporaries`; returns those removed.
+
+        Only for the process that owns the run (a resume does it): a temporary directory is a
+        save in progress or one whose process died; orbax never lists it as a checkpoint.
+        """
+        gone = self.temporaries()
+        for p in gone:
+            shutil.rmtree(p, ignore_errors=True)
+        return gone
+
+    @_deferring_sigint
     def save(self, generation: int, state: Any, key: jax.Array,
              history: dict[str, np.ndarray]) -> Path:
         """Saves the complete state after ``generation`` (synchronous), then its manifest.
+
+        Ctrl-C is held back until both are written (:func:`sigint_deferred`); a save that fails
+        (orbax raising, a full disk) removes its temporary directory before the error goes on.
 
         Args:
           generation: the step number, ``>= 1``.
@@ -240,19 +321,27 @@ class CheckpointStore:
             "generation": np.asarray(generation, np.int32),
         }
         manager = self.manager
-        saved = manager.save(
-            generation,
-            args=ocp.args.Composite(
-                state=ocp.args.StandardSave(item),
-                history=ocp.args.StandardSave({k: np.asarray(v) for k, v in history.items()}),
-            ),
-        )
-        manager.wait_until_finished()
+        try:
+            saved = manager.save(
+                generation,
+                args=ocp.args.Composite(
+                    state=ocp.args.StandardSave(item),
+                    history=ocp.args.StandardSave({k: np.asarray(v)
+                                                   for k, v in history.items()}),
+                ),
+            )
+            manager.wait_until_finished()
+        except BaseException:
+            for p in self.temporaries():
+                if p.name.startswith(f"{generation}{TMP_MARK}"):
+                    shutil.rmtree(p, ignore_errors=True)
+            raise
         if not saved:
             raise CheckpointError(f"orbax did not save the checkpoint of generation "
                                   f"{generation} in {manager.directory}")
         return write_manifest(Path(manager.directory) / str(generation))
 
+    @_deferring_sigint
     def restore(self, step: int, template_state: Any = None,
                 key_template: jax.Array | None = None) -> Checkpoint:
         """Restores ``checkpoints/<step>`` and checks that it holds generations ``1..step``.
@@ -295,6 +384,7 @@ class CheckpointStore:
                                   f"1..{step}")
         return Checkpoint(state, key, generation, history)
 
+    @_deferring_sigint
     def quarantine(self, step: int) -> Path:
         """Moves ``checkpoints/<step>`` to ``checkpoints.corrupt/<step>[.n]``; returns the new path.
 

@@ -730,9 +730,13 @@ def main(argv: list[str] | None = None) -> int:
     except (UsageError, ConfigError) as e:
         print(f"{PROG}: error: {_one_line(e)}", file=sys.stderr, flush=True)
         return 2
-    except KeyboardInterrupt:
-        print(f"{PROG}: interrupted (resume a run with `{PROG} resume RUN_DIR`)",
-              file=sys.stderr, flush=True)
+    except KeyboardInterrupt as e:  # Ctrl-C: one line, no traceback, the shell's status 130
+        driver = sys.modules.get("edagait_jax.runs.driver")
+        if driver is not None and isinstance(e, driver.RunInterrupted):
+            line = e.line(PROG)  # config.json records it; the progress bar is closed by now
+        else:
+            line = f"interrupted (a run continues with `{PROG} resume RUN_DIR`)"
+        print(f"{PROG}: {line}", file=sys.stderr, flush=True)
         return 130
 
 

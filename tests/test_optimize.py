@@ -1,4 +1,8 @@
-"""Tests of the loop (edagait_jax.optimize): metrics, aux, host objective, checkpoint/resume."""
+"""Tests of the loop (edagait_jax.optimize): metrics, aux, host objective, checkpoint/resume,
+progress, the choice of host or jitted objective, the printed result."""
+
+import io
+import warnings
 
 import chex
 import jax
@@ -8,7 +12,15 @@ import pytest
 
 from edagait_jax import eda
 from edagait_jax.checkpoint import checkpoint_steps
-from edagait_jax.optimize import make_step, optimize, resume, run_scan
+from edagait_jax.optimize import (
+    HostObjectiveWarning,
+    Progress,
+    is_host_objective,
+    make_step,
+    optimize,
+    resume,
+    run_scan,
+)
 
 D, P, Q = 4, 10, 5
 MEAN0 = np.full(D, 2.0, np.float32)
@@ -23,6 +35,11 @@ def max_abs_host(x):
     """Host objective (numpy in, numpy out); max |x| is exact in any evaluation order."""
     assert isinstance(x, np.ndarray)
     return np.max(np.abs(x), axis=-1)
+
+
+def sum_sq_numpy(x):
+    """A numpy objective that JAX cannot trace (np.asarray of a tracer raises)."""
+    return np.sum(np.asarray(x) ** 2, axis=-1)
 
 
 def max_abs(x):
@@ -160,3 +177,134 @@ def test_history_of_a_resumed_older_run_keeps_new_metrics():
     h = _records_to_history([{"generation": 1}, {"generation": 2, "num_feasible": 7}])
     np.testing.assert_array_equal(h["generation"], [1, 2])
     assert np.isnan(h["num_feasible"][0]) and h["num_feasible"][1] == 7
+
+
+# ----------------------------------------------------------------------------------------------
+# Progress where stderr is a log, and the Python API as the README shows it.
+
+
+class _Clock:
+    """A settable clock for Progress."""
+
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        return self.t
+
+
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def _record(g):
+    return {"generation": g, "best_so_far": 1.0 / g, "mean_sigma": 0.5}
+
+
+def test_progress_in_a_log_is_a_few_plain_lines(strategy, capsys):
+    """A 60-generation run with progress on and stderr not a terminal (as under pytest) writes
+    plain lines, no tqdm updates (no carriage returns), at most one per 5 s plus the last
+    generation's: here, a handful at most."""
+    optimize(sphere_aux, strategy, jax.random.key(0), MEAN0, 1.0, 60, progress=True)
+    err = capsys.readouterr().err
+    lines = err.splitlines()
+    assert "\r" not in err and 1 <= len(lines) <= 4, err
+    assert all(line.startswith("EDA: generation ") for line in lines), lines
+    assert lines[-1].startswith("EDA: generation 60/60, best ")
+
+
+def test_progress_lines_every_5_s_with_the_recent_rate():
+    """With a clock: the first generation takes 10 s (compilation), the next 39 take 0.5 s
+    each. A line comes at most every 5 s (generations 1, 11, 21, 31) and at the last (40); its
+    rate is over the generations since the previous line, without the compile (2 generations/s
+    = 20 evaluations/s at P = 10, not the 40/29.5 s of a cumulative mean); with every=20, lines
+    come every 20 generations instead, the rarer of the two."""
+    for every, gens in ((1, [1, 11, 21, 31, 40]), (20, [20, 40])):
+        clock, out = _Clock(), io.StringIO()
+        bar = Progress(40, 0, 10, stream=out, every=every, clock=clock)
+        for g in range(1, 41):
+            clock.t = 10.0 + 0.5 * (g - 1)
+            bar.update(_record(g))
+        bar.close()
+        lines = out.getvalue().splitlines()
+        assert [int(line.split()[2].split("/")[0].rstrip(",")) for line in lines] == gens, lines
+        assert bar.lines == len(gens)
+        assert all(" 20 evals/s" in line for line in lines[1:]), lines
+    clock, out = _Clock(), io.StringIO()
+    first = Progress(40, 0, 10, stream=out, every=1, clock=clock)
+    clock.t = 10.0
+    first.update(_record(1))  # only the first generation so far: its rate, compile included
+    assert ", 1 evals/s, 10 s, about 6 min 30 s left" in out.getvalue()
+
+
+def test_progress_bar_on_a_terminal_shows_the_recent_rate():
+    """On a terminal a tqdm bar; its evals/s is over the last 10 generations (0.1 s each at
+    P = 10: 100), not a mean that includes the 10 s of the first generation (about 17)."""
+    clock, out = _Clock(), _Terminal()
+    bar = Progress(20, 0, 10, stream=out, clock=clock)
+    for g in range(1, 21):
+        clock.t = 10.0 + 0.1 * (g - 1)
+        bar.update(_record(g))
+    bar.close()
+    text = out.getvalue()
+    assert "\r" in text and "20/20" in text and bar.lines == 0
+    assert text.rstrip().rsplit("evals_s=", 1)[1].startswith("100,"), text[-200:]
+
+
+class _Problem:
+    """A stand-in problem: ``evaluate`` is JAX on "mjx", numpy on "mujoco"; it notes what it
+    was called with."""
+
+    def __init__(self, backend):
+        self.backend, self.seen = backend, []
+
+    def evaluate(self, x):
+        self.seen.append(type(x))
+        if self.backend == "mjx":
+            return jnp.sum(x**2, axis=-1)
+        return np.sum(np.asarray(x) ** 2, axis=-1)
+
+
+def test_auto_picks_host_or_jit_by_what_the_objective_is(strategy):
+    """jit_objective="auto": a method of a problem on the native backend is called on the host
+    with numpy arrays (no warning); one on MJX is traced into the jitted step; a plain function
+    that cannot be traced falls back to the host once, with one HostObjectiveWarning, and gives
+    what jit_objective=False gives."""
+    native, mjx = _Problem("mujoco"), _Problem("mjx")
+    assert is_host_objective(native.evaluate) is True and is_host_objective(mjx.evaluate) is False
+    assert is_host_objective(sum_sq_numpy) is None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", HostObjectiveWarning)
+        optimize(native.evaluate, strategy, jax.random.key(1), MEAN0, 1.0, 3, progress=False)
+        optimize(mjx.evaluate, strategy, jax.random.key(1), MEAN0, 1.0, 3, progress=False)
+    assert native.seen == [np.ndarray] * 3
+    assert len(mjx.seen) == 1 and issubclass(mjx.seen[0], jax.core.Tracer)  # traced once
+    with pytest.warns(HostObjectiveWarning, match="cannot be traced") as rec:
+        auto = optimize(sum_sq_numpy, strategy, jax.random.key(1), MEAN0, 1.0, 5, progress=False)
+    assert len(rec) == 1
+    host = optimize(sum_sq_numpy, strategy, jax.random.key(1), MEAN0, 1.0, 5, progress=False,
+                    jit_objective=False)
+    _assert_same(auto.state, host.state)
+
+
+def test_readme_python_api_on_the_native_backend():
+    """The README's ``edagait_jax.optimize(problem.evaluate, eda, key, mean, std, generations)``
+    runs as written on the native backend (a host function, detected without a warning), at
+    P = 8 and one walking step; the result prints as a few lines, no arrays."""
+    import edagait_jax
+    from edagait_jax import BipedProblem, GaitConfig, pbilc
+
+    problem = BipedProblem(backend="mujoco", gait=GaitConfig(num_steps=1))
+    eda_ = pbilc(num_dims=problem.num_dims, population_size=8, num_selected=4,
+                 learning_rate=0.01, lower=problem.lower, upper=problem.upper)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", HostObjectiveWarning)
+        result = edagait_jax.optimize(problem.evaluate, eda_, jax.random.key(0),
+                                      problem.nominal(), 0.02, 2, progress=False)
+    assert len(result.records) == 2 and float(result.state.best_fitness) < 1000
+    text = repr(result)
+    assert str(result) == text and len(text.splitlines()) <= 5 and len(text) < 500, text
+    assert text.startswith("OptimizeResult: 2 generations, 16 evaluations, ")
+    assert f"best fitness {float(result.state.best_fitness):.6g}" in text
+    assert "array" not in text and "run_dir: none" in text

@@ -1,9 +1,12 @@
-"""Reliability of the optimize loop: crash/resume, corrupt checkpoints, SIGKILL, determinism.
+"""Reliability of the optimize loop: crash/resume, corrupt checkpoints, SIGKILL, Ctrl-C,
+determinism.
 
 Counts (kept in docs/reliability.md): 5 corruption modes of the newest checkpoint plus a
 two-deep and an all-corrupt case, a stale half-written orbax directory, 1 trial of 3 SIGKILLs
 (more with EDAGAIT_KILL_TRIALS=N) on a host-objective run at random times (many inside a
-checkpoint write), and 1 SIGKILL through the CLI (``edagait optimize`` killed, then resumed).
+checkpoint write), 1 SIGKILL through the CLI (``edagait optimize`` killed, then resumed), a
+SIGINT at 3 places of the loop (inside the objective, while a generation is recorded, inside a
+checkpoint save) and 1 SIGINT through the CLI (``edagait optimize`` interrupted, then resumed).
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ import json
 import os
 import pickle
 import random
+import re
 import shutil
 import signal
 import subprocess
@@ -36,7 +40,7 @@ from edagait_jax.checkpoint import (
     latest_valid,
     verify_checkpoint,
 )
-from edagait_jax.optimize import optimize, resume
+from edagait_jax.optimize import Interrupted, optimize, resume
 
 REPO = Path(__file__).resolve().parents[1]
 D, P, Q = 4, 8, 4
@@ -482,6 +486,133 @@ def test_cli_sigkill_then_resume(tmp_path):
     ga = json.loads((killed_dir / "best_gait.json").read_text())
     gb = json.loads((straight_dir / "best_gait.json").read_text())
     assert ga["decision"] == gb["decision"]
+
+
+# ----------------------------------------------------------------------------------------------
+# Ctrl-C (SIGINT): the loop stops between generations with the last one checkpointed.
+
+INT_AT = 6  # the SIGINT comes during generation 6 (checkpoints every 4: at 4, then 8)
+
+
+class _SigintAt:
+    """A host objective that sends this process a SIGINT during its ``at``-th call."""
+
+    def __init__(self, at: int):
+        self.at, self.calls = at, 0
+
+    def __call__(self, x):
+        self.calls += 1
+        if self.calls == self.at:
+            os.kill(os.getpid(), signal.SIGINT)  # the default handler raises right here
+        return host_objective(x)
+
+
+def _no_temporaries(run: Path) -> list[str]:
+    return [p.name for p in (run / "checkpoints").iterdir() if "orbax-checkpoint-tmp" in p.name]
+
+
+@pytest.mark.parametrize("where", ["objective", "callback", "manifest"])
+def test_sigint_checkpoints_the_last_generation_and_resume_is_exact(tmp_path, monkeypatch,
+                                                                    kill_reference, where):
+    """A SIGINT inside the objective drops the generation under way and checkpoints the one
+    before (5); one that comes while generation 6 is recorded (the callback), or inside the
+    checkpoint save of generation 4 (between orbax's commit and the manifest), waits until that
+    is done. Each raises Interrupted naming the generations done and the checkpoint, leaves no
+    orbax temporary folder and no checkpoint without its manifest, and the resumed run ends bit
+    for bit where the uninterrupted one ends."""
+    import edagait_jax.checkpoint as checkpoint
+
+    run = tmp_path / "run"
+    objective, callback = host_objective, None
+    if where == "objective":
+        objective, done = _SigintAt(INT_AT), INT_AT - 1
+    elif where == "callback":
+        done = INT_AT
+
+        def callback(record):
+            if record["generation"] == INT_AT:
+                os.kill(os.getpid(), signal.SIGINT)
+    else:
+        done = 4
+        real = checkpoint.write_manifest
+
+        def write_manifest(step_dir):
+            if Path(step_dir).name == "4":
+                os.kill(os.getpid(), signal.SIGINT)  # orbax has committed; no manifest yet
+            return real(step_dir)
+
+        monkeypatch.setattr(checkpoint, "write_manifest", write_manifest)
+    with pytest.raises(Interrupted) as info:
+        optimize(objective, _strategy(), jax.random.key(11), MEAN0, 1.0, KILL_G, run_dir=run,
+                 checkpoint_every=4, progress=False, jit_objective=False, callback=callback)
+    e = info.value
+    assert (e.generation, e.checkpoint, e.num_generations) == (done, done, KILL_G)
+    assert str(e) == f"interrupted at generation {done} of {KILL_G} (checkpoint {done})"
+    assert len(e.result.records) == done
+    assert checkpoint_steps(run)[-1] == done and _no_temporaries(run) == []
+    for step in checkpoint_steps(run):
+        assert verify_checkpoint(run / "checkpoints" / str(step)) is None, step
+    monkeypatch.undo()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CorruptCheckpointWarning)
+        res = resume(run, host_objective, _strategy(), KILL_G, checkpoint_every=4,
+                     progress=False, jit_objective=False)
+    _assert_same_run(kill_reference, res)
+
+
+SIGINT_G = 20
+SIGINT_ARGS = ["--generations", str(SIGINT_G), "--population", "8", "--selected", "4",
+               "--backend", "mujoco", "--checkpoint-every", "1", "--no-figures", "--set",
+               "gait.num_steps=1"]
+
+
+def test_cli_ctrl_c_then_resume(tmp_path):
+    """Ctrl-C on a real ``edagait optimize`` (SIGINT once metrics.csv has 2 rows; a checkpoint
+    every generation, so it often lands inside a save): exit status 130, on stderr only the
+    plain progress lines of a log (no tqdm updates, no carriage returns) and one last line
+    naming the generation and the resume command, no traceback; no orbax temporary folder;
+    config.json records the interruption and the generations done, those of the newest
+    checkpoint and of metrics.csv; then ``edagait resume`` finishes the run to SIGINT_G
+    generations, each once."""
+    from edagait_jax import cli
+
+    run = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "edagait_jax.cli", "optimize", "--out", str(run), *SIGINT_ARGS],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(), cwd=REPO)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            if (run / "metrics.csv").is_file() and len(_metrics_rows(run)) >= 2:
+                break
+            time.sleep(0.02)
+        assert proc.poll() is None, "the run ended before it could be interrupted"
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "\r" not in err, err
+    *progress, last = err.strip().splitlines()
+    m = re.fullmatch(rf"edagait: interrupted at generation (\d+) of {SIGINT_G}; continue with: "
+                     rf"edagait resume {re.escape(str(run))}", last)
+    assert m, last
+    assert all(line.startswith("EDA: generation ") for line in progress), progress
+    done = int(m.group(1))
+    assert 2 <= done < SIGINT_G
+    assert _no_temporaries(run) == [] and checkpoint_steps(run)[-1] == done
+    doc = json.loads((run / "config.json").read_text())
+    assert doc["status"] == "interrupted" and doc["generations_done"] == done
+    assert doc["generations_planned"] == SIGINT_G and doc["interrupted_during"] == "generations"
+    assert [int(r["generation"]) for r in _metrics_rows(run)] == list(range(1, done + 1))
+
+    assert cli.main(["resume", str(run), "--no-progress", "--no-figures"]) == 0
+    assert [int(r["generation"]) for r in _metrics_rows(run)] == list(range(1, SIGINT_G + 1))
+    doc = json.loads((run / "config.json").read_text())
+    assert doc["status"] == "done" and doc["generations_done"] == SIGINT_G
+    assert "interrupted_during" not in doc and (run / "best_gait.json").is_file()
 
 
 # ----------------------------------------------------------------------------------------------

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+import shlex
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +38,43 @@ from edagait_jax.runs.gaitfile import degrees_document, gait_document, write_gai
 
 # ----------------------------------------------------------------------------------------------
 # One run, start to finish.
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C stopped a run; its ``config.json`` says so (``status: "interrupted"``, the
+    generations done) and ``edagait resume RUN_DIR`` continues it.
+
+    Attributes:
+      run_dir: the run directory.
+      generations_done: generations of the newest checkpoint, where resume starts (0: none).
+      generations: the planned total.
+      stage: what was under way: ``"setup"``, ``"generations"`` or an after-the-loop step
+        (``"the long replay of the best gait"``, ``"the figures"``, ``"the video"``).
+    """
+
+    def __init__(self, run_dir: Path, generations_done: int, generations: int, stage: str):
+        self.run_dir, self.stage = Path(run_dir), stage
+        self.generations_done, self.generations = generations_done, generations
+        super().__init__(self.line())
+
+    def line(self, prog: str = "edagait") -> str:
+        """The one line the command line prints."""
+        resume = f"{prog} resume {shlex.quote(str(self.run_dir))}"
+        done, total = self.generations_done, self.generations
+        if self.stage not in ("setup", "generations"):
+            return (f"interrupted after generation {done} of {total}, during {self.stage}; "
+                    f"finish with: {resume}")
+        if done == 0:
+            again = " with --overwrite" if (self.run_dir / CONFIG_FILE).is_file() else ""
+            return (f"interrupted before the first generation was done; nothing to resume in "
+                    f"{self.run_dir} (start the run again{again})")
+        return f"interrupted at generation {done} of {total}; continue with: {resume}"
+
+
+def _say(progress: bool, text: str) -> None:
+    """One line on stderr (the progress stream) for a step after the loop, if progress is on."""
+    if progress:
+        print(f"edagait: {text}", file=sys.stderr, flush=True)
 
 
 @dataclasses.dataclass
@@ -107,15 +146,48 @@ def run_optimization(cfg: RunConfig, run_dir: Path, *, prob=None, resume: bool =
     can render it (:func:`edagait_jax.runs.video.run_video`); where not, one line on stderr says
     why and the run goes on.
     """
-    import jax
-
-    from edagait_jax.optimize import CheckpointError, checkpoint_steps, optimize
+    from edagait_jax.optimize import CheckpointError, checkpoint_steps
 
     run_dir = Path(run_dir)
     start = latest_checkpoint(run_dir) if resume else None
     if resume and start is None and checkpoint_steps(run_dir):
         # Every checkpoint is corrupt: fail before the config and CSVs are touched.
         raise CheckpointError(f"no checkpoint under {run_dir / CHECKPOINTS_DIR} can be restored")
+    where = {"stage": "setup", "done": start or 0}
+    try:
+        return _run(cfg, run_dir, where, prob=prob, resume=resume, progress=progress,
+                    degrees=degrees, figures=figures, video=video, command=command)
+    except KeyboardInterrupt as e:
+        from edagait_jax.checkpoint import sigint_deferred
+        from edagait_jax.optimize import Interrupted
+
+        if isinstance(e, Interrupted):
+            where["done"] = e.checkpoint or 0
+        with sigint_deferred():  # a second Ctrl-C waits for the record
+            if (run_dir / CONFIG_FILE).is_file():
+                _record_interrupt(run_dir, where["done"], cfg.eda.generations, where["stage"])
+        raise RunInterrupted(run_dir, where["done"], cfg.eda.generations,
+                             where["stage"]) from None
+
+
+def _record_interrupt(run_dir: Path, done: int, total: int, stage: str) -> None:
+    """``config.json`` with ``status: "interrupted"``, the generations done and what was under
+    way (the rest of the file as it was)."""
+    from edagait_jax.runs.files import update_config
+
+    update_config(run_dir, status="interrupted", generations_done=done,
+                  generations_planned=total, interrupted_during=stage,
+                  interrupted_at=time.strftime("%Y-%m-%dT%H:%M:%S"))
+
+
+def _run(cfg: RunConfig, run_dir: Path, where: dict, *, prob, resume: bool, progress: bool,
+         degrees: bool, figures: bool, video: bool, command: list[str] | None) -> RunSummary:
+    """:func:`run_optimization`'s work; ``where`` follows the stage and the generations done."""
+    import jax
+
+    from edagait_jax.optimize import optimize
+
+    start = where["done"] if resume else None
     if prob is None:
         prob = make_problem(cfg)
     strategy = make_strategy(cfg, prob)
@@ -149,6 +221,7 @@ def run_optimization(cfg: RunConfig, run_dir: Path, *, prob=None, resume: bool =
         metrics_out.append(record_to_row(record, offset))
 
     objective = host_objective(prob)
+    where["stage"] = "generations"
     try:
         result = optimize(
             objective, strategy, jax.random.key(cfg.eda.seed),
@@ -168,8 +241,12 @@ def run_optimization(cfg: RunConfig, run_dir: Path, *, prob=None, resume: bool =
         g = int(rec["generation"])
         final_rows.append(by_gen[g] if g in by_gen else record_to_row(rec, offset))
     write_csv(metrics_path, METRICS_COLUMNS, final_rows)
+    where["done"] = len(final_rows)
 
     best = np.asarray(result.state.best_solution, np.float64)
+    where["stage"] = "the long replay of the best gait"
+    _say(progress, f"replaying the best and the nominal gait for {cfg.objective.replay_steps} "
+                   f"steps in plain MuJoCo; writing {GAIT_FILE}")
     best_m, nom_m = evaluate_gaits(prob, np.stack([best, nominal]))
     doc = gait_document(cfg, best, metrics=best_m, nominal_metrics=nom_m,
                         reference=prob.reference, source=str(run_dir), degrees=degrees)
@@ -180,17 +257,22 @@ def run_optimization(cfg: RunConfig, run_dir: Path, *, prob=None, resume: bool =
     if figures:
         from edagait_jax import plots
 
+        where["stage"] = "the figures"
+        _say(progress, f"drawing the figures into {run_dir / FIGURES_DIR}")
         figs = plots.run_figures(run_dir, cfg, prob, result.history, read_csv(dist_path), best,
                                  nominal)
         if video:
-            from edagait_jax.runs.video import run_video
+            from edagait_jax.runs.video import RUN_VIDEO_FILE, run_video
 
+            where["stage"] = "the video"
+            _say(progress, f"rendering {FIGURES_DIR}/{RUN_VIDEO_FILE} with MuJoCo")
             clip, why = run_video(run_dir, cfg, best)
             if clip is not None:
                 figs.append(clip)
             else:
                 print(f"edagait: {why}", file=sys.stderr, flush=True)
     total = final_rows[-1]["elapsed_s"] if final_rows else result.wall_time
+    where["stage"] = "the final config.json"
     write_config(run_dir, cfg, prob, command=command, status="done",
                  extra={"generations_done": len(final_rows), "wall_time_s": total})
     return RunSummary(run_dir=run_dir, generations=len(final_rows),

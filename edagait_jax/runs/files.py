@@ -44,6 +44,7 @@ __all__ = [
     "device_string",
     "write_config",
     "read_config",
+    "update_config",
     "record_to_row",
     "read_csv",
     "write_csv",
@@ -197,6 +198,17 @@ def write_config(run_dir: Path, cfg: RunConfig, prob, *, command: list[str] | No
     else:
         doc["created"] = doc["updated"]
     _write_json(path, doc)
+
+
+def update_config(run_dir: Path, **fields: Any) -> dict:
+    """Sets ``fields`` in an existing ``config.json`` (and ``updated``), the rest kept; written
+    atomically. Returns the new document. E.g. the record of an interrupted run:
+    ``status="interrupted", generations_done=37``."""
+    path = Path(run_dir) / CONFIG_FILE
+    doc = _read_json(path)
+    doc.update(fields, updated=time.strftime("%Y-%m-%dT%H:%M:%S"))
+    _write_json(path, doc)
+    return doc
 
 
 def _numerics(prob) -> dict:
