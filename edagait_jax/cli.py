@@ -345,7 +345,18 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--chunk-size", type=_positive_int, default=32768,
                    help="MJX chunk for --million")
     b.add_argument("--out", metavar="DIR", default="runs/bench", help="output folder")
+    for name in CACHED_COMMANDS:
+        sub.choices[name].add_argument(
+            "--no-compile-cache", action="store_true",
+            help="compile every JAX program afresh: no persistent compilation cache (by "
+                 "default on, in $JAX_COMPILATION_CACHE_DIR or $XDG_CACHE_HOME/edagait_jax/jax; "
+                 "EDAGAIT_COMPILE_CACHE=0 turns it off too)")
     return p
+
+
+#: Commands that use JAX's persistent compilation cache (benchmark does not: it measures
+#: compile times).
+CACHED_COMMANDS = ("optimize", "resume", "evaluate", "sweep", "render")
 
 
 def _output_options(o: argparse.ArgumentParser) -> None:
@@ -449,6 +460,37 @@ def name_options(message: str, options: dict[str, str]) -> str:
 
 def _print(*a: Any) -> None:
     print(*a, flush=True)
+
+
+def apply_compile_cache(args: argparse.Namespace) -> Path | None:
+    """JAX's persistent compilation cache for this command, set before its first compilation;
+    returns the directory, or None when off.
+
+    On for :data:`CACHED_COMMANDS` unless ``--no-compile-cache`` or ``EDAGAIT_COMPILE_CACHE=0``
+    (then off altogether, even where ``JAX_COMPILATION_CACHE_DIR`` is set); in
+    ``$JAX_COMPILATION_CACHE_DIR`` when set, else ``$XDG_CACHE_HOME/edagait_jax/jax``
+    (:func:`edagait_jax.device.compile_cache_dir`). Left alone in a process that has already
+    started JAX (``main()`` called from a program, whose JAX configuration is its own), and,
+    with one line on stderr, where the directory cannot be written.
+    """
+    import os
+
+    from edagait_jax import device
+
+    if args.command not in CACHED_COMMANDS or device.initialized_platforms() != []:
+        return None
+    path = device.compile_cache_dir(enabled=not args.no_compile_cache)
+    if path is None:  # off, also for a cache that JAX_COMPILATION_CACHE_DIR would turn on
+        device.disable_compile_cache()
+        return None
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not (existing.is_dir() and os.access(existing, os.W_OK | os.X_OK)):
+        print(f"{PROG}: compilation cache off: {path} cannot be written", file=sys.stderr,
+              flush=True)
+        return None
+    return device.enable_compile_cache(path)
 
 
 def apply_process_numerics(cfg: RunConfig) -> None:
@@ -724,6 +766,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{', '.join(sorted(_commands(parser)))} (`{PROG} --help` tells more)",
                   file=sys.stderr, flush=True)
             return 2
+        apply_compile_cache(args)  # before the command's first compilation
         return COMMANDS[args.command](args, argv)
     except SystemExit as e:  # --help, --version
         return e.code if isinstance(e.code, int) else 0

@@ -347,7 +347,8 @@ def host_objective(x):
 
 
 def _env():
-    env = dict(os.environ, PYTHONPATH=str(REPO), JAX_PLATFORMS="cpu")
+    # No persistent compilation cache: every process starts as a fresh machine's would.
+    env = dict(os.environ, PYTHONPATH=str(REPO), JAX_PLATFORMS="cpu", EDAGAIT_COMPILE_CACHE="0")
     env.pop("XLA_FLAGS", None)
     return env
 
@@ -450,10 +451,11 @@ def _metrics_rows(run: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def test_cli_sigkill_then_resume(tmp_path):
+def test_cli_sigkill_then_resume(tmp_path, monkeypatch):
     """``edagait optimize`` SIGKILLed after its first checkpoint, then ``edagait resume``:
     metrics.csv has exactly CLI_G rows, no duplicates, equal to an uninterrupted run's."""
     cli = pytest.importorskip("edagait_jax.cli")
+    monkeypatch.setenv("EDAGAIT_COMPILE_CACHE", "0")  # main() here: leave this process's JAX be
     killed_dir, straight_dir = tmp_path / "killed", tmp_path / "straight"
     proc = subprocess.Popen(
         [sys.executable, "-m", "edagait_jax.cli", "optimize", "--out", str(killed_dir),
@@ -608,7 +610,8 @@ def test_cli_ctrl_c_then_resume(tmp_path):
     assert doc["generations_planned"] == SIGINT_G and doc["interrupted_during"] == "generations"
     assert [int(r["generation"]) for r in _metrics_rows(run)] == list(range(1, done + 1))
 
-    assert cli.main(["resume", str(run), "--no-progress", "--no-figures"]) == 0
+    assert cli.main(["resume", str(run), "--no-progress", "--no-figures",
+                     "--no-compile-cache"]) == 0
     assert [int(r["generation"]) for r in _metrics_rows(run)] == list(range(1, SIGINT_G + 1))
     doc = json.loads((run / "config.json").read_text())
     assert doc["status"] == "done" and doc["generations_done"] == SIGINT_G
