@@ -457,6 +457,13 @@ def _unwrap(objective: Objective) -> Any:
     return objective
 
 
+def _problem_of(objective: Objective) -> Any:
+    """The object ``objective`` is a method of (through ``functools.partial``s) when it names a
+    simulator ``backend``, e.g. a :class:`~edagait_jax.problem.BipedProblem`; else None."""
+    owner = getattr(_unwrap(objective), "__self__", None)
+    return owner if isinstance(getattr(owner, "backend", None), str) else None
+
+
 def is_host_objective(objective: Objective) -> bool | None:
     """Whether ``objective`` is a host function (numpy in, numpy out), as far as it says.
 
@@ -468,11 +475,8 @@ def is_host_objective(objective: Objective) -> bool | None:
     """
     if getattr(objective, "takes_best_so_far", False):
         return True
-    owner = getattr(_unwrap(objective), "__self__", None)
-    backend = getattr(owner, "backend", None)
-    if isinstance(backend, str):
-        return backend == "mujoco"
-    return None
+    problem = _problem_of(objective)
+    return None if problem is None else problem.backend == "mujoco"
 
 
 def _host_step(strategy: Strategy, objective: Objective) -> Callable:
@@ -554,10 +558,10 @@ def optimize(
       progress: report progress on stderr (:class:`Progress`: a tqdm bar on a terminal, a
         plain line every few seconds elsewhere; best cost, mean sigma, recent evaluations/s).
       jit_objective: True: a JAX function, jitted with ask and tell; False: a host function,
-        called between them; ``"auto"`` (default): :func:`is_host_objective` where the
-        objective says (a native-backend problem's ``evaluate`` is a host function, an MJX
-        one's is jitted), else jitted, falling back to the host once, with a one-line
-        :class:`HostObjectiveWarning`, if JAX cannot trace it.
+        called between them; ``"auto"`` (default): a host function where
+        :func:`is_host_objective` says so (a native-backend problem's ``evaluate``), else
+        jitted (an MJX problem's ``evaluate``, a JAX function), falling back to the host once,
+        with a one-line :class:`HostObjectiveWarning`, if JAX cannot trace it.
       callback: called with each generation's metrics dict (host scalars).
       resume: restore the newest valid checkpoint in ``run_dir`` first, if any (a corrupt newer
         one is reported, moved aside to ``RUN_DIR/checkpoints.corrupt/`` and recomputed).
@@ -613,10 +617,16 @@ def optimize(
     host = is_host_objective(objective) if jit_objective == "auto" else not jit_objective
     if host:
         step = _host_step(strategy, objective)
-    elif jit_objective == "auto" and host is None:
-        step = _auto_step(strategy, objective)
     else:
-        step = _jitted_step(strategy, objective)
+        problem = _problem_of(objective)
+        if problem is not None and getattr(problem, "reference", ()) is None:
+            # A problem normalizes by its nominal gait on first use, a concrete evaluation that
+            # cannot happen inside the trace: done here, as its first call would.
+            problem.ensure_reference(strategy.population_size)
+        if jit_objective == "auto":  # traced, unless tracing fails
+            step = _auto_step(strategy, objective)
+        else:
+            step = _jitted_step(strategy, objective)
 
     def result() -> OptimizeResult:
         return OptimizeResult(state=carry[0], key=carry[1], history=_records_to_history(records),

@@ -2,6 +2,7 @@
 progress, the choice of host or jitted objective, the printed result."""
 
 import io
+import os
 import warnings
 
 import chex
@@ -308,3 +309,22 @@ def test_readme_python_api_on_the_native_backend():
     assert text.startswith("OptimizeResult: 2 generations, 16 evaluations, ")
     assert f"best fitness {float(result.state.best_fitness):.6g}" in text
     assert "array" not in text and "run_dir: none" in text
+
+
+@pytest.mark.skipif(os.environ.get("EDAGAIT_MJX_TESTS") != "1",
+                    reason="MJX compile is ~40 s on CPU; set EDAGAIT_MJX_TESTS=1")
+def test_readme_python_api_on_mjx():
+    """The same call on MJX: ``problem.evaluate`` is traced into the jitted step (no fallback
+    warning), its normalization reference computed before the trace."""
+    import edagait_jax
+    from edagait_jax import BipedProblem, GaitConfig, pbilc
+
+    problem = BipedProblem(backend="mjx", gait=GaitConfig(num_steps=1))
+    eda_ = pbilc(num_dims=problem.num_dims, population_size=4, num_selected=2,
+                 learning_rate=0.01, lower=problem.lower, upper=problem.upper)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", HostObjectiveWarning)
+        result = edagait_jax.optimize(problem.evaluate, eda_, jax.random.key(0),
+                                      problem.nominal(), 0.02, 2, progress=False)
+    assert len(result.records) == 2 and float(result.state.best_fitness) < 1000
+    assert problem.reference is not None

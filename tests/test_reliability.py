@@ -568,14 +568,15 @@ SIGINT_ARGS = ["--generations", str(SIGINT_G), "--population", "8", "--selected"
                "gait.num_steps=1"]
 
 
-def test_cli_ctrl_c_then_resume(tmp_path):
+def test_cli_ctrl_c_then_resume(tmp_path, capsys):
     """Ctrl-C on a real ``edagait optimize`` (SIGINT once metrics.csv has 2 rows; a checkpoint
     every generation, so it often lands inside a save): exit status 130, on stderr only the
     plain progress lines of a log (no tqdm updates, no carriage returns) and one last line
     naming the generation and the resume command, no traceback; no orbax temporary folder;
     config.json records the interruption and the generations done, those of the newest
     checkpoint and of metrics.csv; then ``edagait resume`` finishes the run to SIGINT_G
-    generations, each once."""
+    generations, each once, its stderr the log's progress lines and one line for the replay
+    after the loop."""
     from edagait_jax import cli
 
     run = tmp_path / "run"
@@ -610,8 +611,13 @@ def test_cli_ctrl_c_then_resume(tmp_path):
     assert doc["generations_planned"] == SIGINT_G and doc["interrupted_during"] == "generations"
     assert [int(r["generation"]) for r in _metrics_rows(run)] == list(range(1, done + 1))
 
-    assert cli.main(["resume", str(run), "--no-progress", "--no-figures",
-                     "--no-compile-cache"]) == 0
+    capsys.readouterr()
+    assert cli.main(["resume", str(run), "--no-figures", "--no-compile-cache"]) == 0
+    *progress, after = capsys.readouterr().err.strip().splitlines()  # stderr: not a terminal
+    assert progress and all(line.startswith("EDA: generation ") for line in progress), progress
+    assert progress[-1].startswith(f"EDA: generation {SIGINT_G}/{SIGINT_G}, ")
+    assert after == ("edagait: replaying the best and the nominal gait for 100 steps in plain "
+                     "MuJoCo; writing best_gait.json")  # the step after the loop says so
     assert [int(r["generation"]) for r in _metrics_rows(run)] == list(range(1, SIGINT_G + 1))
     doc = json.loads((run / "config.json").read_text())
     assert doc["status"] == "done" and doc["generations_done"] == SIGINT_G
