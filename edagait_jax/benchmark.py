@@ -12,6 +12,12 @@ Everything is measured in one process, so the ratios compare like with like:
 Reported per row: physics steps/s, gait evaluations/s, seconds per EDA generation (evaluation +
 ask/tell), the ask/tell time and its share, compile time (first call minus a steady call), peak
 device memory where the device reports it, and simulated robot-seconds per wall-second.
+
+Optionally (``profile=True``): where the MJX evaluation at the largest P spends its time, phase
+by phase (:mod:`edagait_jax.profiling`, written to ``profile.md``); and (``real_generations``)
+gaits/s of a real PBILc generation (the population as the EDA samples it, from the nominal at
+sigma0 0.02 and 0.05) evaluated lockstep and segmented (:mod:`edagait_jax.sim.segmented`),
+written to ``real_generation.csv``.
 """
 
 from __future__ import annotations
@@ -157,11 +163,58 @@ def solver_spec(name: str) -> BipedSpec:
                      joint_limits=limits)
 
 
+def real_generations(p: int, sigmas=(0.02, 0.05), generations: int = 3, segments=(1, None),
+                     log=print) -> list[dict]:
+    """Gaits/s of real PBILc generations (P, Q = P/2, alpha 0.01, from the nominal) on MJX.
+
+    For each sigma0 and each ``segments`` (1: lockstep; None: one segment per gait step), the
+    median seconds per evaluation over generations 2.. (the first compiles), the feasible share
+    and, when segmented, the share of gait-segments simulated.
+    """
+    from edagait_jax.eda import pbilc
+
+    ref = BipedProblem(backend="mujoco").ensure_reference()
+    rows = []
+    for k in segments:
+        prob = BipedProblem(backend="mjx", reference=ref,
+                            segments=k or GaitConfig().num_steps)
+        for sigma in sigmas:
+            eda = pbilc(num_dims=prob.num_dims, population_size=p, num_selected=max(2, p // 2),
+                        learning_rate=0.01, lower=prob.lower, upper=prob.upper)
+            key = jax.random.key(0)
+            state = eda.init(key, jnp.asarray(prob.nominal(), jnp.float32), sigma)
+            times, feasible, simulated = [], [], []
+            for _ in range(max(2, generations)):
+                key, sub = jax.random.split(key)
+                pop, state = eda.ask(sub, state)
+                t0 = time.perf_counter()
+                fit = np.asarray(prob.evaluate(pop)[0])
+                times.append(time.perf_counter() - t0)
+                state = eda.tell(state, pop, jnp.asarray(fit))
+                feasible.append(float(np.mean(fit < 1000)))
+                counts = getattr(prob.simulator, "last_counts", None)
+                if counts:
+                    simulated.append(sum(counts) / (len(counts) * p))
+            wall = float(np.median(times[1:]))
+            row = dict(mode="lockstep" if prob.segments == 1 else f"segmented ({prob.segments})",
+                       population=p, sigma0=sigma, s_per_evaluation=wall, evals_per_s=p / wall,
+                       feasible_share=float(np.mean(feasible)),
+                       simulated_share=float(np.mean(simulated)) if simulated else 1.0,
+                       device=str(jax.local_devices()[0].device_kind))
+            log(f"real generation: {row['mode']:>14} P={p} sigma0={sigma}: "
+                f"{row['evals_per_s']:10.1f} gaits/s, feasible {row['feasible_share']:.0%}, "
+                f"gait-segments simulated {row['simulated_share']:.0%}")
+            rows.append(row)
+    return rows
+
+
 def run(populations, backends=("mjx", "mujoco"), solvers=("Newton2/4",), out_dir="runs/bench",
         time_budget_s: float = 1e9, native_max_population: int = 16384, reps: int = 3,
         check_physics: bool = True, million: bool = False, chunk_size: int = 32768,
-        log=print) -> list[dict]:
-    """Run the benchmark grid; write ``bench_throughput.csv`` and a log-log plot to ``out_dir``."""
+        profile: bool = False, real_generation: bool = False, log=print) -> list[dict]:
+    """Run the benchmark grid; write ``bench_throughput.csv`` and a log-log plot to ``out_dir``
+    (with ``profile``, also ``profile.md``; with ``real_generation``, ``real_generation.csv``:
+    both for MJX at the largest population)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
@@ -212,6 +265,28 @@ def run(populations, backends=("mjx", "mujoco"), solvers=("Newton2/4",), out_dir
     if rows:
         plot(rows, out / "bench_throughput.png")
     log(f"wrote {csv_path} and {out / 'bench_throughput.png'}")
+    if (profile or real_generation) and "mjx" in backends:
+        p = max(populations)
+        if profile:
+            from edagait_jax.agreement import sample_gaits
+            from edagait_jax.profiling import profile_evaluation, profile_table
+
+            problem = BipedProblem(spec=solver_spec(solvers[0]), backend="mjx",
+                                   chunk_size=chunk_size, reference=(1.0, 1.0))
+            prof = profile_evaluation(problem, sample_gaits(problem, p, 0.02),
+                                      str(out / "trace"), calls=1)
+            (out / "profile.md").write_text(profile_table(prof) + "\n")
+            for r in prof["phases"][:8]:
+                log(f"profile P={p}: {r['share']:6.1%}  {r['name']}")
+            log(f"profile P={p}: device busy {prof['busy_s'] / prof['wall_s']:.0%} of the "
+                f"wall time; wrote {out / 'profile.md'}")
+        if real_generation:
+            real = real_generations(p, log=log)
+            with open(out / "real_generation.csv", "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=list(real[0]))
+                w.writeheader()
+                w.writerows(real)
+            log(f"wrote {out / 'real_generation.csv'}")
     return rows
 
 
