@@ -332,6 +332,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help='e.g. Newton2/4 CG2/4 (suffix "-nolimits" drops joint-limit rows)')
     b.add_argument("--backends", nargs="+", choices=("mjx", "mujoco"), default=["mjx", "mujoco"],
                    help="simulators to measure")
+    b.add_argument("--profile", action="store_true",
+                   help="also profile the MJX evaluation at the largest P: the share of time in "
+                        "each phase (collision, constraints, solver, ...), written to profile.md")
+    b.add_argument("--real-generation", action="store_true",
+                   help="also measure gaits/s of real PBILc generations at the largest P, "
+                        "lockstep and segmented (one segment per step), to real_generation.csv")
     b.add_argument("--time-budget", type=_number, default=None, metavar="SECONDS",
                    help="skip the rows left once this many seconds have passed (default: no "
                         "limit)")
@@ -746,7 +752,8 @@ def cmd_benchmark(args: argparse.Namespace, argv: list[str]) -> int:
                   time_budget_s=float("inf") if args.time_budget is None else args.time_budget,
                   native_max_population=args.native_max_population, reps=args.reps,
                   check_physics=not args.no_physics_check, million=args.million,
-                  chunk_size=args.chunk_size)
+                  chunk_size=args.chunk_size, profile=args.profile,
+                  real_generation=args.real_generation)
     return 0
 
 
