@@ -30,11 +30,21 @@ block() {  # block NAME BUDGET CMD...
 }
 { nvidia-smi --query-gpu=name,driver_version --format=csv,noheader 2>/dev/null
   echo "CPU threads: $(nproc)"; $PY -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"; } 2>&1 | tee -a "$LOG"
-block main 400 env XLA_FLAGS= $PY experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" \
-    --parts profile native variants segmented determinism --no-det-profile \
-    --variants baseline "highest (float32)" "no joint-limit rows" "Newton 1 iteration"
-block deterministic_ops 110 env XLA_FLAGS=--xla_gpu_deterministic_ops=true $PY \
+block main 330 env XLA_FLAGS= $PY experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" \
+    --parts profile native variants segmented --generations 3 \
+    --variants baseline "highest (float32)" "no joint-limit rows"
+block deterministic_ops 100 env XLA_FLAGS=--xla_gpu_deterministic_ops=true $PY \
     experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" --parts determinism --tag deterministic_ops
+# 3. First and second start of one optimize run with a fresh compilation cache directory.
+CACHE_HOME=$(mktemp -d /tmp/xdg.XXXXXX)
+P_CACHE=4096; [ "${SMALL:-0}" = 1 ] && P_CACHE=16
+for i in 1 2; do
+    block "start_$i" 60 env XLA_FLAGS= XDG_CACHE_HOME="$CACHE_HOME" /usr/bin/time -f "start_$i wall %e s" \
+        $PY -m edagait_jax.cli optimize --backend mjx --population $P_CACHE --selected $((P_CACHE / 2)) \
+        --generations 3 --no-figures --no-progress --out "$CACHE_HOME/run" --overwrite
+done
+grep -h "start_. wall" "$LOG" > "$OUT/cache_start.txt" 2>/dev/null
+du -sh "$CACHE_HOME" >> "$OUT/cache_start.txt" 2>/dev/null
 block exclude_nondeterministic 60 env XLA_FLAGS=--xla_gpu_exclude_nondeterministic_ops=true $PY \
     experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" --parts determinism --no-det-profile \
     --tag exclude_nondeterministic_ops
