@@ -576,13 +576,20 @@ def test_cli_ctrl_c_then_resume(tmp_path, capsys):
     config.json records the interruption and the generations done, those of the newest
     checkpoint and of metrics.csv; then ``edagait resume`` finishes the run to SIGINT_G
     generations, each once, its stderr the log's progress lines and one line for the replay
-    after the loop."""
+    after the loop. The process runs with EDAGAIT_COMPILE_CACHE=0: no compilation cache is
+    written, not even in the JAX_COMPILATION_CACHE_DIR it is given."""
     from edagait_jax import cli
 
     run = tmp_path / "run"
+    # EDAGAIT_COMPILE_CACHE=0 (in _env) turns the compilation cache off altogether, also the one
+    # a user's JAX_COMPILATION_CACHE_DIR (with a threshold JAX would write every program at)
+    # would turn on: neither directory gets anything.
+    caches = tmp_path / "xdg", tmp_path / "jax_cache"
+    env = dict(_env(), XDG_CACHE_HOME=str(caches[0]), JAX_COMPILATION_CACHE_DIR=str(caches[1]),
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
     proc = subprocess.Popen(
         [sys.executable, "-m", "edagait_jax.cli", "optimize", "--out", str(run), *SIGINT_ARGS],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(), cwd=REPO)
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=REPO)
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and proc.poll() is None:
@@ -610,6 +617,7 @@ def test_cli_ctrl_c_then_resume(tmp_path, capsys):
     assert doc["status"] == "interrupted" and doc["generations_done"] == done
     assert doc["generations_planned"] == SIGINT_G and doc["interrupted_during"] == "generations"
     assert [int(r["generation"]) for r in _metrics_rows(run)] == list(range(1, done + 1))
+    assert not any(c.exists() for c in caches)
 
     capsys.readouterr()
     assert cli.main(["resume", str(run), "--no-figures", "--no-compile-cache"]) == 0

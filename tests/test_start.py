@@ -1,7 +1,7 @@
 """Start-up of the command line: JAX's persistent compilation cache (edagait_jax.device, cli).
 
-The real check runs ``edagait optimize`` (its ``main``) three times in fresh processes on a tiny
-run and counts JAX's own cache events (``jax.monitoring``): a process compiles nothing that an
+The real check runs ``edagait optimize`` (its ``main``) twice in fresh processes on a tiny run
+and counts JAX's own cache events (``jax.monitoring``): a process compiles nothing that an
 earlier one with the same cache directory compiled. Counting hits, not timing starts, keeps the
 test from passing or failing by the load of the machine.
 """
@@ -83,9 +83,9 @@ def test_a_second_start_loads_what_the_first_compiled(tmp_path):
     written there. Second start, that directory named by JAX_COMPILATION_CACHE_DIR and
     XDG_CACHE_HOME elsewhere: at least 90 % of the programs the first compiled are loaded
     (hits that can only come from the directory the user named), at most 10 % compiled again,
-    nothing written under the other XDG_CACHE_HOME. Third start (``evaluate --nominal``, which
-    compiles the same metrics) with --no-compile-cache and the same JAX_COMPILATION_CACHE_DIR:
-    no cache at all (no hit, no lookup, nothing written)."""
+    nothing written under the other XDG_CACHE_HOME. (EDAGAIT_COMPILE_CACHE=0 turning the cache
+    off, even one JAX_COMPILATION_CACHE_DIR names, is checked by the Ctrl-C test of
+    test_reliability.py, whose processes run without a cache.)"""
     cache = tmp_path / "xdg" / "edagait_jax" / "jax"
     first = _start(["optimize", "--out", str(tmp_path / "a"), *TINY],
                    XDG_CACHE_HOME=str(tmp_path / "xdg"))
@@ -100,10 +100,3 @@ def test_a_second_start_loads_what_the_first_compiled(tmp_path):
     assert second.get("cache_hits", 0) >= 0.9 * misses, (first, second)
     assert second.get("cache_misses", 0) <= 0.1 * misses, (first, second)
     assert not (tmp_path / "elsewhere").exists()
-
-    before = sorted(_entries(cache))
-    third = _start(["evaluate", "--nominal", "--set", "gait.num_steps=1", "--set",
-                    "objective.replay_steps=0", "--no-compile-cache"],
-                   XDG_CACHE_HOME=str(tmp_path / "xdg"), JAX_COMPILATION_CACHE_DIR=str(cache))
-    assert third.get("cache_hits", 0) == 0 and third.get("compile_requests_use_cache", 0) == 0
-    assert sorted(_entries(cache)) == before

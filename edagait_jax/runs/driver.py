@@ -245,8 +245,10 @@ def _run(cfg: RunConfig, run_dir: Path, where: dict, *, prob, resume: bool, prog
 
     best = np.asarray(result.state.best_solution, np.float64)
     where["stage"] = "the long replay of the best gait"
-    _say(progress, f"replaying the best and the nominal gait for {cfg.objective.replay_steps} "
-                   f"steps in plain MuJoCo; writing {GAIT_FILE}")
+    steps = cfg.objective.replay_steps
+    _say(progress, (f"replaying the best and the nominal gait for {steps} steps in plain MuJoCo"
+                    if steps > 0 else "evaluating the best and the nominal gait")
+         + f"; writing {GAIT_FILE}")
     best_m, nom_m = evaluate_gaits(prob, np.stack([best, nominal]))
     doc = gait_document(cfg, best, metrics=best_m, nominal_metrics=nom_m,
                         reference=prob.reference, source=str(run_dir), degrees=degrees)
@@ -265,7 +267,8 @@ def _run(cfg: RunConfig, run_dir: Path, where: dict, *, prob, resume: bool, prog
             from edagait_jax.runs.video import RUN_VIDEO_FILE, run_video
 
             where["stage"] = "the video"
-            _say(progress, f"rendering {FIGURES_DIR}/{RUN_VIDEO_FILE} with MuJoCo")
+            _say(progress, f"rendering the video of the gait ({FIGURES_DIR}/{RUN_VIDEO_FILE}) "
+                           f"with MuJoCo")
             clip, why = run_video(run_dir, cfg, best)
             if clip is not None:
                 figs.append(clip)
