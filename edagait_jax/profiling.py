@@ -41,8 +41,8 @@ __all__ = ["PHASES", "phase_of", "profile_evaluation", "profile_table"]
 PHASES = (
     ("collision", lambda f, fn: "/mjx/_src/collision" in f),
     ("constraint assembly", lambda f, fn: f.endswith("/mjx/_src/constraint.py")),
-    ("solver: line search", lambda f, fn: f.endswith("/mjx/_src/solver.py") and "linesearch"
-     in fn.lower()),
+    ("solver: line search", lambda f, fn: f.endswith("/mjx/_src/solver.py") and (
+        "linesearch" in fn.lower() or fn.startswith("_LSPoint"))),
     ("solver: Newton (gradient, Hessian, Cholesky)",
      lambda f, fn: f.endswith("/mjx/_src/solver.py")),
     ("smooth dynamics (kinematics, CRB, mass matrix, RNE, transmission)",

@@ -75,7 +75,9 @@ class SegmentedMjxSimulator(Simulator):
       segments: pieces of the horizon (``gait.num_steps`` is natural: one per step).
       precision: MJX numerics (:mod:`edagait_jax.sim.precision`; ``"auto"`` is resolved here).
       buckets: batch sizes as shares of the population's padded size, largest first; the
-        standing gaits of a segment are padded to the smallest bucket that holds them.
+        standing gaits of a segment are padded to the smallest bucket that holds them. Each
+        bucket is one more compiled program; coarse buckets waste the gain (with (1, 0.5, 0.25)
+        every segment in which more than half of the gaits still stand runs at full size).
       chunk_size: at most this many gaits in one program call (a population is split in chunks
         of this size, each run through all segments).
 
@@ -86,7 +88,7 @@ class SegmentedMjxSimulator(Simulator):
 
     def __init__(self, spec: BipedSpec, gait: GaitConfig, fallen: Callable, *,
                  segments: int | None = None, precision: str = "highest",
-                 buckets: tuple[float, ...] = (1.0, 0.5, 0.25),
+                 buckets: tuple[float, ...] = (1.0, 0.75, 0.5, 0.25),
                  chunk_size: int | None = 32768):
         if not buckets or any(not 0.0 < b <= 1.0 for b in buckets) or buckets[0] != 1.0:
             raise ValueError(f"buckets must start with 1.0 and lie in (0, 1], got {buckets!r}")
