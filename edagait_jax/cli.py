@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import sys
 import time
@@ -788,6 +789,10 @@ def main(argv: list[str] | None = None) -> int:
             line = f"interrupted (a run continues with `{PROG} resume RUN_DIR`)"
         print(f"{PROG}: {line}", file=sys.stderr, flush=True)
         return 130
+    except BrokenPipeError:  # `edagait ... | head`: the reader left; no traceback
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # Python's exit flush would raise again
+        return 141  # the shell's status for SIGPIPE
 
 
 def _one_line(e: BaseException) -> str:
