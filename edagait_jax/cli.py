@@ -1,4 +1,5 @@
-"""``edagait``: the command line of edagait_jax (optimize, resume, evaluate, sweep, render).
+"""``edagait``: the command line of edagait_jax (optimize, resume, evaluate, sweep, compare,
+render, view, benchmark).
 
 Every bad input (unknown option or config key, value out of range, missing or malformed gait
 file, an ``--out`` that already holds a run) prints one line ``edagait: error: ...`` on stderr
@@ -370,7 +371,9 @@ def _output_options(o: argparse.ArgumentParser) -> None:
     """What optimize and resume write besides the run itself."""
     o.add_argument("--degrees", action="store_true",
                    help="also write best_gait_degrees.json and a targets_deg field")
-    o.add_argument("--no-progress", action="store_true", help="no progress bar")
+    o.add_argument("--no-progress", action="store_true",
+                   help="no progress bar or progress lines, and no lines for the steps after "
+                        "the last generation")
     o.add_argument("--no-figures", action="store_true", help="skip the figures (and the video)")
     o.add_argument("--no-video", action="store_true",
                    help="skip figures/gait.mp4, the short MuJoCo-rendered video of the gait")

@@ -9,10 +9,12 @@ Layout of ``RUN_DIR`` (see docs/cli.md)::
     model.xml            the exact MJCF the gaits were simulated on
     best_gait.json       the best gait: key poses, one cycle of servo targets, initial state
     figures/*.png        fig4 (q1 distribution), fig5 (torque), fig6 (ZMP), sticks, convergence
+    figures/gait.mp4     the gait rendered by MuJoCo (gait.gif where mp4 cannot be written)
 
 The application layer: ``files`` (names, the output folder, config.json, the CSVs), ``build``
 (problem, strategy and host objective from a config), ``gaitfile`` (best_gait.json),
-``driver`` (one run, start to finish) and ``sweeps`` (many runs and their table). The numerical
+``driver`` (one run, start to finish), ``sweeps`` (many runs and their table), ``compare``
+(several runs side by side) and ``video`` (MuJoCo-rendered videos, the interactive viewer). The numerical
 core (problem, eda, optimize) never imports this package; the CLI and the experiments do.
 """
 
