@@ -21,6 +21,7 @@ from edagait_jax.checkpoint import CHECKPOINTS_DIR
 from edagait_jax.config import RunConfig
 
 __all__ = [
+    "check_out_location",
     "CHECKPOINTS_DIR",
     "CONFIG_FILE",
     "METRICS_FILE",
@@ -118,6 +119,19 @@ def is_run_dir(path: Path) -> bool:
     return (Path(path) / CONFIG_FILE).is_file()
 
 
+def check_out_location(path: Path) -> None:
+    """Raises RunError when ``path`` is a file, or when the nearest existing folder on the way
+    to it is not writable (the checks every ``--out`` shares; creates nothing)."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise RunError(f"--out {path} exists and is not a directory")
+    parent = path
+    while not parent.exists():
+        parent = parent.parent
+    if not os.access(parent, os.W_OK):
+        raise RunError(f"--out {path}: {parent} is not writable")
+
+
 def check_out_dir(path: Path, overwrite: bool) -> None:
     """Raises RunError unless ``path`` may receive a new run (creates nothing)."""
     path = Path(path)
@@ -131,11 +145,7 @@ def check_out_dir(path: Path, overwrite: bool) -> None:
         elif any(path.iterdir()):
             raise RunError(f"--out {path} is a non-empty directory that is not a run; "
                            "choose another --out")
-    parent = path.parent if not path.exists() else path
-    while not parent.exists():
-        parent = parent.parent
-    if not os.access(parent, os.W_OK):
-        raise RunError(f"--out {path}: {parent} is not writable")
+    check_out_location(path)
 
 
 def prepare_out_dir(path: Path, overwrite: bool) -> Path:

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import os
 import shutil
 import time
 from collections.abc import Callable, Sequence
@@ -41,6 +40,7 @@ from edagait_jax.runs.files import (
     RunError,
     _read_json,
     _write_json,
+    check_out_location,
     is_run_dir,
     record_to_row,
     write_config,
@@ -125,11 +125,7 @@ def check_sweep_dir(out: Path, overwrite: bool = False) -> None:
         elif any(out.iterdir()):
             raise RunError(f"--out {out} is a non-empty directory that holds no sweep; choose "
                            "another --out")
-    parent = out
-    while not parent.exists():
-        parent = parent.parent
-    if not os.access(parent, os.W_OK):
-        raise RunError(f"--out {out}: {parent} is not writable")
+    check_out_location(out)
 
 
 def _prepare_sweep_dir(out: Path, overwrite: bool) -> None:
