@@ -14,8 +14,9 @@ Layout of ``RUN_DIR`` (see docs/cli.md)::
 The application layer: ``files`` (names, the output folder, config.json, the CSVs), ``build``
 (problem, strategy and host objective from a config), ``gaitfile`` (best_gait.json),
 ``driver`` (one run, start to finish), ``sweeps`` (many runs and their table), ``compare``
-(several runs side by side) and ``video`` (MuJoCo-rendered videos, the interactive viewer). The numerical
-core (problem, eda, optimize) never imports this package; the CLI and the experiments do.
+(several runs side by side) and ``video`` (MuJoCo-rendered videos, the interactive viewer).
+The numerical core (problem, eda, optimize) never imports this package; the CLI and the
+experiments do.
 """
 
 

@@ -3,7 +3,6 @@ the long replay of a gait; read back for ``evaluate``, ``render`` and plain-MuJo
 
 from __future__ import annotations
 
-import functools
 import math
 from pathlib import Path
 from typing import Any
