@@ -121,7 +121,11 @@ class SegmentedMjxSimulator(Simulator):
             def start(xs):
                 with P.matmul_scope(prec):
                     d, ctrl = jax.vmap(parts.start)(xs)
-                    return jax.vmap(parts.carried)(d), ctrl, d.qpos[:, 1]
+                    # Zero records of the whole horizon; their shapes are found at trace time,
+                    # once per compile, not at every call.
+                    shapes = jax.eval_shape(jax.vmap(parts.advance), d, ctrl)[1]
+                    rec = jax.tree.map(lambda t: jnp.zeros(t.shape, t.dtype), shapes)
+                    return jax.vmap(parts.carried)(d), ctrl, d.qpos[:, 1], rec
 
             self._start = jax.jit(start)
         return self._start
@@ -188,11 +192,8 @@ class SegmentedMjxSimulator(Simulator):
     def _chunk(self, x, per_gait):
         rows = x.shape[0]
         with P.x64_scope(self.precision):
-            d, ctrl, h0 = self._start_program()(x)  # h0: sample 0's torso height
+            d, ctrl, h0, rec = self._start_program()(x)  # h0: sample 0's torso height
             n = self.parts.n_samples
-            shapes = jax.eval_shape(lambda c: jax.vmap(self.parts.advance)(
-                jax.vmap(self.parts.rebuild)(d), c)[1], ctrl)
-            rec = jax.tree.map(lambda t: jnp.zeros(t.shape, t.dtype), shapes)
             active = np.arange(rows)
             stop = np.full(rows, n, np.int32)
             counts = []
