@@ -241,6 +241,20 @@ def _events(trace_dir: str):
     return out, bool(gpu)
 
 
+def _lookup(meta: dict[str, dict], op: str | None, name: str) -> dict | None:
+    """The metadata of a traced kernel: by its ``hlo_op`` stat, else by the kernel's own name
+    (a kernel launched from a command buffer or a CUDA graph carries the op of the enclosing
+    thunk, which is not an HLO instruction, or none), each as written and with XLA's kernel
+    spelling (dots and dashes as underscores)."""
+    for key in (op, name):
+        if not key:
+            continue
+        m = meta.get(key) or meta.get(key.replace(".", "_").replace("-", "_"))
+        if m is not None:
+            return m
+    return None
+
+
 def profile_evaluation(problem, decisions, trace_dir: str, calls: int = 2) -> dict:
     """Trace ``calls`` evaluations of ``decisions [P, D]`` by an MJX ``problem``.
 
@@ -275,11 +289,15 @@ def profile_evaluation(problem, decisions, trace_dir: str, calls: int = 2) -> di
     per_phase: dict[str, list[float]] = defaultdict(lambda: [0.0, 0])
     per_fn: dict[str, list] = defaultdict(lambda: [0.0, 0, ""])
     intervals = []
+    unattributed: dict[tuple[str, str], list[float]] = defaultdict(lambda: [0.0, 0])
     for _plane, _line, name, op, start, dur in events:
-        key = op or name
-        m = meta.get(key) or meta.get(key.replace(".", "_"))
+        m = _lookup(meta, op, name)
         if m is None and not on_gpu:
             continue  # host-side runtime events on a CPU trace, not XLA ops
+        if m is None and not re.search(r"memcpy|memset", name, re.I):
+            u = unattributed[(name[:80], str(op)[:80])]
+            u[0] += dur * 1e-9
+            u[1] += 1
         intervals.append((start, start + dur))
         src = (m or {}).get("source_file", "")
         line = (m or {}).get("source_line", 0)
@@ -305,7 +323,11 @@ def profile_evaluation(problem, decisions, trace_dir: str, calls: int = 2) -> di
     for name, m in meta.items():
         if re.match(r"^scatter[._\d]", name) and "." in name:
             scatters[f"{os.path.basename(m.get('source_file', '?'))}:{m.get('function', '?')}"] += 1
+    top_unattributed = [dict(kernel=k[0], hlo_op=k[1], seconds=v[0] / calls,
+                             kernels=v[1] / calls)
+                        for k, v in sorted(unattributed.items(), key=lambda kv: -kv[1][0])[:12]]
     return dict(
+        unattributed_kernels=top_unattributed,
         scatter_ops=dict(sorted(scatters.items(), key=lambda kv: -kv[1])),
         population=int(x.shape[0]), precision=prec, calls=calls, on_gpu=on_gpu,
         device=str(jax.local_devices()[0].device_kind), compile_s=compile_s,
@@ -336,4 +358,10 @@ def profile_table(prof: dict) -> str:
     for r in prof["functions"]:
         lines.append(f"| {r['name']} | {r['phase']} | {r['seconds']:.4f} | {r['share']:.1%} | "
                      f"{r['kernels']:.0f} |")
+    if prof.get("unattributed_kernels"):
+        lines += ["", "Costliest kernels without source metadata (kernel name, hlo_op stat):", "",
+                  "| kernel | hlo_op | s per call | kernels per call |", "|---|---|---:|---:|"]
+        for r in prof["unattributed_kernels"]:
+            lines.append(f"| `{r['kernel']}` | `{r['hlo_op']}` | {r['seconds']:.4f} | "
+                         f"{r['kernels']:.0f} |")
     return "\n".join(lines)

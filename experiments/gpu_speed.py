@@ -51,6 +51,7 @@ VARIANTS = {
     "baseline": ({}, None),
     "highest (float32)": ({}, "highest"),
     "no joint-limit rows": ({"joint_limits": False}, None),
+    "highest + no joint-limit rows": ({"joint_limits": False}, "highest"),
     "Newton 1 iteration": ({"iterations": 1}, None),
     "line search 2 iterations": ({"ls_iterations": 2}, None),
 }

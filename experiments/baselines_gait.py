@@ -1,0 +1,232 @@
+"""The strategies on the gait at equal evaluation budgets, from the same starting gait.
+
+    python experiments/baselines_gait.py --out runs/baselines_gait          # ~30 min on 2 cores
+    python experiments/baselines_gait.py --quick --out /tmp/bg              # a smoke test
+
+Every method starts from the nominal IK gait with the paper preset's sigma0 (0.02 rad in every
+key-pose angle), samples P = 40 gaits a generation for G generations (budget P * G evaluations of
+eq. 12), and is run for ``--seeds`` seeds (0, 1, ...). The seeds of one method are vmapped in one
+program (:func:`edagait_jax.sweep.vmapped_runs`): each generation evaluates the R x P gaits of all
+seeds as one batch on the chosen backend. Every run uses the same objective as ``edagait
+optimize``: eq. 12 with the feasibility-first rule and the long-replay confirmation, so a run's
+best-so-far is always a gait that walked the 100-step plain-MuJoCo replay.
+
+Methods: PBILc at the paper's alpha 0.01 and at alpha 0.5 (the best of the alpha study, docs/
+results.md section 3), UMDA-c and EMNA-global at alpha 0.5, evosax CMA-ES and SimpleGA at their
+defaults (sigma0 as their initial step size), and random search: N(nominal, sigma0^2) clipped to
+the joint bounds every generation, the best confirmed gait kept (PBILc with alpha = 0 would be the
+same, but alpha must be in (0, 1]).
+
+Per method: median and interquartile range of the final best cost; the share of runs whose
+emitted gait is feasible and walks 100 steps in a fresh plain-MuJoCo replay (checked again here,
+after the run); the share of runs that reach ``--threshold`` and the median evaluations they
+needed; and the two-sided Mann-Whitney U p-value of the final best against the paper's PBILc.
+
+Writes, as each method finishes (a crash loses at most the method in flight; ``--resume`` skips
+the methods already in OUT): ``OUT/curves/<method>.npz`` (best-so-far ``[G, R]`` and the emitted
+gaits), then ``OUT/baselines_gait.csv``, ``OUT/baselines_gait.md`` and ``OUT/baselines_gait.png``
+(median best-so-far with the interquartile band against evaluations).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import jax
+import numpy as np
+from scipy.stats import mannwhitneyu
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from edagait_jax import runs  # noqa: E402
+from edagait_jax.config import preset  # noqa: E402
+from edagait_jax.objective.cost import INFEASIBLE  # noqa: E402
+from edagait_jax.sweep import vmapped_runs  # noqa: E402
+
+# slug -> (label, strategy name or None for random search, config overrides)
+METHODS = {
+    "pbilc_paper": ("PBILc, alpha 0.01 (paper)", "pbilc", {"eda.learning_rate": 0.01}),
+    "pbilc_0.5": ("PBILc, alpha 0.5", "pbilc", {"eda.learning_rate": 0.5}),
+    "umda_0.5": ("UMDA-c, alpha 0.5", "umda", {"eda.learning_rate": 0.5}),
+    "emna_0.5": ("EMNA-global, alpha 0.5", "emna", {"eda.learning_rate": 0.5}),
+    "cma_es": ("CMA-ES (evosax)", "cma_es", {}),
+    "ga": ("GA (evosax SimpleGA)", "ga", {}),
+    "random": ("random search", None, {}),
+}
+REFERENCE = "pbilc_paper"
+
+
+def random_search(objective, prob, seeds, nominal, sigma0, p, generations):
+    """Best-so-far ``[G, R]`` and best gaits ``[R, D]`` of sampling N(nominal, sigma0^2)."""
+    r, d = len(seeds), nominal.shape[0]
+    rngs = [np.random.default_rng(s) for s in seeds]
+    lower, upper = np.asarray(prob.lower), np.asarray(prob.upper)
+    best = np.full(r, np.inf)
+    best_x = np.tile(nominal, (r, 1))
+    history = []
+    for _ in range(generations):
+        x = np.concatenate([nominal + sigma0 * g.standard_normal((p, d)) for g in rngs])
+        x = np.clip(x, lower, upper).astype(np.float32)
+        fitness, _ = objective(x, best_so_far=best)
+        f = np.asarray(fitness, np.float64).reshape(r, p)
+        i = np.argmin(f, axis=1)
+        better = f[np.arange(r), i] < best
+        best = np.where(better, f[np.arange(r), i], best)
+        best_x[better] = x.reshape(r, p, d)[np.arange(r), i][better]
+        history.append(best.copy())
+    return np.asarray(history), best_x
+
+
+def run_method(slug, base, seeds):
+    label, strategy_name, overrides = METHODS[slug]
+    cfg = base.with_overrides({**overrides, **({"eda.strategy": strategy_name}
+                                               if strategy_name else {})})
+    prob = runs.make_problem(cfg)
+    prob.ensure_reference()
+    nominal = np.asarray(prob.nominal(), np.float32)
+    objective = runs.host_objective(prob)
+    e = cfg.eda
+    if strategy_name is None:
+        hist, best_x = random_search(objective, prob, seeds, nominal, e.sigma0, e.population,
+                                     e.generations)
+    else:
+        strategy = runs.make_strategy(cfg, prob)
+        lr = [e.learning_rate] * len(seeds)
+        states, hist = vmapped_runs(objective, strategy, seeds, lr, nominal,
+                                    np.float32(e.sigma0), e.generations)
+        best_x = np.asarray(states.best_solution)
+    return label, prob, np.asarray(hist, np.float64), np.asarray(best_x, np.float32)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="runs/baselines_gait")
+    ap.add_argument("--seeds", type=int, default=30, help="seeds per method (0, 1, ...)")
+    ap.add_argument("--population", type=int, default=40)
+    ap.add_argument("--generations", type=int, default=100)
+    ap.add_argument("--threshold", type=float, default=0.40,
+                    help="cost (eq. 12) whose first crossing counts as 'reached'")
+    ap.add_argument("--methods", default=",".join(METHODS),
+                    help=f"comma-separated subset of {','.join(METHODS)}")
+    ap.add_argument("--backend", default="mujoco", choices=("auto", "mujoco", "mjx"))
+    ap.add_argument("--resume", action="store_true", help="skip methods already in OUT/curves")
+    ap.add_argument("--quick", action="store_true",
+                    help="2 seeds, P = 8, 3 generations, 10-step replays: a smoke test")
+    args = ap.parse_args(argv)
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    bad = [m for m in methods if m not in METHODS]
+    if bad or REFERENCE not in methods:
+        ap.error(f"--methods: unknown {bad}" if bad else f"--methods must include {REFERENCE}")
+    over = {"eda.backend": args.backend, "eda.population": args.population,
+            "eda.selected": args.population // 2, "eda.generations": args.generations}
+    n_seeds = args.seeds
+    if args.quick:
+        over.update({"eda.population": 8, "eda.selected": 4, "eda.generations": 3,
+                     "objective.replay_steps": 10})
+        n_seeds = 2
+    base = preset("paper").with_overrides(over)
+    seeds = list(range(n_seeds))
+    p, g = base.eda.population, base.eda.generations
+    out = Path(args.out)
+    (out / "curves").mkdir(parents=True, exist_ok=True)
+    results = {}
+    for slug in methods:
+        path = out / "curves" / f"{slug}.npz"
+        if args.resume and path.exists():
+            z = np.load(path)
+            if z["history"].shape == (g, n_seeds):
+                results[slug] = dict(z)
+                print(f"{slug}: loaded from {path}", flush=True)
+                continue
+        t0 = time.perf_counter()
+        label, prob, hist, best_x = run_method(slug, base, seeds)
+        wall = time.perf_counter() - t0
+        check = runs.evaluate_gaits(prob, best_x)  # fresh eq. 12 and 100-step replay
+        walks = np.array([c.get("replay_walks", 0.0) for c in check]) > 0.5
+        feasible = np.array([c["cost"] for c in check]) < INFEASIBLE
+        res = dict(history=hist, best_x=best_x, walks=walks, feasible=feasible,
+                   cost=np.array([c["cost"] for c in check]),
+                   zmp_dev=np.array([c["zmp_dev"] for c in check]),
+                   torque=np.array([c["torque"] for c in check]), wall_s=np.float64(wall))
+        np.savez(path, **res)
+        results[slug] = res
+        print(f"{label:>28}: median best {np.median(hist[-1]):.4f}, walks "
+              f"{walks.sum()}/{len(walks)}, {wall:.0f} s ({p * g * n_seeds / wall:.0f} evals/s)",
+              flush=True)
+    ref = results[REFERENCE]["history"][-1]
+    rows = []
+    for slug, res in results.items():
+        hist = res["history"]
+        final = hist[-1]
+        reached = hist <= args.threshold
+        ok = reached.any(axis=0)
+        first = np.where(ok, reached.argmax(axis=0), -1)
+        evals = (first[ok] + 1) * p
+        pval = (float("nan") if slug == REFERENCE
+                else float(mannwhitneyu(final, ref, alternative="two-sided").pvalue))
+        rows.append(dict(
+            method=METHODS[slug][0], slug=slug, population=p, generations=g, budget=p * g,
+            seeds=n_seeds, median_best=float(np.median(final)),
+            q25=float(np.quantile(final, 0.25)), q75=float(np.quantile(final, 0.75)),
+            walks_share=float(np.mean(res["walks"] & res["feasible"])),
+            threshold=args.threshold, reached_share=float(ok.mean()),
+            median_evals_to_threshold=float(np.median(evals)) if ok.any() else float("nan"),
+            mannwhitney_p_vs_paper=pval, median_zmp_dev=float(np.median(res["zmp_dev"])),
+            median_torque=float(np.median(res["torque"])), wall_s=float(res["wall_s"])))
+    with open(out / "baselines_gait.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    lines = [f"The gait, P = {p} (Q = {p // 2} where a method selects), {g} generations = "
+             f"{p * g:,} evaluations a run, {n_seeds} seeds, from the nominal gait with sigma0 "
+             f"{base.eda.sigma0} rad; backend {runs.make_problem(base).backend}, jax "
+             f"{jax.__version__}.", "",
+             "| method | median final best | IQR | emitted gait feasible and walks 100 steps | "
+             f"reached {args.threshold:g} | median evaluations to it | ZMP dev. median (m^2) | "
+             "torque median (N*m) | Mann-Whitney p vs paper PBILc | wall (s) |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        ev, pv = r["median_evals_to_threshold"], r["mannwhitney_p_vs_paper"]
+        lines.append(
+            f"| {r['method']} | {r['median_best']:.4f} | {r['q25']:.4f} to {r['q75']:.4f} | "
+            f"{r['walks_share']:.0%} | {r['reached_share']:.0%} | "
+            f"{'-' if np.isnan(ev) else f'{ev:,.0f}'} | {r['median_zmp_dev']:.3g} | "
+            f"{r['median_torque']:.3f} | {'-' if np.isnan(pv) else f'{pv:.2g}'} | "
+            f"{r['wall_s']:.0f} |")
+    (out / "baselines_gait.md").write_text("\n".join(lines) + "\n")
+    (out / "baselines_gait.json").write_text(json.dumps(rows, indent=1))
+    print("\n".join(lines))
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 4.5), dpi=100)
+    x = (np.arange(g) + 1) * p
+    for slug, res in results.items():
+        h = np.where(res["history"] < INFEASIBLE, res["history"], np.nan)  # feasible only
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # generations with no feasible run
+            med = np.nanmedian(h, axis=1)
+            lo, hi = np.nanquantile(h, 0.25, axis=1), np.nanquantile(h, 0.75, axis=1)
+        (line,) = ax.plot(x, med, label=METHODS[slug][0], lw=1.3)
+        ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.15, lw=0)
+    ax.axhline(args.threshold, color="k", ls=":", lw=0.8)
+    ax.set(xlabel="evaluations", ylabel="best-so-far cost (eq. 12)",
+           title=f"gait, {n_seeds} seeds: median and IQR band")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "baselines_gait.png")
+    print(f"wrote {out}/baselines_gait.{{csv,md,json,png}}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

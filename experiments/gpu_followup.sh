@@ -1,0 +1,50 @@
+#!/usr/bin/env bash
+# The second GPU call of the speed and population studies, at most ~9 minutes:
+#
+#     OUT=/path/to/results bash experiments/gpu_followup.sh      # SMALL=1: a CPU smoke test
+#
+# 1. profiles of the full evaluation at float64 (P = 32,768) with kernels attributed by name as
+#    well as by their hlo_op stat: default flags, XLA command buffers off, and deterministic ops;
+# 2. the variants float64 (baseline), highest, and highest without joint-limit rows, each with
+#    its agreement with native MuJoCo;
+# 3. experiments/population_sweep.py on MJX (fixed generations and fixed budget) and on native
+#    MuJoCo on the host's threads at the same budget.
+# Results: $OUT/speed.jsonl, $OUT/profile_*.md, $OUT/population_sweep_{mjx,native}/, $OUT/log.txt.
+set -u -o pipefail
+OUT=${OUT:-runs/gpu_followup}
+mkdir -p "$OUT"
+PY=${PYTHON:-python3}
+TOTAL=${TOTAL_BUDGET:-540}
+START=$(date +%s)
+LOG="$OUT/log.txt"
+SMALL=${SMALL:-0}
+EXTRA=()
+[ "$SMALL" = 1 ] && EXTRA=(--small)
+left() { echo $(( TOTAL - ($(date +%s) - START) )); }
+block() {  # block NAME BUDGET CMD...
+    local name=$1 budget=$2 remain; shift 2
+    remain=$(left)
+    if [ "$remain" -lt 20 ]; then echo "## $name: SKIPPED (budget spent)" | tee -a "$LOG"; return 0; fi
+    [ "$budget" -gt "$remain" ] && budget=$remain
+    echo "## $name (budget $budget s, $(date +%T))" | tee -a "$LOG"
+    timeout --kill-after=5 "$budget" "$@" 2>&1 | tee -a "$LOG"
+    echo "## $name: rc=${PIPESTATUS[0]}" | tee -a "$LOG"
+}
+{ nvidia-smi --query-gpu=name,driver_version --format=csv,noheader 2>/dev/null
+  echo "CPU threads: $(nproc)"; $PY -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"; } 2>&1 | tee -a "$LOG"
+block profile 50 env XLA_FLAGS= $PY experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" \
+    --parts profile --tag default_flags
+block profile_no_command_buffer 50 env XLA_FLAGS=--xla_gpu_enable_command_buffer= $PY \
+    experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" --parts profile --tag no_command_buffer
+block deterministic_ops 80 env XLA_FLAGS=--xla_gpu_deterministic_ops=true $PY \
+    experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" --parts determinism --tag deterministic_ops
+block variants 110 env XLA_FLAGS= $PY experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" \
+    --parts native variants --variants baseline "highest (float32)" "highest + no joint-limit rows"
+if [ "$SMALL" = 1 ]; then PS=(--quick); NPS=(--quick); else
+    PS=(--populations 1024,4096,16384,65536 --generations 10 --budget 131072 --learning-rate 0.5)
+    NPS=(--populations 1024 --generations 10 --budget 131072 --learning-rate 0.5); fi
+block population_sweep_mjx 200 env XLA_FLAGS= $PY experiments/population_sweep.py --backend mjx \
+    "${PS[@]}" --time-limit 170 --out "$OUT/population_sweep_mjx"
+block population_sweep_native 90 env XLA_FLAGS= $PY experiments/population_sweep.py \
+    --backend mujoco "${NPS[@]}" --time-limit 50 --out "$OUT/population_sweep_native"
+echo "## done in $(( $(date +%s) - START )) s" | tee -a "$LOG"
