@@ -37,6 +37,7 @@ def vmapped_runs(
     callback: Callable[[int, np.ndarray], Any] | None = None,
     *,
     on_records: Callable[[list[dict[str, Any]]], Any] | None = None,
+    stds: Sequence[float] | None = None,
 ):
     """Run ``len(seeds)`` independent EDA runs, run r with ``seeds[r]`` and ``learning_rates[r]``.
 
@@ -54,6 +55,8 @@ def vmapped_runs(
         (:func:`~edagait_jax.optimize.generation_metrics` of that run, ``aux_<name>`` of its
         generation's best gait, and ``elapsed``: seconds since this call started, the time of
         the whole vmapped program and so the same for every run).
+      stds: optional initial std of each run (one scalar per run, replacing ``std``), so
+        runs of different sigma0 share one program.
 
     Returns:
       ``(states, best_history [G, R])``: the final states (a pytree with a leading run axis) and
@@ -76,11 +79,18 @@ def vmapped_runs(
     both = split(keys)
     key_init, keys = both[:, 0], both[:, 1]
     alphas = jnp.asarray(learning_rates, jnp.float32)
-    if info.traced_alpha:
-        states = jax.vmap(lambda k, a: strategy.init(k, mean, std, learning_rate=a))(key_init,
-                                                                                     alphas)
+    if stds is not None:
+        if len(stds) != len(seeds):
+            raise ValueError("stds must have one entry per run")
+        run_std = jnp.asarray(stds, jnp.float32)
     else:
-        states = jax.vmap(lambda k: strategy.init(k, mean, std))(key_init)
+        run_std = jnp.broadcast_to(jnp.asarray(std, jnp.float32),
+                                   (len(seeds),) + jnp.shape(std))
+    if info.traced_alpha:
+        states = jax.vmap(lambda k, a, s: strategy.init(k, mean, s, learning_rate=a))(
+            key_init, alphas, run_std)
+    else:
+        states = jax.vmap(lambda k, s: strategy.init(k, mean, s))(key_init, run_std)
     ask = jax.jit(jax.vmap(strategy.ask))
     tell = jax.jit(jax.vmap(strategy.tell))
     metrics_fn = jax.jit(jax.vmap(generation_metrics))

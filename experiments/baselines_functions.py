@@ -97,7 +97,11 @@ def main(argv=None):
     ap.add_argument("--population", type=int, default=20)
     ap.add_argument("--generations", type=int, default=500)
     ap.add_argument("--seeds", type=int, default=30)
+    ap.add_argument("--quick", action="store_true",
+                    help="3-D, P = 8, 5 generations, 2 seeds: a smoke test")
     args = ap.parse_args(argv)
+    if args.quick:
+        args.dims, args.population, args.generations, args.seeds = 3, 8, 5, 2
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     p, g, q = args.population, args.generations, args.population // 2
@@ -177,7 +181,8 @@ def main(argv=None):
     fig.tight_layout()
     fig.savefig(out / "baselines_functions.png")
     print(f"wrote {out}/baselines_functions.{{csv,md,png}}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -52,3 +52,21 @@ def test_vmapped_runs_refuses_an_unregistered_strategy():
     eda = pbilc(3, 6, 3)._replace(name="not_registered")
     with pytest.raises(ValueError, match="does not vmap"):
         vmapped_runs(_sphere, eda, [0], [0.1], np.ones(3), 0.5, 1)
+
+
+def test_vmapped_runs_with_per_run_stds_equal_lone_runs():
+    """Runs of different sigma0 in one program: run r equals the run of seed r alone with
+    sigma0 = stds[r] (same keys, same initial Gaussian, so the same populations)."""
+    eda = pbilc(3, 6, 3, learning_rate=0.2)
+    seeds, stds = [0, 0, 1], [0.1, 0.5, 1.0]
+    states, history = vmapped_runs(_sphere, eda, seeds, [0.2] * 3, np.ones(3), 0.0, 5,
+                                   stds=stds)
+    for r, (seed, s) in enumerate(zip(seeds, stds, strict=True)):
+        alone = optimize(_sphere, eda, jax.random.key(seed), np.ones(3), s, 5, progress=False,
+                         jit_objective=False)
+        np.testing.assert_allclose(np.asarray(states.std)[r], np.asarray(alone.state.std),
+                                   rtol=1e-6)
+        np.testing.assert_allclose(history[-1, r], float(alone.state.best_fitness), rtol=1e-6)
+    assert not np.allclose(np.asarray(states.std)[0], np.asarray(states.std)[1])
+    with pytest.raises(ValueError, match="one entry per run"):
+        vmapped_runs(_sphere, eda, [0, 1], [0.2, 0.2], np.ones(3), 0.5, 1, stds=[0.1])

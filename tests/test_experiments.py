@@ -1,0 +1,81 @@
+"""Every study script of experiments/ runs end to end in its --quick mode.
+
+The figures in docs/results.md come from these scripts at full size; here each runs in this
+process (sharing the compiled problems of the other tests) at a tiny size, and what it wrote is
+read back: the tables have a row per method / cell / P, the costs are those of real gaits (no
+better than zero, and the emitted gaits walk the replay), and the figures exist.
+"""
+
+import csv
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
+
+
+def _main(name):
+    spec = importlib.util.spec_from_file_location(f"_exp_{name}", EXPERIMENTS / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.main
+
+
+def _rows(path):
+    with open(path) as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_baselines_functions_quick(tmp_path):
+    assert _main("baselines_functions")(["--quick", "--out", str(tmp_path)]) == 0
+    rows = _rows(tmp_path / "baselines_functions.csv")
+    assert len(rows) == 3 * 8  # 3 functions x 8 methods
+    assert all(float(r["median_best"]) >= 0 for r in rows)  # all three have minimum 0
+    assert (tmp_path / "baselines_functions.png").stat().st_size > 0
+
+
+def test_baselines_gait_quick(tmp_path):
+    main = _main("baselines_gait")
+    assert main(["--quick", "--out", str(tmp_path), "--methods", "pbilc_paper,cma_es,random"]) == 0
+    rows = _rows(tmp_path / "baselines_gait.csv")
+    assert [r["slug"] for r in rows] == ["pbilc_paper", "cma_es", "random"]
+    z = np.load(tmp_path / "curves" / "random.npz")
+    assert z["history"].shape == (3, 2)  # [generations, seeds]
+    assert np.all(np.diff(z["history"], axis=0) <= 0)  # best so far never worsens
+    assert np.all(z["cost"] > 0)
+    # --resume loads the finished methods instead of running them again
+    assert main(["--quick", "--out", str(tmp_path), "--methods", "pbilc_paper,random",
+                 "--resume"]) == 0
+    with pytest.raises(SystemExit):
+        main(["--quick", "--out", str(tmp_path), "--methods", "cma_es"])  # no reference
+
+
+def test_hparam_study_quick(tmp_path):
+    assert _main("hparam_study")(["--quick", "--out", str(tmp_path)]) == 0
+    runs = _rows(tmp_path / "hparam_study.csv")
+    studies = [r["study"] for r in runs]
+    assert studies.count("alpha_q") == 4 and studies.count("population") == 2
+    cells = _rows(tmp_path / "hparam_cells.csv")
+    assert {c["study"] for c in cells} == {"alpha_q", "sigma0", "population"}
+    assert (tmp_path / "hparam_study.png").exists()
+
+
+def test_population_sweep_quick(tmp_path):
+    assert _main("population_sweep")(["--quick", "--out", str(tmp_path)]) == 0
+    rows = _rows(tmp_path / "population_sweep.csv")
+    assert [(r["design"], int(r["population"]), int(r["evaluations"])) for r in rows] == [
+        ("fixed generations", 8, 16), ("fixed generations", 16, 32),
+        ("fixed budget", 8, 32), ("fixed budget", 16, 32)]
+    assert all(float(r["replay_walks"]) == 1.0 for r in rows)
+
+
+def test_pareto_front_quick(tmp_path):
+    assert _main("pareto_front")(["--quick", "--out", str(tmp_path)]) == 0
+    doc = json.loads((tmp_path / "pareto_front.json").read_text())
+    assert len(doc["gaits"]) == 4  # 2 betas x 2 seeds
+    assert {g["beta_f"] for g in doc["gaits"]} == {0.0, 1.0}
+    for name in ("least_torque", "knee", "least_zmp"):
+        assert (tmp_path / f"sticks_{name}.png").exists()
