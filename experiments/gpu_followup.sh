@@ -1,10 +1,13 @@
 #!/usr/bin/env bash
 # The second GPU call of the speed and population studies, at most ~9 minutes:
 #
-#     OUT=/path/to/results bash experiments/gpu_followup.sh      # SMALL=1: a CPU smoke test
+#     OUT=/path/to/results bash experiments/gpu_followup.sh [speed|sweep|all]   # SMALL=1: CPU
 #
+# (``speed`` runs 1 and 2, ``sweep`` runs 3: two calls of about 6 and 4.5 minutes.)
 # 1. profiles of the full evaluation at float64 (P = 32,768) with kernels attributed by name as
 #    well as by their hlo_op stat: default flags, XLA command buffers off, and deterministic ops;
+#    MJX's segment sums as fixed-order static sums (no scatter-add) with a 3-repeat check, and
+#    the 3-repeat check at the default flags;
 # 2. the variants float64 (baseline), highest, and highest without joint-limit rows, each with
 #    its agreement with native MuJoCo;
 # 3. experiments/population_sweep.py on MJX (fixed generations and fixed budget) and on native
@@ -18,6 +21,7 @@ TOTAL=${TOTAL_BUDGET:-540}
 START=$(date +%s)
 LOG="$OUT/log.txt"
 SMALL=${SMALL:-0}
+WHAT=${1:-all}
 EXTRA=()
 [ "$SMALL" = 1 ] && EXTRA=(--small)
 left() { echo $(( TOTAL - ($(date +%s) - START) )); }
@@ -32,19 +36,27 @@ block() {  # block NAME BUDGET CMD...
 }
 { nvidia-smi --query-gpu=name,driver_version --format=csv,noheader 2>/dev/null
   echo "CPU threads: $(nproc)"; $PY -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"; } 2>&1 | tee -a "$LOG"
+if [ "$WHAT" != sweep ]; then
 block profile 50 env XLA_FLAGS= $PY experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" \
     --parts profile --tag default_flags
+block default_flags_repeat 45 env XLA_FLAGS= $PY experiments/gpu_speed.py --out "$OUT" \
+    "${EXTRA[@]}" --parts determinism --repeats 3 --no-det-profile --tag default_flags
+block static_segment_sum 75 env XLA_FLAGS= $PY experiments/gpu_speed.py --out "$OUT" \
+    "${EXTRA[@]}" --parts determinism --repeats 3 --static-segment-sum --tag static_segment_sum
 block profile_no_command_buffer 50 env XLA_FLAGS=--xla_gpu_enable_command_buffer= $PY \
     experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" --parts profile --tag no_command_buffer
 block deterministic_ops 80 env XLA_FLAGS=--xla_gpu_deterministic_ops=true $PY \
     experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" --parts determinism --tag deterministic_ops
 block variants 110 env XLA_FLAGS= $PY experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" \
     --parts native variants --variants baseline "highest (float32)" "highest + no joint-limit rows"
+fi
+if [ "$WHAT" != speed ]; then
 if [ "$SMALL" = 1 ]; then PS=(--quick); NPS=(--quick); else
     PS=(--populations 1024,4096,16384,65536 --generations 10 --budget 131072 --learning-rate 0.5)
     NPS=(--populations 1024 --generations 10 --budget 131072 --learning-rate 0.5); fi
-block population_sweep_mjx 200 env XLA_FLAGS= $PY experiments/population_sweep.py --backend mjx \
-    "${PS[@]}" --time-limit 170 --out "$OUT/population_sweep_mjx"
+block population_sweep_mjx 180 env XLA_FLAGS= $PY experiments/population_sweep.py --backend mjx \
+    "${PS[@]}" --time-limit 150 --out "$OUT/population_sweep_mjx"
 block population_sweep_native 90 env XLA_FLAGS= $PY experiments/population_sweep.py \
     --backend mujoco "${NPS[@]}" --time-limit 50 --out "$OUT/population_sweep_native"
+fi
 echo "## done in $(( $(date +%s) - START )) s" | tee -a "$LOG"
