@@ -12,6 +12,8 @@
 #    its agreement with native MuJoCo;
 # 3. experiments/population_sweep.py on MJX (fixed generations and fixed budget) and on native
 #    MuJoCo on the host's threads at the same budget.
+# Environment: NO_CMDBUF=0 skips the profile without command buffers, HIGHEST=1 adds the
+# highest-only variant, MJX_SWEEP_S / NATIVE_SWEEP_S set the sweep blocks' budgets.
 # Results: $OUT/speed.jsonl, $OUT/profile_*.md, $OUT/population_sweep_{mjx,native}/, $OUT/log.txt.
 set -u -o pipefail
 OUT=${OUT:-runs/gpu_followup}
@@ -43,20 +45,21 @@ block default_flags_repeat 45 env XLA_FLAGS= $PY experiments/gpu_speed.py --out 
     "${EXTRA[@]}" --parts determinism --repeats 3 --no-det-profile --tag default_flags
 block static_segment_sum 75 env XLA_FLAGS= $PY experiments/gpu_speed.py --out "$OUT" \
     "${EXTRA[@]}" --parts determinism --repeats 3 --static-segment-sum --tag static_segment_sum
-block profile_no_command_buffer 50 env XLA_FLAGS=--xla_gpu_enable_command_buffer= $PY \
+[ "${NO_CMDBUF:-1}" = 1 ] && block profile_no_command_buffer 50 env XLA_FLAGS=--xla_gpu_enable_command_buffer= $PY \
     experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" --parts profile --tag no_command_buffer
 block deterministic_ops 80 env XLA_FLAGS=--xla_gpu_deterministic_ops=true $PY \
     experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" --parts determinism --tag deterministic_ops
 block variants 110 env XLA_FLAGS= $PY experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" \
-    --parts native variants --variants baseline "highest (float32)" "highest + no joint-limit rows"
+    --parts native variants --variants baseline ${HIGHEST:+"highest (float32)"} \
+    "highest + no joint-limit rows"
 fi
 if [ "$WHAT" != speed ]; then
 if [ "$SMALL" = 1 ]; then PS=(--quick); NPS=(--quick); else
-    PS=(--populations 1024,4096,16384,65536 --generations 10 --budget 131072 --learning-rate 0.5)
-    NPS=(--populations 1024 --generations 10 --budget 131072 --learning-rate 0.5); fi
-block population_sweep_mjx 180 env XLA_FLAGS= $PY experiments/population_sweep.py --backend mjx \
-    "${PS[@]}" --time-limit 150 --out "$OUT/population_sweep_mjx"
-block population_sweep_native 90 env XLA_FLAGS= $PY experiments/population_sweep.py \
-    --backend mujoco "${NPS[@]}" --time-limit 50 --out "$OUT/population_sweep_native"
+    PS=(--populations 1024,8192,65536 --generations 10 --budget 65536 --learning-rate 0.5)
+    NPS=(--populations 1024 --generations 10 --budget 65536 --learning-rate 0.5); fi
+block population_sweep_mjx ${MJX_SWEEP_S:-180} env XLA_FLAGS= $PY experiments/population_sweep.py --backend mjx \
+    "${PS[@]}" --time-limit $(( ${MJX_SWEEP_S:-180} - 30 )) --out "$OUT/population_sweep_mjx"
+block population_sweep_native ${NATIVE_SWEEP_S:-90} env XLA_FLAGS= $PY experiments/population_sweep.py \
+    --backend mujoco "${NPS[@]}" --time-limit $(( ${NATIVE_SWEEP_S:-90} - 40 )) --out "$OUT/population_sweep_native"
 fi
 echo "## done in $(( $(date +%s) - START )) s" | tee -a "$LOG"
