@@ -40,15 +40,15 @@ block() {  # block NAME BUDGET CMD...
   echo "CPU threads: $(nproc)"; $PY -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"; } 2>&1 | tee -a "$LOG"
 if [ "$WHAT" != sweep ]; then
 block profile 50 env XLA_FLAGS= $PY experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" \
-    --parts profile --tag default_flags
+    --parts profile --sums scatter --tag default_flags
 block default_flags_repeat 45 env XLA_FLAGS= $PY experiments/gpu_speed.py --out "$OUT" \
-    "${EXTRA[@]}" --parts determinism --repeats 3 --no-det-profile --tag default_flags
+    "${EXTRA[@]}" --parts determinism --repeats 3 --no-det-profile --sums scatter --tag default_flags
 block static_segment_sum 75 env XLA_FLAGS= $PY experiments/gpu_speed.py --out "$OUT" \
-    "${EXTRA[@]}" --parts determinism --repeats 3 --static-segment-sum --tag static_segment_sum
+    "${EXTRA[@]}" --parts determinism --repeats 3 --sums fixed --tag static_segment_sum
 [ "${NO_CMDBUF:-1}" = 1 ] && block profile_no_command_buffer 50 env XLA_FLAGS=--xla_gpu_enable_command_buffer= $PY \
-    experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" --parts profile --tag no_command_buffer
+    experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" --parts profile --sums scatter --tag no_command_buffer
 block deterministic_ops 80 env XLA_FLAGS=--xla_gpu_deterministic_ops=true $PY \
-    experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" --parts determinism --tag deterministic_ops
+    experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" --parts determinism --sums scatter --tag deterministic_ops
 block variants 110 env XLA_FLAGS= $PY experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" \
     --parts native variants --variants baseline ${HIGHEST:+"highest (float32)"} \
     "highest + no joint-limit rows"

@@ -52,6 +52,7 @@ VARIANTS = {
     "highest (float32)": ({}, "highest"),
     "no joint-limit rows": ({"joint_limits": False}, None),
     "highest + no joint-limit rows": ({"joint_limits": False}, "highest"),
+    "scatter-add sums (MJX's own)": ({"mjx_fixed_order_sums": False}, None),
     "Newton 1 iteration": ({"iterations": 1}, None),
     "line search 2 iterations": ({"ls_iterations": 2}, None),
 }
@@ -80,8 +81,9 @@ def timed(fn, reps=3):
     return float(np.median(times))
 
 
-def part_profile(args, out, x, precision):
-    prob = BipedProblem(backend="mjx", precision=precision, reference=(1.0, 1.0))
+def part_profile(args, out, x, precision, spec=None):
+    prob = BipedProblem(backend="mjx", precision=precision, reference=(1.0, 1.0),
+                        **({"spec": spec} if spec is not None else {}))
     prof = profile_evaluation(prob, x, "/tmp/edagait_trace_" + args.tag, calls=1)
     prof["steps_per_s"] = len(x) * steps_per_gait(prob) / prof["wall_s"]
     name = f"profile_{prof['precision']}_{args.tag}.md"
@@ -162,37 +164,14 @@ def part_segmented(args, out, sigmas, population, generations):
                           best=best, segment_counts=counts))
 
 
-_SEGMENT_SUM = jax.ops.segment_sum
-
-
-def static_segment_sum(data, segment_ids, num_segments=None, *a, **kw):
-    """``jax.ops.segment_sum`` with concrete (numpy) ids as fixed-order sums of static rows:
-    no scatter-add, so no atomics and no order that varies between runs. Traced ids go to
-    JAX's own (MJX's ``scan.body_tree`` passes numpy ids: its child-to-parent sums)."""
-    if not isinstance(segment_ids, np.ndarray) or a or kw or num_segments is None:
-        return _SEGMENT_SUM(data, segment_ids, num_segments, *a, **kw)
-    rows = []
-    for j in range(int(num_segments)):
-        idx = np.flatnonzero(segment_ids == j)
-        acc = jnp.zeros(data.shape[1:], data.dtype)
-        for i in idx:
-            acc = acc + data[int(i)]
-        rows.append(acc)
-    return jnp.stack(rows)
-
-
 def part_determinism(args, out, x):
-    import contextlib
-    from unittest import mock
-
-    patch = (mock.patch.object(jax.ops, "segment_sum", static_segment_sum)
-             if args.static_segment_sum else contextlib.nullcontext())
-    with patch:  # active while the evaluation is traced and compiled
-        prob = BipedProblem(backend="mjx", reference=(1.0, 1.0))
-        xs = jnp.asarray(x)
-        t0 = time.perf_counter()
-        a = {k: np.asarray(v) for k, v in prob.raw_metrics(xs).items()}
-        first = time.perf_counter() - t0
+    spec = dataclasses.replace(BipedProblem().spec,
+                               mjx_fixed_order_sums=args.sums == "fixed")
+    prob = BipedProblem(backend="mjx", spec=spec, reference=(1.0, 1.0))
+    xs = jnp.asarray(x)
+    t0 = time.perf_counter()
+    a = {k: np.asarray(v) for k, v in prob.raw_metrics(xs).items()}
+    first = time.perf_counter() - t0
     repeats = [{k: np.asarray(v) for k, v in prob.raw_metrics(xs).items()}
                for _ in range(args.repeats)]
     wall = timed(lambda: prob.raw_metrics(xs))
@@ -201,21 +180,21 @@ def part_determinism(args, out, x):
     flips = max(int(np.sum((a["violation"] <= 0) != (b["violation"] <= 0))) for b in repeats)
     same = all(np.array_equal(a[k], b[k]) for b in repeats for k in a)
     extra = {}
-    if args.static_segment_sum:  # the same physics: against JAX's segment_sum, same process
+    if args.sums == "fixed":  # the same physics: against MJX's scatter-add, same process
+        other = dataclasses.replace(spec, mjx_fixed_order_sums=False)
         plain = {k: np.asarray(v) for k, v in BipedProblem(
-            backend="mjx", reference=(1.0, 1.0)).raw_metrics(xs).items()}
+            backend="mjx", spec=other, reference=(1.0, 1.0)).raw_metrics(xs).items()}
         extra = dict(vs_segment_sum_max_abs_diff={
             k: float(np.max(np.abs(a[k].astype(np.float64) - plain[k]))) for k in a},
             vs_segment_sum_feasibility_flips=int(np.sum((a["violation"] <= 0)
                                                         != (plain["violation"] <= 0))))
     log(out, dict(part="determinism", tag=args.tag, precision=prob.precision, **extra,
-                  static_segment_sum=args.static_segment_sum, repeats=args.repeats,
+                  sums=args.sums, repeats=args.repeats,
                   population=len(x), wall_s=wall, compile_s=first - wall,
                   steps_per_s=len(x) * steps_per_gait(prob) / wall, repeat_max_abs_diff=diff,
                   feasibility_flips=flips, bit_identical=same))
     if not args.no_det_profile:
-        with patch:
-            part_profile(args, out, x, "auto")
+        part_profile(args, out, x, "auto", spec)
 
 
 def main(argv=None):
@@ -229,8 +208,10 @@ def main(argv=None):
     ap.add_argument("--generations", type=int, default=4)
     ap.add_argument("--tag", default="default_flags")
     ap.add_argument("--no-det-profile", action="store_true")
-    ap.add_argument("--static-segment-sum", action="store_true",
-                    help="determinism part: MJX's segment sums as fixed-order static sums")
+    ap.add_argument("--sums", choices=("fixed", "scatter"), default="fixed",
+                    help="profile and determinism parts: MJX's body-tree sums in a fixed order "
+                         "(the default, BipedSpec.mjx_fixed_order_sums) or by MJX's scatter-add "
+                         "(the figures in docs/benchmarks/h100_speed_* were taken so)")
     ap.add_argument("--repeats", type=int, default=1,
                     help="determinism part: evaluations compared with the first")
     ap.add_argument("--small", action="store_true", help="tiny sizes (CPU smoke test)")
@@ -243,7 +224,8 @@ def main(argv=None):
     for part in args.parts:
         t0 = time.perf_counter()
         if part == "profile":
-            part_profile(args, out, x, "auto")
+            part_profile(args, out, x, "auto", dataclasses.replace(
+                BipedProblem().spec, mjx_fixed_order_sums=args.sums == "fixed"))
         elif part == "native":
             nat = part_native(args, out, x)
         elif part == "variants":

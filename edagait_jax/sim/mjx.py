@@ -13,6 +13,7 @@ double precision and must be called under ``jax.enable_x64(True)``.
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -61,6 +62,45 @@ class MjxParts(NamedTuple):
     rebuild: Callable
 
 
+_SEGMENT_SUM = jax.ops.segment_sum
+
+
+def static_segment_sum(data, segment_ids, num_segments=None, *args, **kwargs):
+    """``jax.ops.segment_sum`` for concrete (numpy) ``segment_ids``: each segment the sum of its
+    rows of ``data`` in index order, with static slices and adds instead of a scatter-add.
+
+    A GPU scatter-add accumulates with floating-point atomics, in an order that varies from run
+    to run; these sums have one order, so the result is the same bit for bit every time. Traced
+    ids, or any further argument, go to JAX's own ``segment_sum``.
+    """
+    if (not isinstance(segment_ids, np.ndarray) or num_segments is None or args or kwargs
+            or segment_ids.ndim != 1):
+        return _SEGMENT_SUM(data, segment_ids, num_segments, *args, **kwargs)
+    rows = []
+    for j in range(int(num_segments)):
+        acc = jnp.zeros(data.shape[1:], data.dtype)
+        for i in np.flatnonzero(segment_ids == j):
+            acc = acc + data[int(i)]
+        rows.append(acc)
+    return jnp.stack(rows)
+
+
+@contextlib.contextmanager
+def fixed_order_sums(enabled: bool = True):
+    """While tracing inside this context, ``jax.ops.segment_sum`` is :func:`static_segment_sum`
+    (MJX's ``scan.body_tree`` passes numpy ids for its child-to-parent sums). Only what is
+    traced inside sees it; compiled programs keep what they were traced with."""
+    if not enabled:
+        yield
+        return
+    saved = jax.ops.segment_sum
+    jax.ops.segment_sum = static_segment_sum
+    try:
+        yield
+    finally:
+        jax.ops.segment_sum = saved
+
+
 def make_mjx_parts(spec: BipedSpec, gait: GaitConfig, precision: str = "highest") -> MjxParts:
     """The start and advance functions of an MJX rollout (see :func:`make_mjx_rollout`)."""
     P.check_precision(precision)
@@ -76,7 +116,8 @@ def make_mjx_parts(spec: BipedSpec, gait: GaitConfig, precision: str = "highest"
     n_samples = n_total // stride
 
     def step(d, ctrl):
-        return mjx.step(m, d.replace(ctrl=ctrl))
+        with fixed_order_sums(spec.mjx_fixed_order_sums):  # traced once: only mjx.step sees it
+            return mjx.step(m, d.replace(ctrl=ctrl))
 
     def start(decision):
         ctrl, qpos, qvel = controls(decision)
