@@ -118,7 +118,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=str(ROOT / "runs" / "population_sweep"))
     ap.add_argument("--quick", action="store_true",
                     help="P = 8 and 16, 2 generations or a budget of 32, 10-step replays")
+    ap.add_argument("--replot", nargs="+", metavar="CSV", default=None,
+                    help="only draw OUT/population_sweep.png from these population_sweep.csv "
+                         "files (e.g. an MJX and a native sweep together)")
     args = ap.parse_args(argv)
+    if args.replot:
+        rows = []
+        for path in args.replot:
+            with open(path) as fh:
+                rows += list(csv.DictReader(fh))
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        plot(rows, out)
+        print(f"population_sweep: drew {out / 'population_sweep.png'} from {len(rows)} rows")
+        return 0
     over = {"eda.backend": args.backend}
     if args.quick:
         args.populations, over["objective.replay_steps"] = "8,16", 10
