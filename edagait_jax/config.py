@@ -341,6 +341,13 @@ PRESETS: dict[str, RunConfig] = {
     "paper-4.6kg": RunConfig(spec=BipedSpec(total_mass=ROBOT_WEIGHT)),
     # A smoke test: 16 samples, keep 8, 20 generations.
     "quick": _quick(),
+    # What the studies found best per wall-second (docs/results.md sections 4 and 5): evosax
+    # CMA-ES, 40 samples a generation from the nominal at sigma0 0.02 rad, 100 generations
+    # (4,000 evaluations, half the paper preset's), native MuJoCo on the host's threads even on
+    # a GPU machine (one run of 40 gaits a generation is latency on a GPU; measured: the host's
+    # 16 threads match an H100 up to P = 1,024). 30 seeds: median cost 0.291 against 0.453 for
+    # the paper's PBILc at the same budget (0.430 at its own 8,000).
+    "best": RunConfig(eda=EDAConfig(strategy="cma_es", generations=100, backend="mujoco")),
 }
 
 

@@ -57,6 +57,13 @@ def test_config_roundtrip_and_overrides():
     paper = PRESETS["paper"].eda
     assert (paper.population, paper.selected, paper.learning_rate, paper.generations) == (
         40, 20, 0.01, 200)
+    # the studies' pick (docs/results.md sections 4-5): CMA-ES, 4,000 evaluations, native
+    best = PRESETS["best"]
+    assert (best.eda.strategy, best.eda.population, best.eda.generations, best.eda.backend) == (
+        "cma_es", 40, 100, "mujoco")
+    same_problem = PRESETS["paper"]  # the same robot, gait and objective as the paper preset
+    assert (best.spec, best.gait, best.objective) == (
+        same_problem.spec, same_problem.gait, same_problem.objective)
 
 
 @pytest.mark.parametrize("overrides, needle", [
