@@ -313,6 +313,31 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--steps", type=_positive_int, default=100,
                    help="steps played before it starts again")
 
+    q = sub.add_parser(
+        "robustness", formatter_class=_Formatter,
+        help="the success rate of gait files on freshly perturbed robots",
+        description="Replay each GAIT.json (as its file plays, in native MuJoCo) for --steps "
+                    "steps on --num robots drawn from the perturbation ranges (link masses and "
+                    "the torso's centre of mass, floor friction, servo gain, lag and backlash, "
+                    "floor slope: edagait_jax.robust, docs/robustness.md), the same draws for "
+                    "every file, and print per file the share that walk all steps with its "
+                    "95 % Wilson interval and the spread of steps walked; --out draws a figure.",
+        epilog="examples:\n  edagait robustness runs/paper/best_gait.json --num 200\n"
+               "  edagait robustness runs/a/best_gait.json runs/b/best_gait.json --num 1000 "
+               "--out robust.png\n",
+    )
+    q.add_argument("gait", metavar="GAIT.json", nargs="+", help="gait files written by optimize")
+    q.add_argument("--num", type=_positive_int, default=200,
+                   help="perturbed robots drawn (the same for every file)")
+    q.add_argument("--seed", type=int, default=0, help="seed of the perturbation draws")
+    q.add_argument("--steps", type=_positive_int, default=100, help="steps of each replay")
+    q.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a perturbation range, e.g. mass=0.2, friction=0.4,1.0, slope_deg=5 "
+                        "(repeatable; fields of edagait_jax.robust.Perturbations)")
+    q.add_argument("--out", metavar="FILE.png", default=None,
+                   help="also draw the success rates and the steps walked")
+    q.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
     b = sub.add_parser(
         "benchmark", formatter_class=_Formatter,
         help="throughput of MJX and native MuJoCo on this machine",
@@ -761,7 +786,118 @@ def cmd_benchmark(args: argparse.Namespace, argv: list[str]) -> int:
     return 0
 
 
-COMMANDS = {"benchmark": cmd_benchmark, "optimize": cmd_optimize, "resume": cmd_resume,
+def _perturbations(items: list[str]):
+    import dataclasses as dc
+    import difflib
+
+    from edagait_jax import robust
+
+    fields = {f.name: f for f in dc.fields(robust.Perturbations)}
+    kw = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        key = key.strip()
+        if not sep or key not in fields:
+            close = difflib.get_close_matches(key, list(fields), n=3)
+            hint = f"; did you mean {', '.join(close)}?" if close else \
+                f"; fields: {', '.join(fields)}"
+            raise UsageError(f"--set {item}: not a perturbation range{hint}")
+        try:
+            parts = [float(v) for v in value.split(",")]
+        except ValueError:
+            raise UsageError(f"--set {item}: not a number") from None
+        pair = key in ("friction", "servo_lag", "backlash")
+        if len(parts) != (2 if pair else 1):
+            raise UsageError(f"--set {item}: {key} takes {'low,high' if pair else 'one number'}")
+        kw[key] = tuple(parts) if pair else parts[0]
+    try:
+        return robust.Perturbations(**kw)
+    except ValueError as e:
+        raise UsageError(f"--set: {e}") from None
+
+
+def cmd_robustness(args: argparse.Namespace, argv: list[str]) -> int:
+    import dataclasses
+
+    import numpy as np
+
+    from edagait_jax import robust
+
+    ranges = _perturbations(args.set)
+    if args.out is not None:
+        out_path = Path(args.out)
+        if out_path.suffix.lower() != ".png":
+            raise UsageError(f"--out {out_path}: only PNG output is supported")
+        if not out_path.parent.exists() and str(out_path.parent) not in ("", "."):
+            raise UsageError(f"--out {out_path}: directory {out_path.parent} does not exist")
+    loaded = [_load_gait(g) for g in args.gait]
+    cfg0 = loaded[0][1]
+    for g, (_, cfg, _, _) in zip(args.gait, loaded, strict=True):
+        if (cfg.spec, cfg.gait) != (cfg0.spec, cfg0.gait):
+            raise UsageError(f"{g}: another robot or gait timing than {args.gait[0]}; run "
+                             "robustness on gaits of one robot at a time")
+    decisions = np.stack([d for d, _, _, _ in loaded])
+    o = cfg0.objective
+    t0 = time.perf_counter()
+    out = robust.robustness(cfg0.spec, cfg0.gait, decisions, ranges, args.num, args.seed,
+                            num_steps=args.steps, height_ratio=o.fall_height_ratio,
+                            max_pitch=o.fall_pitch)
+    wall = time.perf_counter() - t0
+    rows = []
+    for i, g in enumerate(args.gait):
+        steps = out["steps_walked"][i]
+        lo, hi = out["interval"][i]
+        rows.append(dict(gait=str(g), success_rate=float(out["success_rate"][i]),
+                         ci95=[float(lo), float(hi)], median_steps=float(np.median(steps)),
+                         q10_steps=float(np.quantile(steps, 0.1)),
+                         median_distance_m=float(np.median(out["distance"][i]))))
+    if args.out:
+        _robustness_figure(Path(args.out), rows, out, args)
+    if args.json:
+        _print(json.dumps(dict(num=args.num, seed=args.seed, steps=args.steps,
+                               ranges=dataclasses.asdict(ranges), wall_s=wall, gaits=rows),
+                          indent=2))
+        return 0
+    _print(f"{args.num} perturbed robots (seed {args.seed}), {args.steps}-step replays, "
+           f"{wall:.1f} s:")
+    for r in rows:
+        _print(f"  {r['gait']}: walks {r['success_rate']:.1%} (95 % CI {r['ci95'][0]:.1%} to "
+               f"{r['ci95'][1]:.1%}); steps walked median {r['median_steps']:.0f}, 10th "
+               f"percentile {r['q10_steps']:.0f}")
+    if args.out:
+        _print(f"edagait: wrote {args.out}")
+    return 0
+
+
+def _robustness_figure(path: Path, rows, out, args) -> None:
+    import matplotlib
+    import numpy as np
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
+    names = [Path(r["gait"]).parent.name or Path(r["gait"]).name for r in rows]
+    rate = [r["success_rate"] for r in rows]
+    err = np.array([[r["success_rate"] - r["ci95"][0], r["ci95"][1] - r["success_rate"]]
+                    for r in rows]).T
+    ax[0].bar(range(len(rows)), rate, yerr=err, capsize=4, color="C0")
+    ax[0].set_xticks(range(len(rows)), names, rotation=15, fontsize=8)
+    ax[0].set(ylim=(0, 1), ylabel=f"share walking {args.steps} steps",
+              title=f"{args.num} perturbed robots, 95 % Wilson intervals")
+    bins = np.arange(0, args.steps + 2) - 0.5
+    for i, name in enumerate(names):
+        ax[1].hist(out["steps_walked"][i], bins=bins, histtype="step", label=name, lw=1.3)
+    ax[1].set(xlabel="steps walked before a fall", ylabel="robots", yscale="log",
+              title="steps walked")
+    ax[1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+COMMANDS = {"benchmark": cmd_benchmark, "robustness": cmd_robustness, "optimize": cmd_optimize,
+            "resume": cmd_resume,
             "evaluate": cmd_evaluate, "sweep": cmd_sweep, "compare": cmd_compare,
             "render": cmd_render, "view": cmd_view}
 

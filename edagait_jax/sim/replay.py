@@ -93,6 +93,12 @@ class LongReplay:
         state0[:, self._qvel] = np.stack([c[2] for c in cycles])
         state, _ = mj_rollout.rollout(self.model, self._datas, state0, ctrl,
                                       persistent_pool=False)
+        return self._judge(state, state0, n)
+
+    def _judge(self, state, state0, n) -> ReplayResult:
+        """Steps walked, distance and success of rollouts ``state [R, n, nstate]`` from
+        ``state0 [R, nstate]`` (the fall test of the module docstring)."""
+        p = state.shape[0]
         qpos = state[:, :, self._qpos]
         z0, x0 = state0[:, self._qpos][:, 1], state0[:, self._qpos][:, 0]
         expected = self.dt * np.arange(1, n + 1)

@@ -1,0 +1,276 @@
+"""Perturbed physics: does a gait still walk when the robot is not the model?
+
+A gait tuned to one exact model can fail on the real Robo-Erectus, whose masses, friction and
+servos differ from the model. :class:`Perturbations` describes a seeded distribution of such
+differences; :func:`sample` draws M of them; :class:`PerturbedReplay` replays gaits as their
+gait files play (:class:`~edagait_jax.sim.replay.LongReplay`: one two-step cycle of servo
+targets repeated) on every perturbed model at once, one ``MjModel`` per rollout in
+``mujoco.rollout``, and reports the steps each gait walks on each model; :func:`robustness`
+summarizes a gait over M fresh perturbations (success rate with a Wilson interval).
+
+What is perturbed, and how (each field of :class:`Perturbations`; a zero field is left alone,
+so the all-zero set reproduces the plain replay bit for bit):
+
+* ``mass``: every link's mass and rotational inertia scaled by its own factor in
+  ``[1 - mass, 1 + mass]`` (the inertia with the mass: a uniformly denser link).
+* ``torso_com``: the torso's centre of mass moved along the torso by up to ``+-torso_com`` of
+  the torso length (a battery or a board placed off-centre).
+* ``friction``: the sliding friction of the floor and the feet, uniform in the range (MuJoCo
+  takes the larger of the two geoms' coefficients, so both are set).
+* ``servo_gain``: every servo's position gain kp scaled by a factor in ``[1 - g, 1 + g]`` (one
+  factor per joint: servos of one batch differ).
+* ``servo_lag``: a first-order lag of the servo target, time constant uniform in the range (s),
+  per joint: ``y_k = y_{k-1} + dt / (tau + dt) * (u_k - y_{k-1})``. A hobby servo's own position
+  loop is modelled by kp and the 2.94 N*m torque cap; the lag stands for its command path (the
+  PWM frame of about 20 ms, and filtering in the servo's controller). The Robo-Erectus servo's
+  data sheet gives 0.2 s per 60 degrees at no load (the speed limit of the objective), no lag
+  figure: 0 to 20 ms, one PWM frame, is our choice.
+* ``backlash``: gear play of the servo, width uniform in the range (rad), per joint, modelled
+  as a play operator on the target seen by the joint: ``y_k = clip(y_{k-1}, u_k - b/2,
+  u_k + b/2)``. Hobby-servo gear trains have about 0.5 to 1 degree of play; default up to
+  0.0175 rad (1 degree).
+* ``slope_deg``: the floor tilted by an angle uniform in ``+-slope_deg`` (positive: uphill in
+  the walking direction), simulated by rotating gravity in the sagittal plane (the same physics
+  for a robot on an inclined plane; heights are then measured normal to the floor).
+
+Horizontal pushes on the torso are not modelled yet.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+from mujoco import rollout as mj_rollout
+
+from edagait_jax.biped.gait import GaitConfig
+from edagait_jax.biped.spec import BipedSpec
+from edagait_jax.sim.replay import LongReplay, ReplayResult
+
+__all__ = ["PerturbationSet", "PerturbedReplay", "Perturbations", "robustness", "sample",
+           "wilson_interval", "zero"]
+
+LINKS = ("torso", "thigh_l", "shank_l", "foot_l", "thigh_r", "shank_r", "foot_r")
+NUM_JOINTS = 6
+
+
+@dataclasses.dataclass(frozen=True)
+class Perturbations:
+    """Ranges of the perturbed physics (module docstring). All default to the issue's ranges.
+
+    Attributes:
+      mass: relative spread of each link's mass and inertia (0.1: +-10 %).
+      torso_com: torso centre-of-mass shift along the torso, fraction of its length.
+      friction: (low, high) sliding friction of floor and feet.
+      servo_gain: relative spread of each servo's kp.
+      servo_lag: (low, high) first-order lag time constant of each servo target (s).
+      backlash: (low, high) gear play width of each servo (rad).
+      slope_deg: floor slope spread (degrees, +- this).
+    """
+
+    mass: float = 0.10
+    torso_com: float = 0.10
+    friction: tuple[float, float] = (0.5, 1.2)
+    servo_gain: float = 0.10
+    servo_lag: tuple[float, float] = (0.0, 0.02)
+    backlash: tuple[float, float] = (0.0, 0.0175)
+    slope_deg: float = 2.0
+
+    def __post_init__(self):
+        for name in ("mass", "servo_gain"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 0 <= v < 1):
+                raise ValueError(f"Perturbations.{name} must be in [0, 1), got {v!r}")
+        if not (math.isfinite(self.torso_com) and 0 <= self.torso_com <= 0.5):
+            raise ValueError(f"Perturbations.torso_com must be in [0, 0.5], got "
+                             f"{self.torso_com!r}")
+        if not (math.isfinite(self.slope_deg) and 0 <= self.slope_deg < 30):
+            raise ValueError(f"Perturbations.slope_deg must be in [0, 30), got "
+                             f"{self.slope_deg!r}")
+        for name, low in (("friction", 1e-3), ("servo_lag", 0.0), ("backlash", 0.0)):
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi) and low <= lo <= hi):
+                raise ValueError(f"Perturbations.{name} must be (low, high) with {low} <= low "
+                                 f"<= high, got {(lo, hi)!r}")
+
+
+class PerturbationSet(NamedTuple):
+    """M drawn perturbations (arrays with a leading M axis).
+
+    Attributes:
+      mass_scale: ``[M, 7]`` factor of each link's mass and inertia (order of :data:`LINKS`).
+      torso_com_shift: ``[M]`` torso centre-of-mass shift (m, along the torso).
+      friction: ``[M]`` sliding friction, or NaN to keep the model's.
+      kp_scale: ``[M, 6]`` factor of each servo's kp.
+      lag: ``[M, 6]`` servo lag time constants (s).
+      backlash: ``[M, 6]`` gear play widths (rad).
+      slope: ``[M]`` floor slope (rad, positive uphill).
+    """
+
+    mass_scale: np.ndarray
+    torso_com_shift: np.ndarray
+    friction: np.ndarray
+    kp_scale: np.ndarray
+    lag: np.ndarray
+    backlash: np.ndarray
+    slope: np.ndarray
+
+    @property
+    def num(self) -> int:
+        """M, the number of perturbations."""
+        return int(np.shape(self.slope)[0])
+
+    def row(self, i: int) -> PerturbationSet:
+        return PerturbationSet(*(np.asarray(a)[i:i + 1] for a in self))
+
+
+def zero(num: int = 1) -> PerturbationSet:
+    """``num`` identity perturbations: the plain model, bit for bit."""
+    return PerturbationSet(np.ones((num, len(LINKS))), np.zeros(num), np.full(num, np.nan),
+                           np.ones((num, NUM_JOINTS)), np.zeros((num, NUM_JOINTS)),
+                           np.zeros((num, NUM_JOINTS)), np.zeros(num))
+
+
+def sample(spec: BipedSpec, perturbations: Perturbations, num: int, seed: int) -> PerturbationSet:
+    """Draw ``num`` perturbations, reproducibly from ``seed`` (numpy's PCG64)."""
+    if not (isinstance(num, int) and num >= 1):
+        raise ValueError(f"num must be an int >= 1, got {num!r}")
+    p = perturbations
+    rng = np.random.default_rng(seed)
+
+    def uniform(lo, hi, shape):
+        return rng.uniform(lo, hi, shape) if hi > lo else np.full(shape, float(lo))
+
+    return PerturbationSet(
+        mass_scale=uniform(1 - p.mass, 1 + p.mass, (num, len(LINKS))),
+        torso_com_shift=uniform(-p.torso_com, p.torso_com, num) * spec.torso_length,
+        friction=uniform(*p.friction, num),
+        kp_scale=uniform(1 - p.servo_gain, 1 + p.servo_gain, (num, NUM_JOINTS)),
+        lag=uniform(*p.servo_lag, (num, NUM_JOINTS)),
+        backlash=uniform(*p.backlash, (num, NUM_JOINTS)),
+        slope=np.deg2rad(uniform(-p.slope_deg, p.slope_deg, num)),
+    )
+
+
+def perturbed_model(base: mujoco.MjModel, ps: PerturbationSet, i: int) -> mujoco.MjModel:
+    """A copy of ``base`` with perturbation ``i`` of ``ps`` applied (identity fields skipped)."""
+    m = copy.copy(base)  # MjModel's copy is a full copy of its arrays
+    for k, name in enumerate(LINKS):
+        s = float(ps.mass_scale[i, k])
+        if s != 1.0:
+            b = m.body(name).id
+            m.body_mass[b] *= s
+            m.body_inertia[b] *= s
+    shift = float(ps.torso_com_shift[i])
+    if shift != 0.0:
+        m.body_ipos[m.body("torso").id, 2] += shift  # the torso's long axis is its local z
+    mu = float(ps.friction[i])
+    if math.isfinite(mu):
+        m.geom_friction[:, 0] = mu
+    for j in range(m.nu):
+        g = float(ps.kp_scale[i, j])
+        if g != 1.0:
+            m.actuator_gainprm[j, 0] *= g
+            m.actuator_biasprm[j, 1] *= g
+    theta = float(ps.slope[i])
+    if theta != 0.0:
+        g0 = float(np.linalg.norm(m.opt.gravity))
+        m.opt.gravity[:] = (-g0 * math.sin(theta), 0.0, -g0 * math.cos(theta))
+    return m
+
+
+def perturbed_targets(targets: np.ndarray, ps: PerturbationSet, i: int | None = None,
+                      dt: float = 0.005) -> np.ndarray:
+    """Servo targets ``[N, 6]`` as the perturbations deliver them: the first-order lag
+    (``scipy.signal.lfilter``, started at rest on the first target), then the play operator.
+    Returns ``[N, 6]`` for perturbation ``i``, or ``[M, N, 6]`` for all when ``i`` is None.
+    A zero lag or play leaves its joint's targets untouched (bit for bit)."""
+    from scipy.signal import lfilter
+
+    u = np.asarray(targets, np.float64)
+    rows = range(ps.num) if i is None else [i]
+    lag = np.asarray(ps.lag)[list(rows)]
+    play = np.asarray(ps.backlash)[list(rows)]
+    y = np.repeat(u[None], len(lag), axis=0)
+    for r in range(len(lag)):
+        for j in range(u.shape[1]):
+            if lag[r, j] > 0:
+                a = dt / (lag[r, j] + dt)
+                y[r, :, j], _ = lfilter([a], [1.0, a - 1.0], u[:, j], zi=[(1 - a) * u[0, j]])
+    if np.any(play > 0):
+        h = play / 2
+        on = play > 0
+        for k in range(1, u.shape[0]):
+            y[:, k] = np.where(on, np.minimum(np.maximum(y[:, k - 1], y[:, k] - h),
+                                              y[:, k] + h), y[:, k])
+    return y if i is None else y[0]
+
+
+class PerturbedReplay(LongReplay):
+    """:class:`~edagait_jax.sim.replay.LongReplay` on perturbed models: ``__call__(decisions
+    [G, D], ps)`` replays every gait on every model of ``ps`` (``G x M`` rollouts in one
+    ``mujoco.rollout`` call, one ``MjModel`` per rollout) and returns a
+    :class:`~edagait_jax.sim.replay.ReplayResult` of ``[G, M]`` arrays."""
+
+    def __init__(self, spec: BipedSpec, gait: GaitConfig, num_steps: int = 100, **kwargs):
+        super().__init__(spec, gait, num_steps, **kwargs)
+        self.spec = spec
+
+    def __call__(self, decisions, ps: PerturbationSet | None = None) -> ReplayResult:
+        if ps is None:
+            return super().__call__(decisions)
+        x = np.asarray(decisions, np.float64)
+        if x.ndim != 2:
+            raise ValueError(f"decisions must have shape [G, D], got {x.shape}")
+        g, m = x.shape[0], ps.num
+        n = self.num_steps * self.per_step
+        models = [perturbed_model(self.model, ps, i) for i in range(m)]
+        ctrl = np.empty((g * m, n, NUM_JOINTS))
+        state0 = np.tile(self._reset, (g * m, 1))
+        for a, xi in enumerate(x):
+            targets, qpos, qvel = self.cycle(xi)
+            cycle_n = np.resize(targets, (n, targets.shape[1]))
+            ctrl[a * m:(a + 1) * m] = perturbed_targets(cycle_n, ps, None, self.dt)
+            state0[a * m:(a + 1) * m, self._qpos] = qpos
+            state0[a * m:(a + 1) * m, self._qvel] = qvel
+        state, _ = mj_rollout.rollout(models * g, self._datas, state0, ctrl,
+                                      persistent_pool=False)
+        res = self._judge(state, state0, n)
+        return ReplayResult(*(np.asarray(v).reshape(g, m) for v in res))
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The Wilson score interval of a binomial proportion (95 % by default)."""
+    if n <= 0:
+        return (float("nan"), float("nan"))
+    p = successes / n
+    d = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / d
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    lo = 0.0 if successes == 0 else max(0.0, c - h)  # exact ends where rounding would miss
+    hi = 1.0 if successes == n else min(1.0, c + h)
+    return (lo, hi)
+
+
+def robustness(spec: BipedSpec, gait: GaitConfig, decisions, perturbations: Perturbations,
+               num: int, seed: int, num_steps: int = 100, **thresholds) -> dict:
+    """Success (walks ``num_steps``) of each gait over ``num`` fresh perturbations.
+
+    Returns a dict: ``steps_walked``, ``distance``, ``walks`` as ``[G, M]`` arrays,
+    ``success_rate [G]``, ``interval [G, 2]`` (95 % Wilson), ``perturbations`` (the set drawn).
+    """
+    ps = sample(spec, perturbations, num, seed)
+    res = PerturbedReplay(spec, gait, num_steps, **thresholds)(decisions, ps)
+    ok = np.asarray(res.walks, bool)
+    k = ok.sum(axis=1)
+    return dict(steps_walked=res.steps_walked, distance=res.distance, walks=ok,
+                success_rate=k / num,
+                interval=np.array([wilson_interval(int(v), num) for v in k]),
+                perturbations=ps)
+
+
+__all__ += ["LINKS", "perturbed_model", "perturbed_targets"]

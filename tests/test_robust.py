@@ -1,0 +1,139 @@
+"""Perturbed physics (edagait_jax.robust): the laws the robustness check rests on.
+
+* the all-zero perturbation is the plain model: the replay equals LongReplay bit for bit;
+* the batched replay (one MjModel per rollout) equals M separate replays of single models;
+* a seeded perturbation set is the same every time, and another seed gives another;
+* each perturbation does what it says to the model (masses, friction, gains, gravity), the lag
+  and the play operator behave as written (a hand-computed sequence), and a steep slope makes
+  the nominal gait fall while the plain model walks.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from edagait_jax import robust
+from edagait_jax.biped.gait import GaitConfig
+from edagait_jax.biped.spec import BipedSpec
+from edagait_jax.problem import BipedProblem
+from edagait_jax.sim.replay import LongReplay
+
+SPEC, GAIT = BipedSpec(), GaitConfig()
+STEPS = 8
+
+
+@pytest.fixture(scope="module")
+def gaits():
+    nominal = BipedProblem(backend="mujoco").nominal()
+    return np.stack([nominal, nominal + 0.01]).astype(np.float32)
+
+
+@pytest.fixture(scope="module")
+def replay():
+    return robust.PerturbedReplay(SPEC, GAIT, STEPS)
+
+
+def test_zero_perturbation_is_the_plain_replay_bit_for_bit(gaits, replay):
+    plain = LongReplay(SPEC, GAIT, STEPS)(gaits)
+    got = replay(gaits, robust.zero(3))
+    for a, b in zip(plain, got, strict=True):
+        for i in range(3):
+            np.testing.assert_array_equal(np.asarray(b)[:, i], np.asarray(a))
+
+
+def test_batched_models_match_separate_replays(gaits, replay):
+    ps = robust.sample(SPEC, robust.Perturbations(), 4, seed=7)
+    batched = replay(gaits, ps)
+    for i in range(4):
+        alone = replay(gaits, ps.row(i))
+        for a, b in zip(batched, alone, strict=True):
+            np.testing.assert_array_equal(np.asarray(a)[:, i], np.asarray(b)[:, 0])
+
+
+def test_seeded_sets_are_reproducible():
+    a = robust.sample(SPEC, robust.Perturbations(), 5, seed=3)
+    b = robust.sample(SPEC, robust.Perturbations(), 5, seed=3)
+    c = robust.sample(SPEC, robust.Perturbations(), 5, seed=4)
+    for u, v in zip(a, b, strict=True):
+        np.testing.assert_array_equal(u, v)
+    assert not np.array_equal(a.mass_scale, c.mass_scale)
+    p = robust.Perturbations()
+    assert np.all(np.abs(a.mass_scale - 1) <= p.mass)
+    assert np.all((a.friction >= 0.5) & (a.friction <= 1.2))
+    assert np.all(np.abs(np.rad2deg(a.slope)) <= p.slope_deg)
+
+
+def test_each_field_changes_the_model_as_documented(replay):
+    base = replay.model
+    ps = robust.zero(1)._replace(mass_scale=np.full((1, 7), 1.1), friction=np.array([0.6]),
+                                 kp_scale=np.full((1, 6), 0.9), slope=np.array([0.05]),
+                                 torso_com_shift=np.array([0.01]))
+    m = robust.perturbed_model(base, ps, 0)
+    t = base.body("torso").id
+    assert m.body_mass[t] == pytest.approx(1.1 * base.body_mass[t])
+    np.testing.assert_allclose(m.body_inertia[t], 1.1 * base.body_inertia[t])
+    assert m.body_ipos[t, 2] == pytest.approx(base.body_ipos[t, 2] + 0.01)
+    assert np.all(m.geom_friction[:, 0] == 0.6)
+    np.testing.assert_allclose(m.actuator_gainprm[:, 0], 0.9 * base.actuator_gainprm[:, 0])
+    np.testing.assert_allclose(m.actuator_biasprm[:, 1], 0.9 * base.actuator_biasprm[:, 1])
+    g = np.linalg.norm(base.opt.gravity)
+    np.testing.assert_allclose(m.opt.gravity, [-g * math.sin(0.05), 0, -g * math.cos(0.05)])
+    assert base.body_mass[t] != m.body_mass[t]  # the base model is untouched
+
+
+def test_lag_and_play_by_hand():
+    u = np.zeros((5, 6))
+    u[1:, 0] = 1.0  # a unit step on joint 0
+    u[:, 1] = [0.0, 0.3, 0.6, 0.4, 0.0]
+    ps = robust.zero(1)._replace(lag=np.array([[0.005, 0, 0, 0, 0, 0]]),
+                                 backlash=np.array([[0, 0.2, 0, 0, 0, 0]]))
+    y = robust.perturbed_targets(u, ps, 0, dt=0.005)
+    np.testing.assert_allclose(y[:, 0], [0, 0.5, 0.75, 0.875, 0.9375])  # a = dt/(tau+dt) = 1/2
+    # play of width 0.2: the output follows only once the input is 0.1 away
+    np.testing.assert_allclose(y[:, 1], [0.0, 0.2, 0.5, 0.5, 0.1])
+    np.testing.assert_array_equal(y[:, 2:], u[:, 2:])
+
+
+def test_a_steep_uphill_makes_the_nominal_gait_fall(gaits, replay):
+    ps = robust.zero(2)._replace(slope=np.array([0.0, math.radians(25.0)]))
+    res = replay(gaits[:1], ps)
+    assert bool(res.walks[0, 0]) and not bool(res.walks[0, 1])
+
+
+def test_robustness_summary_and_bad_ranges(gaits):
+    out = robust.robustness(SPEC, GAIT, gaits[:1], robust.Perturbations(), 6, seed=0,
+                            num_steps=STEPS)
+    assert out["walks"].shape == (1, 6)
+    lo, hi = out["interval"][0]
+    assert 0 <= lo <= out["success_rate"][0] <= hi <= 1
+    assert robust.wilson_interval(10, 10)[1] == 1.0
+    with pytest.raises(ValueError, match="friction"):
+        robust.Perturbations(friction=(1.2, 0.5))
+    with pytest.raises(ValueError, match="mass"):
+        robust.Perturbations(mass=1.5)
+
+
+def test_the_robustness_command(tmp_path, gaits, capsys):
+    """`edagait robustness`: one line per file, JSON, a figure, one-line errors."""
+    import json
+
+    from edagait_jax.cli import main
+    from edagait_jax.config import preset
+    from edagait_jax.runs.gaitfile import gait_document, write_gait
+
+    path = tmp_path / "nominal.json"
+    write_gait(path, gait_document(preset("paper"), gaits[0], source="test"))
+    png = tmp_path / "rob.png"
+    assert main(["robustness", str(path), str(path), "--num", "4", "--steps", "4",
+                 "--out", str(png)]) == 0
+    assert png.stat().st_size > 0
+    assert capsys.readouterr().out.count("walks") == 2
+    assert main(["robustness", str(path), "--num", "4", "--steps", "4", "--json",
+                 "--set", "slope_deg=0", "--set", "friction=1,1"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["ranges"]["slope_deg"] == 0 and doc["gaits"][0]["success_rate"] in (0, .25, .5,
+                                                                                    .75, 1)
+    for bad in (["--set", "mas=0.1"], ["--set", "mass=2"], ["--out", str(tmp_path / "x.jpg")]):
+        assert main(["robustness", str(path), "--num", "2", *bad]) == 2
+        assert capsys.readouterr().err.count("\n") == 1
