@@ -432,6 +432,10 @@ def _search_options(o: argparse.ArgumentParser) -> None:
     g.add_argument("--deterministic", action="store_const", const=True, default=None,
                    help="bit-reproducible GPU kernels (XLA_FLAGS --xla_gpu_deterministic_ops="
                         "true, set before JAX starts; slower on GPUs)")
+    g.add_argument("--robust", type=_integer, default=None, metavar="K",
+                   help="rank gaits by eq. 12 over K perturbed robots (masses, friction, "
+                        "servos, slope; native backend; objective.robust_risk picks mean, "
+                        "cvar or worst); 0: the exact model (paper: 0)")
     g.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="any config field by dotted key (repeatable)")
 
@@ -444,7 +448,7 @@ FLAG_KEYS = {
     "learning_rate": "eda.learning_rate", "sigma0": "eda.sigma0", "beta_f": "objective.beta_f",
     "seed": "eda.seed", "backend": "eda.backend", "strategy": "eda.strategy",
     "checkpoint_every": "eda.checkpoint_every", "precision": "eda.precision",
-    "deterministic": "eda.deterministic",
+    "deterministic": "eda.deterministic", "robust": "objective.robust_models",
 }
 #: The option a user types for each config key that has one (``eda.population`` ->
 #: ``--population``), so that errors name what was typed.

@@ -51,7 +51,8 @@ from edagait_jax.biped.gait import GaitConfig
 from edagait_jax.biped.spec import BipedSpec
 from edagait_jax.sim.replay import LongReplay, ReplayResult
 
-__all__ = ["PerturbationSet", "PerturbedReplay", "Perturbations", "robustness", "sample",
+__all__ = ["PerturbationSet", "PerturbedReplay", "Perturbations", "RobustProblem",
+           "robustness", "sample",
            "wilson_interval", "zero"]
 
 LINKS = ("torso", "thigh_l", "shank_l", "foot_l", "thigh_r", "shank_r", "foot_r")
@@ -241,6 +242,92 @@ class PerturbedReplay(LongReplay):
                                       persistent_pool=False)
         res = self._judge(state, state0, n)
         return ReplayResult(*(np.asarray(v).reshape(g, m) for v in res))
+
+
+class RobustProblem:
+    """A :class:`~edagait_jax.problem.BipedProblem` (native backend) whose ``evaluate`` ranks
+    gaits by eq. 12 over K perturbed robots (``perturbations``, drawn once: every generation
+    meets the same K robots, common random numbers, so rankings across generations compare).
+
+    Per gait, the K rollouts are simulated as one batch (one ``MjModel`` per rollout) and scored
+    by the problem's own metrics and eq. 12 (normalized by the nominal gait on the exact model;
+    the ZMP of the multibody equations uses the exact model's masses, the contact forces are the
+    perturbed robot's). The fitness is infeasible (the worst of its K fitnesses, so the penalty
+    still ranks infeasible gaits) unless the gait is feasible on all K robots; otherwise it is
+    ``risk`` of its K costs: ``mean``, ``cvar`` (mean of the worst ``1 - level`` share) or
+    ``worst``. Every other attribute is the wrapped problem's, so the long-replay confirmation
+    (:class:`~edagait_jax.confirm.ConfirmedObjective`) still replays on the exact model.
+    """
+
+    def __init__(self, problem, perturbations: PerturbationSet, risk: str = "mean",
+                 level: float = 0.75):
+        from edagait_jax.sim.native import NativeSimulator
+
+        if not isinstance(problem.simulator, NativeSimulator):
+            raise ValueError("the robust evaluation runs on the native backend (eda.backend="
+                             "mujoco); MJX with batched models is not implemented")
+        if risk not in ("mean", "cvar", "worst"):
+            raise ValueError(f"risk must be mean, cvar or worst, got {risk!r}")
+        self.problem, self.perturbations, self.risk, self.level = (problem, perturbations,
+                                                                   risk, level)
+        sim = problem.simulator
+        self._models = [perturbed_model(sim.rollout.model, perturbations, i)
+                        for i in range(perturbations.num)]
+        self._metrics = None
+
+    def __getattr__(self, name):
+        return getattr(self.problem, name)
+
+    def raw_metrics_per_model(self, decisions) -> dict[str, np.ndarray]:
+        """Un-normalized metrics of each gait on each robot, dict of ``[P, K]``."""
+        import jax
+        import jax.numpy as jnp
+
+        prob, sim, ps = self.problem, self.problem.simulator, self.perturbations
+        x = np.asarray(decisions, np.float32)
+        p, k = x.shape[0], ps.num
+        ctrl, qpos, qvel = sim.controls(x)
+        ctrl_k = np.concatenate([perturbed_targets(c, ps, None, prob.spec.timestep)
+                                 for c in ctrl])
+        samples = sim.rollout(ctrl_k, np.repeat(qpos, k, 0), np.repeat(qvel, k, 0),
+                              models=self._models * p)
+        if self._metrics is None:
+            self._metrics = jax.jit(jax.vmap(prob.gait_metrics))
+        traj = sim._to_trajectory(samples)
+        m = self._metrics(jnp.asarray(np.repeat(x, k, 0)), traj)
+        return {name: np.asarray(v).reshape(p, k) for name, v in m.items()}
+
+    def evaluate(self, decisions, beta_f=None):
+        """``decisions [P, D]`` -> ``(fitness [P], metrics dict of [P])``: the fitness as the
+        class docstring says; the metrics are their means over the K robots, ``cost_raw`` the
+        aggregate cost, and ``robust_feasible`` the share of robots the gait is feasible on."""
+        import jax.numpy as jnp
+
+        from edagait_jax.objective.cost import INFEASIBLE
+
+        self.problem.ensure_reference()
+        m = self.raw_metrics_per_model(decisions)
+        p, k = m["zmp_dev"].shape
+        flat = {name: jnp.asarray(v.reshape(-1)) for name, v in m.items()}
+        fit, cost = self.problem.cost(flat, beta_f)
+        fit = np.asarray(fit, np.float64).reshape(p, k)
+        cost = np.asarray(cost, np.float64).reshape(p, k)
+        feasible = fit < INFEASIBLE
+        ordered = np.sort(cost, axis=1)[:, ::-1]  # worst first
+        if self.risk == "mean":
+            agg = cost.mean(axis=1)
+        elif self.risk == "worst":
+            agg = ordered[:, 0]
+        else:
+            n = max(1, int(math.ceil((1.0 - self.level) * k)))
+            agg = ordered[:, :n].mean(axis=1)
+        all_ok = feasible.all(axis=1)
+        fitness = np.where(all_ok, agg, fit.max(axis=1)).astype(np.float32)
+        out = {name: np.asarray(v, np.float64).mean(axis=1).astype(np.float32)
+               for name, v in m.items()}
+        out["cost_raw"] = agg.astype(np.float32)
+        out["robust_feasible"] = feasible.mean(axis=1).astype(np.float32)
+        return fitness, out
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:

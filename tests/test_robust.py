@@ -137,3 +137,65 @@ def test_the_robustness_command(tmp_path, gaits, capsys):
     for bad in (["--set", "mas=0.1"], ["--set", "mass=2"], ["--out", str(tmp_path / "x.jpg")]):
         assert main(["robustness", str(path), "--num", "2", *bad]) == 2
         assert capsys.readouterr().err.count("\n") == 1
+
+
+@pytest.fixture(scope="module")
+def problem():
+    prob = BipedProblem(backend="mujoco")
+    prob.ensure_reference()
+    return prob
+
+
+def test_robust_problem_with_zero_perturbation_is_the_plain_objective(problem, gaits):
+    rp = robust.RobustProblem(problem, robust.zero(1))
+    f0, m0 = problem.evaluate(gaits)
+    f1, m1 = rp.evaluate(gaits)
+    np.testing.assert_array_equal(np.asarray(f1), np.asarray(f0))
+    for k in ("zmp_dev", "torque", "violation", "cost_raw"):
+        np.testing.assert_array_equal(np.asarray(m1[k]), np.asarray(m0[k]))
+
+
+def test_robust_metrics_batched_match_each_model_alone(problem, gaits):
+    ps = robust.sample(SPEC, robust.Perturbations(), 3, seed=1)
+    both = robust.RobustProblem(problem, ps).raw_metrics_per_model(gaits)
+    for i in range(3):
+        alone = robust.RobustProblem(problem, ps.row(i)).raw_metrics_per_model(gaits)
+        for k in ("zmp_dev", "torque", "violation"):
+            np.testing.assert_array_equal(both[k][:, i], alone[k][:, 0])
+
+
+def test_robust_aggregates(problem, gaits):
+    ps = robust.sample(SPEC, robust.Perturbations(mass=0.05, slope_deg=0.5), 4, seed=2)
+    per = robust.RobustProblem(problem, ps).raw_metrics_per_model(gaits)
+    flat = {k: np.asarray(v).reshape(-1) for k, v in per.items()}
+    fit, cost = problem.cost(flat)
+    fit, cost = np.asarray(fit).reshape(2, 4), np.asarray(cost).reshape(2, 4)
+    for risk, want in (("mean", cost.mean(1)), ("worst", cost.max(1)),
+                       ("cvar", np.sort(cost, 1)[:, -2:].mean(1))):  # level .5: worst 2 of 4
+        f, m = robust.RobustProblem(problem, ps, risk, level=0.5).evaluate(gaits)
+        ok = (fit < 1e3).all(1)
+        np.testing.assert_allclose(np.asarray(f)[ok], want[ok], rtol=1e-6)
+        np.testing.assert_allclose(np.asarray(f)[~ok], fit.max(1)[~ok], rtol=1e-6)
+    with pytest.raises(ValueError, match="native"):
+        robust.RobustProblem(BipedProblem(backend="mjx"), robust.zero(1))
+
+
+def test_robust_host_objective_and_its_errors(gaits):
+    """objective.robust_models = K wraps the run's objective (eda.backend mujoco); MJX and bad
+    settings get one-line errors."""
+    from edagait_jax import runs
+    from edagait_jax.config import ConfigError, preset
+
+    cfg = preset("paper").with_overrides({"objective.robust_models": "2",
+                                          "objective.replay_steps": "5",
+                                          "eda.backend": "mujoco"})
+    prob = runs.make_problem(cfg)
+    prob.ensure_reference()
+    obj = runs.host_objective(prob)
+    assert isinstance(obj.problem, robust.RobustProblem) and obj.problem.perturbations.num == 2
+    fitness, aux = obj(gaits, best_so_far=np.inf)
+    assert fitness.shape == (2,) and np.all(np.isfinite(fitness))
+    with pytest.raises(ConfigError, match="robust_risk"):
+        preset("paper").with_overrides({"objective.robust_risk": "median"})
+    with pytest.raises(ConfigError, match="robust_models"):
+        preset("paper").with_overrides({"objective.robust_models": "-1"})

@@ -23,6 +23,7 @@ import jax.numpy as jnp
 INFEASIBLE = 1.0e3
 UNSTABLE_VIOLATION = 1.0e3  # a simulator blow-up: worse than any fall
 ZC_SUPPORTS = ("contact", "schedule")
+ROBUST_RISKS = ("mean", "cvar", "worst")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,6 +70,15 @@ class ObjectiveConfig:
     w_progress: float = 10.0
     w_scuff: float = 10.0
     w_replay: float = 10.0
+    # Robust evaluation (edagait_jax.robust; native backend): each gait is simulated on this
+    # many perturbed robots, drawn once per run from robust_seed with the default ranges of
+    # robust.Perturbations, and ranked by an aggregate of eq. 12 over them; a gait that is
+    # infeasible on any of them is infeasible. 0: the exact model only (the paper's objective).
+    robust_models: int = 0
+    # The aggregate: "mean", "cvar" (mean of the worst 1 - robust_level share) or "worst".
+    robust_risk: str = "mean"
+    robust_level: float = 0.75
+    robust_seed: int = 0
 
     def __post_init__(self):
         for name in ("beta_f", "beta_g"):
@@ -109,6 +119,18 @@ class ObjectiveConfig:
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"ObjectiveConfig.{name} must be an int >= 1, got {v!r}")
+        if not (isinstance(self.robust_models, int) and self.robust_models >= 0):
+            raise ValueError(f"ObjectiveConfig.robust_models must be an int >= 0, got "
+                             f"{self.robust_models!r}")
+        if self.robust_risk not in ROBUST_RISKS:
+            raise ValueError(f"ObjectiveConfig.robust_risk must be one of {ROBUST_RISKS}, got "
+                             f"{self.robust_risk!r}")
+        if not 0.0 <= self.robust_level < 1.0:
+            raise ValueError(f"ObjectiveConfig.robust_level must lie in [0, 1), got "
+                             f"{self.robust_level}")
+        if not (isinstance(self.robust_seed, int) and self.robust_seed >= 0):
+            raise ValueError(f"ObjectiveConfig.robust_seed must be an int >= 0, got "
+                             f"{self.robust_seed!r}")
         for name in ("w_gc1", "w_gc2", "w_vc", "w_zc", "w_fall", "w_progress", "w_scuff",
                      "w_replay"):
             v = getattr(self, name)

@@ -89,6 +89,15 @@ def host_objective(prob) -> Callable:
     far only once it walks ``objective.replay_steps`` steps in native MuJoCo)."""
     from edagait_jax.confirm import ConfirmedObjective
 
+    o = prob.objective
+    if o.robust_models > 0:  # eq. 12 over K perturbed robots (edagait_jax.robust)
+        from edagait_jax import robust
+
+        ps = robust.sample(prob.spec, robust.Perturbations(), o.robust_models, o.robust_seed)
+        try:
+            prob = robust.RobustProblem(prob, ps, o.robust_risk, o.robust_level)
+        except ValueError as e:
+            raise ConfigError(f"objective.robust_models: {e}") from None
     return ConfirmedObjective(prob, AUX_NAMES)
 
 

@@ -87,14 +87,19 @@ class NativeRollout:
         out[:, self._qvel_adr:self._qvel_adr + nv] = qvel
         return out
 
-    def __call__(self, ctrl, qpos0, qvel0) -> Samples:
-        """Roll out ``ctrl [P, N, 6]`` from ``qpos0, qvel0 [P, 9]``; return batched Samples."""
+    def __call__(self, ctrl, qpos0, qvel0, models=None) -> Samples:
+        """Roll out ``ctrl [P, N, 6]`` from ``qpos0, qvel0 [P, 9]``; return batched Samples.
+        ``models``: optionally one ``MjModel`` per rollout (of this model's sizes), e.g. the
+        perturbed robots of :mod:`edagait_jax.robust`."""
         ctrl = np.asarray(ctrl, dtype=np.float64)
         qpos0 = np.asarray(qpos0, dtype=np.float64)
         qvel0 = np.asarray(qvel0, dtype=np.float64)
         p, n, _ = ctrl.shape
+        if models is not None and len(models) != p:
+            raise ValueError(f"models: one per rollout ({p}), got {len(models)}")
         state, sensordata = mj_rollout.rollout(
-            self.model, self.datas, self.initial_states(qpos0, qvel0), ctrl,
+            self.model if models is None else list(models), self.datas,
+            self.initial_states(qpos0, qvel0), ctrl,
             persistent_pool=False,
         )
         nq, nv = self.model.nq, self.model.nv
