@@ -79,3 +79,12 @@ def test_pareto_front_quick(tmp_path):
     assert {g["beta_f"] for g in doc["gaits"]} == {0.0, 1.0}
     for name in ("least_torque", "knee", "least_zmp"):
         assert (tmp_path / f"sticks_{name}.png").exists()
+
+
+def test_robustness_study_quick(tmp_path):
+    assert _main("robustness_study")(["--quick", "--out", str(tmp_path), "nominal"]) == 0
+    doc = json.loads((tmp_path / "robustness.json").read_text())
+    (row,) = doc["rows"]
+    assert 0 <= row["ci95"][0] <= row["success_rate"] <= row["ci95"][1] <= 1
+    assert row["exact_cost"] == pytest.approx(1.0, abs=1e-5)  # the nominal normalizes eq. 12
+    assert (tmp_path / "robustness.png").exists()
