@@ -126,7 +126,11 @@ class PerturbationSet(NamedTuple):
         return int(np.shape(self.slope)[0])
 
     def row(self, i: int) -> PerturbationSet:
-        return PerturbationSet(*(np.asarray(a)[i:i + 1] for a in self))
+        return self.rows(slice(i, i + 1))
+
+    def rows(self, index) -> PerturbationSet:
+        """The perturbations at ``index`` (a slice or index array) as a set."""
+        return PerturbationSet(*(np.asarray(a)[index] for a in self))
 
 
 def zero(num: int = 1) -> PerturbationSet:
@@ -213,13 +217,17 @@ def perturbed_targets(targets: np.ndarray, ps: PerturbationSet, i: int | None = 
 
 class PerturbedReplay(LongReplay):
     """:class:`~edagait_jax.sim.replay.LongReplay` on perturbed models: ``__call__(decisions
-    [G, D], ps)`` replays every gait on every model of ``ps`` (``G x M`` rollouts in one
-    ``mujoco.rollout`` call, one ``MjModel`` per rollout) and returns a
-    :class:`~edagait_jax.sim.replay.ReplayResult` of ``[G, M]`` arrays."""
+    [G, D], ps)`` replays every gait on every model of ``ps`` (one ``MjModel`` per rollout in
+    ``mujoco.rollout``) and returns a :class:`~edagait_jax.sim.replay.ReplayResult` of
+    ``[G, M]`` arrays. The rollouts go in chunks of ``chunk`` (a 100-step replay records about
+    3 MB of states per rollout), so memory stays bounded whatever G x M."""
 
-    def __init__(self, spec: BipedSpec, gait: GaitConfig, num_steps: int = 100, **kwargs):
+    def __init__(self, spec: BipedSpec, gait: GaitConfig, num_steps: int = 100, *,
+                 chunk: int = 64, **kwargs):
         super().__init__(spec, gait, num_steps, **kwargs)
-        self.spec = spec
+        if not (isinstance(chunk, int) and chunk >= 1):
+            raise ValueError(f"chunk must be an int >= 1, got {chunk!r}")
+        self.spec, self.chunk = spec, chunk
 
     def __call__(self, decisions, ps: PerturbationSet | None = None) -> ReplayResult:
         if ps is None:
@@ -230,18 +238,23 @@ class PerturbedReplay(LongReplay):
         g, m = x.shape[0], ps.num
         n = self.num_steps * self.per_step
         models = [perturbed_model(self.model, ps, i) for i in range(m)]
-        ctrl = np.empty((g * m, n, NUM_JOINTS))
-        state0 = np.tile(self._reset, (g * m, 1))
+        out = [np.zeros((g, m), int), np.zeros((g, m)), np.zeros((g, m), bool)]
         for a, xi in enumerate(x):
             targets, qpos, qvel = self.cycle(xi)
             cycle_n = np.resize(targets, (n, targets.shape[1]))
-            ctrl[a * m:(a + 1) * m] = perturbed_targets(cycle_n, ps, None, self.dt)
-            state0[a * m:(a + 1) * m, self._qpos] = qpos
-            state0[a * m:(a + 1) * m, self._qvel] = qvel
-        state, _ = mj_rollout.rollout(models * g, self._datas, state0, ctrl,
-                                      persistent_pool=False)
-        res = self._judge(state, state0, n)
-        return ReplayResult(*(np.asarray(v).reshape(g, m) for v in res))
+            for i0 in range(0, m, self.chunk):
+                idx = np.arange(i0, min(m, i0 + self.chunk))
+                ctrl = perturbed_targets(cycle_n, ps.rows(idx), None, self.dt)
+                state0 = np.tile(self._reset, (idx.size, 1))
+                state0[:, self._qpos] = qpos
+                state0[:, self._qvel] = qvel
+                state, _ = mj_rollout.rollout([models[i] for i in idx], self._datas, state0,
+                                              ctrl, persistent_pool=False)
+                res = self._judge(state, state0, n)
+                for k, v in enumerate(res):
+                    out[k][a, idx] = v
+                del state
+        return ReplayResult(*out)
 
 
 class RobustProblem:

@@ -74,7 +74,9 @@ def main(argv=None):
     o = cfg.objective
     rep = robust.PerturbedReplay(cfg.spec, cfg.gait, args.steps,
                                  height_ratio=o.fall_height_ratio, max_pitch=o.fall_pitch)(x, ps)
-    per = robust.RobustProblem(prob, ps).raw_metrics_per_model(x)
+    rp = robust.RobustProblem(prob, ps)
+    per_gait = [rp.raw_metrics_per_model(x[i:i + 1]) for i in range(len(x))]  # bounded memory
+    per = {k: np.concatenate([d[k] for d in per_gait]) for k in per_gait[0]}
     flat = {k: np.asarray(v).reshape(-1) for k, v in per.items()}
     fit, cost = prob.cost(flat)
     fit = np.asarray(fit).reshape(len(x), -1)

@@ -199,3 +199,11 @@ def test_robust_host_objective_and_its_errors(gaits):
         preset("paper").with_overrides({"objective.robust_risk": "median"})
     with pytest.raises(ConfigError, match="robust_models"):
         preset("paper").with_overrides({"objective.robust_models": "-1"})
+
+
+def test_chunked_replays_equal_one_chunk(gaits):
+    ps = robust.sample(SPEC, robust.Perturbations(), 5, seed=11)
+    a = robust.PerturbedReplay(SPEC, GAIT, 4, chunk=2)(gaits, ps)
+    b = robust.PerturbedReplay(SPEC, GAIT, 4, chunk=64)(gaits, ps)
+    for u, v in zip(a, b, strict=True):
+        np.testing.assert_array_equal(u, v)
