@@ -1,4 +1,4 @@
-"""MJX's body-tree sums in a fixed order (BipedSpec.mjx_fixed_order_sums, the default).
+"""MJX's body-tree sums in a fixed order (BipedSpec.mjx_fixed_order_sums, the GPU default).
 
 Laws checked: a segment sum is the sum of each segment's rows (hand-computed, and JAX's own
 ``segment_sum``); with the option on, the MJX step traces no scatter-add for the kinematic tree
@@ -60,7 +60,7 @@ def _scatter_adds(spec):
 
 
 def test_the_mjx_step_traces_fewer_scatter_adds():
-    fixed = _scatter_adds(BipedSpec())
+    fixed = _scatter_adds(BipedSpec(mjx_fixed_order_sums=True))
     scatter = _scatter_adds(BipedSpec(mjx_fixed_order_sums=False))
     assert scatter > fixed  # the body-tree sums are gone; what is left is not ours to change
 

@@ -176,8 +176,10 @@ def test_robust_aggregates(problem, gaits):
         ok = (fit < 1e3).all(1)
         np.testing.assert_allclose(np.asarray(f)[ok], want[ok], rtol=1e-6)
         np.testing.assert_allclose(np.asarray(f)[~ok], fit.max(1)[~ok], rtol=1e-6)
-    with pytest.raises(ValueError, match="native"):
-        robust.RobustProblem(BipedProblem(backend="mjx"), robust.zero(1))
+    import types
+
+    with pytest.raises(ValueError, match="native"):  # an MJX problem's simulator, say
+        robust.RobustProblem(types.SimpleNamespace(simulator=object()), robust.zero(1))
 
 
 def test_robust_host_objective_and_its_errors(gaits):

@@ -90,11 +90,13 @@ class BipedSpec:
     joint_limits: bool = True
     # MJX only: the child-to-parent body sums of MJX's kinematic-tree scans (jax.ops.segment_sum,
     # a scatter-add) done as fixed-order sums of static rows (edagait_jax.sim.mjx.
-    # fixed_order_sums). The scatter-add's floating-point atomics are what made repeated GPU
-    # evaluations differ; measured on one H100 at P = 32,768, float64: 3 repeats bit-identical
-    # at 1.02x the speed of the scatter (the XLA flag --xla_gpu_deterministic_ops costs 0.49x).
-    # The same physics to rounding; False is MJX's own scatter-add.
-    mjx_fixed_order_sums: bool = True
+    # fixed_order_sums). The scatter-add is what made repeated GPU evaluations differ; measured
+    # on one H100 at P = 32,768, float64: repeats bit-identical at 1.02x the speed of the
+    # scatter (the XLA flag --xla_gpu_deterministic_ops costs 0.49x). The same physics to
+    # rounding. None (default): on a GPU only; a CPU's scatter-add is sequential, hence
+    # deterministic already, and there MJX's own keeps a split rollout bit-identical to the
+    # whole one (tests/test_segmented.py). True / False force it on / off.
+    mjx_fixed_order_sums: bool | None = None
 
     def __post_init__(self):
         positive = (
@@ -128,8 +130,9 @@ class BipedSpec:
             raise ValueError(f"BipedSpec.solver must be 'Newton' or 'CG', got {self.solver!r}")
         if self.iterations < 1 or self.ls_iterations < 1:
             raise ValueError("BipedSpec.iterations and ls_iterations must be >= 1")
-        if not isinstance(self.mjx_fixed_order_sums, bool):
-            raise ValueError("BipedSpec.mjx_fixed_order_sums must be True or False, got "
+        if self.mjx_fixed_order_sums is not None and not isinstance(self.mjx_fixed_order_sums,
+                                                                     bool):
+            raise ValueError("BipedSpec.mjx_fixed_order_sums must be None, True or False, got "
                              f"{self.mjx_fixed_order_sums!r}")
 
     # Derived quantities.

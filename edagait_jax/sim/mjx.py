@@ -115,8 +115,12 @@ def make_mjx_parts(spec: BipedSpec, gait: GaitConfig, precision: str = "highest"
     n_total = len(control_times(spec, gait))
     n_samples = n_total // stride
 
+    fixed = spec.mjx_fixed_order_sums
+    if fixed is None:  # default: on a GPU only (BipedSpec.mjx_fixed_order_sums)
+        fixed = device.platform == "gpu"
+
     def step(d, ctrl):
-        with fixed_order_sums(spec.mjx_fixed_order_sums):  # traced once: only mjx.step sees it
+        with fixed_order_sums(fixed):  # traced once: only mjx.step sees it
             return mjx.step(m, d.replace(ctrl=ctrl))
 
     def start(decision):
