@@ -98,10 +98,12 @@ def main(argv=None):
     ap.add_argument("--generations", type=int, default=500)
     ap.add_argument("--seeds", type=int, default=30)
     ap.add_argument("--quick", action="store_true",
-                    help="3-D, P = 8, 5 generations, 2 seeds: a smoke test")
+                    help="sphere only, 3-D, P = 8, 5 generations, 2 seeds: a smoke test")
     args = ap.parse_args(argv)
+    functions = FUNCTIONS
     if args.quick:
         args.dims, args.population, args.generations, args.seeds = 3, 8, 5, 2
+        functions = {"sphere": FUNCTIONS["sphere"]}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     p, g, q = args.population, args.generations, args.population // 2
@@ -109,7 +111,7 @@ def main(argv=None):
     sigma = 2.0
     keys = jax.random.split(jax.random.key(0), args.seeds)
     rows, curves = [], {}
-    for fname, (f, threshold) in FUNCTIONS.items():
+    for fname, (f, threshold) in functions.items():
         results = {}
         for name in METHODS:
             t0 = time.perf_counter()
@@ -141,8 +143,8 @@ def main(argv=None):
     lines = [f"{args.dims}-D, P = {p} (Q = {q}), {g} generations = {p * g:,} evaluations, "
              f"{args.seeds} seeds, start mean 3, sigma0 2; jax {jax.__version__}, "
              f"{jax.devices()[0].device_kind}.", ""]
-    for fname in FUNCTIONS:
-        thr = FUNCTIONS[fname][1]
+    for fname in functions:
+        thr = functions[fname][1]
         lines += [f"**{fname}** (threshold {thr:g})", "",
                   "| method | median final best | IQR | reached threshold | median evaluations "
                   "to it | Mann-Whitney p vs paper PBILc |", "|---|---:|---:|---:|---:|---:|"]
@@ -163,9 +165,11 @@ def main(argv=None):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(FUNCTIONS), figsize=(5 * len(FUNCTIONS), 4), dpi=100)
+    fig, axes = plt.subplots(1, len(functions), figsize=(5 * len(functions), 4), dpi=100,
+                             squeeze=False)
+    axes = axes[0]
     x = (np.arange(g) + 1) * p
-    for ax, fname in zip(axes, FUNCTIONS, strict=True):
+    for ax, fname in zip(axes, functions, strict=True):
         for name in METHODS:
             h = np.maximum(curves[(fname, name)], 1e-12)
             med = np.median(h, axis=0)

@@ -32,7 +32,7 @@ def _rows(path):
 def test_baselines_functions_quick(tmp_path):
     assert _main("baselines_functions")(["--quick", "--out", str(tmp_path)]) == 0
     rows = _rows(tmp_path / "baselines_functions.csv")
-    assert len(rows) == 3 * 8  # 3 functions x 8 methods
+    assert len(rows) == 8  # the sphere x 8 methods
     assert all(float(r["median_best"]) >= 0 for r in rows)  # all three have minimum 0
     assert (tmp_path / "baselines_functions.png").stat().st_size > 0
 
