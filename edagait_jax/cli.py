@@ -568,6 +568,7 @@ def cmd_optimize(args: argparse.Namespace, argv: list[str]) -> int:
         runs.check_out_dir(out, args.overwrite)
     except runs.RunError as e:
         raise UsageError(str(e)) from None
+    runs.check_robust(cfg)
     prob = runs.make_problem(cfg)  # validates the robot before anything is written
     runs.make_strategy(cfg, prob)
     out = runs.prepare_out_dir(out, args.overwrite)

@@ -209,3 +209,12 @@ def test_chunked_replays_equal_one_chunk(gaits):
     b = robust.PerturbedReplay(SPEC, GAIT, 4, chunk=64)(gaits, ps)
     for u, v in zip(a, b, strict=True):
         np.testing.assert_array_equal(u, v)
+
+
+def test_optimize_refuses_robust_on_mjx_before_compiling(tmp_path, capsys):
+    from edagait_jax.cli import main
+
+    assert main(["optimize", "--robust", "2", "--backend", "mjx", "--generations", "1",
+                 "--population", "8", "--no-progress", "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err
+    assert "native backend" in err and err.count("\n") == 1

@@ -63,6 +63,22 @@ def _build_problem(cls, cfg: RunConfig, backend: str | None):
     return prob
 
 
+def check_robust(cfg: RunConfig) -> None:
+    """Refuses (ConfigError, before anything compiles) a robust run on a backend without the
+    robust evaluation: ``objective.robust_models > 0`` needs the native backend."""
+    if cfg.objective.robust_models <= 0:
+        return
+    import jax
+
+    backend = cfg.eda.backend
+    if backend == "auto":
+        backend = "mujoco" if jax.default_backend() == "cpu" else "mjx"
+    if backend != "mujoco":
+        raise ConfigError("objective.robust_models: the robust evaluation runs on the native "
+                          "backend (eda.backend=mujoco); MJX with batched models is not "
+                          "implemented")
+
+
 def make_strategy(cfg: RunConfig, prob):
     from edagait_jax.eda import make_strategy as _make
 

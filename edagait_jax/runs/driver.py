@@ -11,7 +11,13 @@ from pathlib import Path
 import numpy as np
 
 from edagait_jax.config import RunConfig
-from edagait_jax.runs.build import evaluate_gaits, host_objective, make_problem, make_strategy
+from edagait_jax.runs.build import (
+    check_robust,
+    evaluate_gaits,
+    host_objective,
+    make_problem,
+    make_strategy,
+)
 from edagait_jax.runs.files import (
     CHECKPOINTS_DIR,
     CONFIG_FILE,
@@ -188,6 +194,7 @@ def _run(cfg: RunConfig, run_dir: Path, where: dict, *, prob, resume: bool, prog
     from edagait_jax.optimize import optimize
 
     start = where["done"] if resume else None
+    check_robust(cfg)
     if prob is None:
         prob = make_problem(cfg)
     strategy = make_strategy(cfg, prob)
