@@ -60,6 +60,13 @@ class NominalGaitError(ConfigError):
     """The nominal gait cannot serve as the normalization reference (it is infeasible)."""
 
 
+def resolve_backend(backend: str) -> str:
+    """``"auto"`` -> ``"mujoco"`` (native) on a CPU, ``"mjx"`` on an accelerator; others as is."""
+    if backend == "auto":
+        return "mujoco" if jax.default_backend() == "cpu" else "mjx"
+    return backend
+
+
 def make_simulator(backend: str, spec: BipedSpec, gait: GaitConfig, *, precision: str = "auto",
                    chunk_size: int | None = 32768, shard: bool = True, segments: int = 1,
                    objective: ObjectiveConfig | None = None) -> Simulator:
@@ -134,8 +141,7 @@ class BipedProblem:
             raise ValueError(f"chunk_size must be None or an int >= 1, got {self.chunk_size!r}")
         if self.backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
-        if self.backend == "auto":
-            self.backend = "mujoco" if jax.default_backend() == "cpu" else "mjx"
+        self.backend = resolve_backend(self.backend)
         self.lower, self.upper = decision_bounds(self.spec)
         # metrics(decision [D], traj) of one gait (objective/metrics.py), the same JAX code for
         # both backends, handed to the simulator as its per_gait function.

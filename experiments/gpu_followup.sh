@@ -26,16 +26,7 @@ SMALL=${SMALL:-0}
 WHAT=${1:-all}
 EXTRA=()
 [ "$SMALL" = 1 ] && EXTRA=(--small)
-left() { echo $(( TOTAL - ($(date +%s) - START) )); }
-block() {  # block NAME BUDGET CMD...
-    local name=$1 budget=$2 remain; shift 2
-    remain=$(left)
-    if [ "$remain" -lt 20 ]; then echo "## $name: SKIPPED (budget spent)" | tee -a "$LOG"; return 0; fi
-    [ "$budget" -gt "$remain" ] && budget=$remain
-    echo "## $name (budget $budget s, $(date +%T))" | tee -a "$LOG"
-    timeout --kill-after=5 "$budget" "$@" 2>&1 | tee -a "$LOG"
-    echo "## $name: rc=${PIPESTATUS[0]}" | tee -a "$LOG"
-}
+. "$(dirname "$0")/_blocks.sh"
 { nvidia-smi --query-gpu=name,driver_version --format=csv,noheader 2>/dev/null
   echo "CPU threads: $(nproc)"; $PY -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"; } 2>&1 | tee -a "$LOG"
 if [ "$WHAT" != sweep ]; then

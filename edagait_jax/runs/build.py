@@ -68,12 +68,10 @@ def check_robust(cfg: RunConfig) -> None:
     robust evaluation: ``objective.robust_models > 0`` needs the native backend."""
     if cfg.objective.robust_models <= 0:
         return
-    import jax
+    with contextlib.redirect_stdout(io.StringIO()):  # mujoco.mjx prints "Failed to import warp"
+        from edagait_jax.problem import resolve_backend
 
-    backend = cfg.eda.backend
-    if backend == "auto":
-        backend = "mujoco" if jax.default_backend() == "cpu" else "mjx"
-    if backend != "mujoco":
+    if resolve_backend(cfg.eda.backend) != "mujoco":
         raise ConfigError("objective.robust_models: the robust evaluation runs on the native "
                           "backend (eda.backend=mujoco); MJX with batched models is not "
                           "implemented")

@@ -1,0 +1,12 @@
+# Shared by experiments/gpu_speed.sh and gpu_followup.sh (sourced): timed blocks within one
+# call's budget. Needs TOTAL (seconds), START (date +%s) and LOG set by the caller.
+left() { echo $(( TOTAL - ($(date +%s) - START) )); }
+block() {  # block NAME BUDGET CMD...: run CMD for at most BUDGET s (less if the call's is spent)
+    local name=$1 budget=$2 remain; shift 2
+    remain=$(left)
+    if [ "$remain" -lt 20 ]; then echo "## $name: SKIPPED (budget spent)" | tee -a "$LOG"; return 0; fi
+    [ "$budget" -gt "$remain" ] && budget=$remain
+    echo "## $name (budget $budget s, $(date +%T))" | tee -a "$LOG"
+    timeout --kill-after=5 "$budget" "$@" 2>&1 | tee -a "$LOG"
+    echo "## $name: rc=${PIPESTATUS[0]}" | tee -a "$LOG"
+}
