@@ -434,7 +434,8 @@ def _search_options(o: argparse.ArgumentParser) -> None:
                         "true, set before JAX starts; slower on GPUs)")
     g.add_argument("--robust", type=_integer, default=None, metavar="K",
                    help="rank gaits by eq. 12 over K perturbed robots (masses, friction, "
-                        "servos, slope; native backend; objective.robust_risk picks mean, "
+                        "servos, slope; native MuJoCo, or MJX with batched models; "
+                        "objective.robust_risk picks mean, "
                         "cvar or worst); 0: the exact model (paper: 0)")
     g.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="any config field by dotted key (repeatable)")

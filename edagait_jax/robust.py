@@ -188,6 +188,27 @@ def perturbed_model(base: mujoco.MjModel, ps: PerturbationSet, i: int) -> mujoco
     return m
 
 
+def model_fields(base: mujoco.MjModel, ps: PerturbationSet, dt: float = 0.005
+                 ) -> dict[str, np.ndarray]:
+    """The perturbations of ``ps`` as the batched fields of an MJX evaluation
+    (:meth:`~edagait_jax.sim.mjx.MjxSimulator.evaluate_models`): a dict of ``[M, ...]`` arrays,
+    the model fields of :data:`~edagait_jax.sim.mjx.MODEL_FIELDS` read off
+    :func:`perturbed_model` (so MJX's robots are native MuJoCo's, value for value) and the
+    servos' ``lag_a = dt / (tau + dt)`` and ``backlash`` per joint (the recurrences of
+    :func:`perturbed_targets`)."""
+    from edagait_jax.sim.mjx import MODEL_FIELDS
+
+    rows = {k: [] for k in MODEL_FIELDS}
+    for i in range(ps.num):
+        m = perturbed_model(base, ps, i)
+        for k in MODEL_FIELDS:
+            rows[k].append(np.array(m.opt.gravity if k == "gravity" else getattr(m, k)))
+    out = {k: np.stack(v) for k, v in rows.items()}
+    out["lag_a"] = dt / (np.asarray(ps.lag, np.float64) + dt)
+    out["backlash"] = np.asarray(ps.backlash, np.float64)
+    return out
+
+
 def perturbed_targets(targets: np.ndarray, ps: PerturbationSet, i: int | None = None,
                       dt: float = 0.005) -> np.ndarray:
     """Servo targets ``[N, 6]`` as the perturbations deliver them: the first-order lag
@@ -258,34 +279,45 @@ class PerturbedReplay(LongReplay):
 
 
 class RobustProblem:
-    """A :class:`~edagait_jax.problem.BipedProblem` (native backend) whose ``evaluate`` ranks
-    gaits by eq. 12 over K perturbed robots (``perturbations``, drawn once: every generation
-    meets the same K robots, common random numbers, so rankings across generations compare).
+    """A :class:`~edagait_jax.problem.BipedProblem` whose ``evaluate`` ranks gaits by eq. 12
+    over K perturbed robots (``perturbations``, drawn once: every generation meets the same K
+    robots, common random numbers, so rankings across generations compare).
 
-    Per gait, the K rollouts are simulated as one batch (one ``MjModel`` per rollout) and scored
-    by the problem's own metrics and eq. 12 (normalized by the nominal gait on the exact model;
-    the ZMP of the multibody equations uses the exact model's masses, the contact forces are the
-    perturbed robot's). The fitness is infeasible (the worst of its K fitnesses, so the penalty
-    still ranks infeasible gaits) unless the gait is feasible on all K robots; otherwise it is
-    ``risk`` of its K costs: ``mean``, ``cvar`` (mean of the worst ``1 - level`` share) or
-    ``worst``. Every other attribute is the wrapped problem's, so the long-replay confirmation
+    The P x K rollouts run as one batch: on the native backend one ``MjModel`` per rollout in
+    ``mujoco.rollout``; on MJX one vmapped program over gaits and robots together, each lane's
+    model fields those of its robot (a batched model,
+    :meth:`~edagait_jax.sim.mjx.MjxSimulator.evaluate_models`; P x K chunked and sharded over
+    devices as P is). Each rollout is scored by the problem's own metrics and eq. 12
+    (normalized by the nominal gait on the exact model; the ZMP of the multibody equations uses
+    the exact model's masses, the contact forces are the perturbed robot's). The fitness is
+    infeasible (the worst of its K fitnesses, so the penalty still ranks infeasible gaits)
+    unless the gait is feasible on all K robots; otherwise it is ``risk`` of its K costs:
+    ``mean``, ``cvar`` (mean of the worst ``1 - level`` share) or ``worst``. Every other
+    attribute is the wrapped problem's, so the long-replay confirmation
     (:class:`~edagait_jax.confirm.ConfirmedObjective`) still replays on the exact model.
     """
 
     def __init__(self, problem, perturbations: PerturbationSet, risk: str = "mean",
                  level: float = 0.75):
+        from edagait_jax.biped.model import load_model
+        from edagait_jax.sim.mjx import MjxSimulator
         from edagait_jax.sim.native import NativeSimulator
 
-        if not isinstance(problem.simulator, NativeSimulator):
-            raise ValueError("the robust evaluation runs on the native backend (eda.backend="
-                             "mujoco); MJX with batched models is not implemented")
+        sim = problem.simulator
+        if not isinstance(sim, (NativeSimulator, MjxSimulator)):
+            raise ValueError("the robust evaluation runs on the native backend or on MJX's "
+                             "lockstep evaluation (eda.segments = 1)")
         if risk not in ("mean", "cvar", "worst"):
             raise ValueError(f"risk must be mean, cvar or worst, got {risk!r}")
         self.problem, self.perturbations, self.risk, self.level = (problem, perturbations,
                                                                    risk, level)
-        sim = problem.simulator
-        self._models = [perturbed_model(sim.rollout.model, perturbations, i)
-                        for i in range(perturbations.num)]
+        self._native = isinstance(sim, NativeSimulator)
+        if self._native:
+            self._models = [perturbed_model(sim.rollout.model, perturbations, i)
+                            for i in range(perturbations.num)]
+        else:
+            self._fields = model_fields(load_model(problem.spec), perturbations,
+                                        problem.spec.timestep)
         self._metrics = None
 
     def __getattr__(self, name):
@@ -298,7 +330,13 @@ class RobustProblem:
 
         prob, sim, ps = self.problem, self.problem.simulator, self.perturbations
         x = np.asarray(decisions, np.float32)
+        if x.ndim != 2 or x.shape[1] != prob.num_dims:
+            raise ValueError(f"decisions must have shape [P, {prob.num_dims}], got {x.shape}")
         p, k = x.shape[0], ps.num
+        if not self._native:  # row a * K + j: gait a on robot j
+            fields = {n: np.tile(v, (p,) + (1,) * (v.ndim - 1)) for n, v in self._fields.items()}
+            m = sim.evaluate_models(np.repeat(x, k, 0), fields, prob.gait_metrics)
+            return {name: np.asarray(v).reshape(p, k) for name, v in m.items()}
         ctrl, qpos, qvel = sim.controls(x)
         ctrl_k = np.concatenate([perturbed_targets(c, ps, None, prob.spec.timestep)
                                  for c in ctrl])
@@ -373,4 +411,4 @@ def robustness(spec: BipedSpec, gait: GaitConfig, decisions, perturbations: Pert
                 perturbations=ps)
 
 
-__all__ += ["LINKS", "perturbed_model", "perturbed_targets"]
+__all__ += ["LINKS", "model_fields", "perturbed_model", "perturbed_targets"]

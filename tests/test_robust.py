@@ -1,7 +1,8 @@
 """Perturbed physics (edagait_jax.robust): the laws the robustness check rests on.
 
 * the all-zero perturbation is the plain model: the replay equals LongReplay bit for bit;
-* the batched replay (one MjModel per rollout) equals M separate replays of single models;
+* the batched replay (one MjModel per rollout) equals M separate replays of single models, and
+  MJX with a batched model (vmapped fields) equals each robot simulated alone on MJX;
 * a seeded perturbation set is the same every time, and another seed gives another;
 * each perturbation does what it says to the model (masses, friction, gains, gravity), the lag
   and the play operator behave as written (a hand-computed sequence), and a steep slope makes
@@ -178,12 +179,12 @@ def test_robust_aggregates(problem, gaits):
         np.testing.assert_allclose(np.asarray(f)[~ok], fit.max(1)[~ok], rtol=1e-6)
     import types
 
-    with pytest.raises(ValueError, match="native"):  # an MJX problem's simulator, say
+    with pytest.raises(ValueError, match="lockstep"):  # a segmented simulator, say
         robust.RobustProblem(types.SimpleNamespace(simulator=object()), robust.zero(1))
 
 
 def test_robust_host_objective_and_its_errors(gaits):
-    """objective.robust_models = K wraps the run's objective (eda.backend mujoco); MJX and bad
+    """objective.robust_models = K wraps the run's objective (eda.backend mujoco); bad
     settings get one-line errors."""
     from edagait_jax import runs
     from edagait_jax.config import ConfigError, preset
@@ -211,10 +212,100 @@ def test_chunked_replays_equal_one_chunk(gaits):
         np.testing.assert_array_equal(u, v)
 
 
-def test_optimize_refuses_robust_on_mjx_before_compiling(tmp_path, capsys):
+def test_optimize_refuses_robust_on_segmented_mjx_before_compiling(tmp_path, capsys):
     from edagait_jax.cli import main
 
-    assert main(["optimize", "--robust", "2", "--backend", "mjx", "--generations", "1",
-                 "--population", "8", "--no-progress", "--out", str(tmp_path / "r")]) == 2
+    assert main(["optimize", "--robust", "2", "--backend", "mjx", "--set", "eda.segments=2",
+                 "--generations", "1", "--population", "8", "--no-progress",
+                 "--out", str(tmp_path / "r")]) == 2
     err = capsys.readouterr().err
-    assert "native backend" in err and err.count("\n") == 1
+    assert "lockstep" in err and err.count("\n") == 1
+
+
+def test_jax_servo_filter_is_the_scipy_recurrence():
+    """sim.mjx.servo_filter (the MJX path, one lax.scan) = robust.perturbed_targets (scipy's
+    lfilter, then the play operator), in float64; lag 0 and play 0 leave a joint exactly as is."""
+    import jax.numpy as jnp
+
+    from edagait_jax.sim import precision as P
+    from edagait_jax.sim.mjx import servo_filter
+
+    rng = np.random.default_rng(0)
+    u = np.cumsum(rng.normal(0, 0.01, (120, 6)), axis=0)
+    ps = robust.zero(1)._replace(lag=np.array([[0.0, 0.005, 0.02, 0.0, 0.01, 0.0]]),
+                                 backlash=np.array([[0.0, 0.0, 0.01, 0.0175, 0.004, 0.0]]))
+    want = robust.perturbed_targets(u, ps, 0, dt=0.005)
+    f = robust.model_fields(robust_model(), ps, 0.005)
+    with P.x64_scope("float64"):
+        got = np.asarray(servo_filter(jnp.asarray(u), f["lag_a"][0], f["backlash"][0]))
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-14)
+    np.testing.assert_array_equal(got[:, [0, 5]], u[:, [0, 5]])
+
+
+def robust_model():
+    from edagait_jax.biped.model import load_model
+
+    return load_model(SPEC)
+
+
+@pytest.fixture(scope="module")
+def mjx_robust():
+    """A short (one-step) float64 MJX problem, its robust problem over 3 robots, and the 2 x 3
+    batched metrics (one compile for the module)."""
+    prob = BipedProblem(gait=GaitConfig(num_steps=1), backend="mjx", precision="float64")
+    x = np.stack([prob.nominal(), prob.nominal() + 0.01]).astype(np.float32)
+    ps = robust.sample(SPEC, robust.Perturbations(), 3, seed=1)
+    rp = robust.RobustProblem(prob, ps)
+    return prob, x, ps, rp, rp.raw_metrics_per_model(x)
+
+
+def test_mjx_batched_models_match_each_model_alone(mjx_robust):
+    """MJX with a batched model (one vmapped program, every lane its robot's fields) = each
+    robot simulated alone: native MuJoCo's perturbed MjModel put on MJX as a whole model (a jit
+    argument), driven with scipy's lagged targets."""
+    import jax
+    import jax.numpy as jnp
+    from mujoco import mjx
+
+    from edagait_jax.sim import precision as P
+    from edagait_jax.sim.mjx import make_mjx_parts, samples_from_records
+
+    prob, x, ps, _, batched = mjx_robust
+    parts = make_mjx_parts(SPEC, prob.gait, "float64")
+    base = robust_model()
+    with P.x64_scope("float64"):
+        run = jax.jit(lambda model, d, ctrl: parts.advance(d, ctrl, model)[1])
+        score = jax.jit(lambda a, smp: prob.gait_metrics(a, prob.simulator._to_traj(smp)))
+        for i in range(ps.num):
+            model = mjx.put_model(robust.perturbed_model(base, ps, i))
+            for a in range(x.shape[0]):
+                d, ctrl = parts.start(jnp.asarray(x[a]))
+                c = robust.perturbed_targets(np.asarray(ctrl).reshape(-1, ctrl.shape[-1]), ps,
+                                             i, SPEC.timestep).reshape(ctrl.shape)
+                smp = samples_from_records(run(model, d, jnp.asarray(c)))
+                alone = score(jnp.asarray(x[a]), smp)
+                for k in ("zmp_dev", "torque", "violation", "distance"):
+                    np.testing.assert_allclose(batched[k][a, i], float(alone[k]), rtol=1e-5,
+                                               atol=1e-7, err_msg=f"{k}, gait {a}, robot {i}")
+
+
+def test_mjx_zero_perturbation_is_the_plain_mjx_evaluation(mjx_robust):
+    """The identity robot on MJX's batched model = the plain MJX evaluation (the model fields
+    are program inputs there, constants here: equal to float rounding)."""
+    prob, x, _, _, _ = mjx_robust
+    rp = robust.RobustProblem(prob, robust.zero(1))
+    per = rp.raw_metrics_per_model(x)
+    plain = prob.raw_metrics(x)
+    for k in ("zmp_dev", "torque", "violation", "distance"):
+        np.testing.assert_allclose(per[k][:, 0], np.asarray(plain[k]), rtol=1e-6, atol=1e-9)
+
+
+def test_mjx_robust_ranks_like_native(mjx_robust):
+    """Backend agreement on perturbed robots: the MJX batched-model metrics and native MuJoCo's
+    one-MjModel-per-rollout metrics of the same gaits on the same robots agree (torque within
+    2 %, feasibility the same)."""
+    prob, x, ps, _, batched = mjx_robust
+    native = BipedProblem(gait=prob.gait, backend="mujoco")
+    nat = robust.RobustProblem(native, ps).raw_metrics_per_model(x)
+    np.testing.assert_allclose(batched["torque"], nat["torque"], rtol=0.02)
+    np.testing.assert_array_equal(batched["violation"] > 0, nat["violation"] > 0)

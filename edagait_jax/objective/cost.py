@@ -70,7 +70,8 @@ class ObjectiveConfig:
     w_progress: float = 10.0
     w_scuff: float = 10.0
     w_replay: float = 10.0
-    # Robust evaluation (edagait_jax.robust; native backend): each gait is simulated on this
+    # Robust evaluation (edagait_jax.robust; native MuJoCo, or MJX's lockstep evaluation with
+    # batched models: P x K rollouts in one vmapped program): each gait is simulated on this
     # many perturbed robots, drawn once per run from robust_seed with the default ranges of
     # robust.Perturbations, and ranked by an aggregate of eq. 12 over them; a gait that is
     # infeasible on any of them is infeasible. 0: the exact model only (the paper's objective).

@@ -64,17 +64,18 @@ def _build_problem(cls, cfg: RunConfig, backend: str | None):
 
 
 def check_robust(cfg: RunConfig) -> None:
-    """Refuses (ConfigError, before anything compiles) a robust run on a backend without the
-    robust evaluation: ``objective.robust_models > 0`` needs the native backend."""
+    """Refuses (ConfigError, before anything compiles) a robust run the robust evaluation does
+    not cover: ``objective.robust_models > 0`` with MJX's segmented evaluation
+    (``eda.segments > 1``; the lockstep MJX evaluation and the native backend have it)."""
     if cfg.objective.robust_models <= 0:
         return
     with contextlib.redirect_stdout(io.StringIO()):  # mujoco.mjx prints "Failed to import warp"
         from edagait_jax.problem import resolve_backend
 
-    if resolve_backend(cfg.eda.backend) != "mujoco":
-        raise ConfigError("objective.robust_models: the robust evaluation runs on the native "
-                          "backend (eda.backend=mujoco); MJX with batched models is not "
-                          "implemented")
+    if resolve_backend(cfg.eda.backend) == "mjx" and cfg.eda.segments > 1:
+        raise ConfigError("objective.robust_models: the robust evaluation on MJX runs in "
+                          "lockstep; set eda.segments=1 (the segmented evaluation has no "
+                          "batched models)")
 
 
 def make_strategy(cfg: RunConfig, prob):

@@ -42,11 +42,11 @@ def trajectory_only(decision, traj: Trajectory) -> Trajectory:
 
 
 def pad_rows(x: jax.Array, rows: int) -> jax.Array:
-    """``x [P, D]`` -> ``[rows, D]`` (``rows >= P``), padded with copies of the last row."""
-    p, d = x.shape
+    """``x [P, ...]`` -> ``[rows, ...]`` (``rows >= P``), padded with copies of the last row."""
+    p = x.shape[0]
     if rows == p:
         return x
-    return jnp.concatenate([x, jnp.broadcast_to(x[-1:], (rows - p, d))])
+    return jnp.concatenate([x, jnp.broadcast_to(x[-1:], (rows - p,) + x.shape[1:])])
 
 
 class Simulator(abc.ABC):

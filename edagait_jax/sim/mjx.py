@@ -30,19 +30,62 @@ from edagait_jax.sim.base import Simulator, pad_rows
 from edagait_jax.sim.controls import control_times, make_controls_fn
 from edagait_jax.sim.trajectory import Samples, make_trajectory_fn
 
-__all__ = ["MjxParts", "MjxSimulator", "control_times", "make_controls_fn", "make_mjx_parts",
-           "make_mjx_rollout", "samples_from_records"]
+__all__ = ["MODEL_FIELDS", "SERVO_FIELDS", "MjxParts", "MjxSimulator", "control_times",
+           "make_controls_fn", "make_mjx_model_rollout", "make_mjx_parts", "make_mjx_rollout",
+           "samples_from_records", "servo_filter", "with_fields"]
+
+# The mjx.Model fields a batched-model evaluation may vary per rollout (edagait_jax.robust's
+# perturbations), plus "gravity" (``opt.gravity``). Each is a traced array in ``mjx.Model``, so
+# a rollout vmapped over them simulates a different robot in every lane.
+MODEL_FIELDS = ("body_mass", "body_inertia", "body_ipos", "geom_friction", "actuator_gainprm",
+                "actuator_biasprm", "gravity")
+# Servo fields of a batched evaluation: per joint, the first-order lag's coefficient
+# ``lag_a = dt / (tau + dt)`` (1: no lag) and the gear play's width (0: none), servo_filter.
+SERVO_FIELDS = ("lag_a", "backlash")
+
+
+def with_fields(m, fields: dict):
+    """``m`` (an ``mjx.Model``) with the :data:`MODEL_FIELDS` present in ``fields`` replaced
+    (cast to the model's dtypes); other keys are ignored. Traced values allowed."""
+    kw = {k: jnp.asarray(v, getattr(m, k).dtype) for k, v in fields.items()
+          if k in MODEL_FIELDS and k != "gravity"}
+    if "gravity" in fields:
+        kw["opt"] = m.opt.replace(gravity=jnp.asarray(fields["gravity"], m.opt.gravity.dtype))
+    return m.replace(**kw)
+
+
+def servo_filter(ctrl, lag_a, backlash):
+    """Servo targets ``ctrl [N, nu]`` as a lagging servo with gear play delivers them: first
+    ``y_k = a u_k + (1 - a) y_{k-1}`` from ``y_0 = u_0`` (``a = lag_a [nu]``; 1 leaves the
+    targets as they are, exactly), then the play operator ``z_k = clip(z_{k-1}, y_k - b/2,
+    y_k + b/2)`` (``b = backlash [nu]``; 0: exactly ``y``). The same recurrences as
+    :func:`edagait_jax.robust.perturbed_targets` (scipy's ``lfilter``), as one ``lax.scan``."""
+    a = jnp.asarray(lag_a, ctrl.dtype)
+    c = -(a - 1)  # lfilter's -a1, as scipy forms it
+    h = jnp.asarray(backlash, ctrl.dtype) / 2
+
+    def body(carry, u):
+        y, z = carry
+        y = a * u + c * y
+        z = jnp.where(h > 0, jnp.minimum(jnp.maximum(z, y - h), y + h), y)
+        return (y, z), z
+
+    _, out = jax.lax.scan(body, (ctrl[0], ctrl[0]), ctrl[1:])
+    return jnp.concatenate([ctrl[:1], out])
 
 
 class MjxParts(NamedTuple):
     """The pieces of an MJX rollout, shared by the lockstep and the segmented evaluation.
 
     Attributes:
-      start: ``start(decision [D]) -> (data, ctrl [n_samples, stride, nu])``: the initial
-        ``mjx.Data`` of the gait and its servo targets, one row of ``stride`` control steps per
-        sample pose.
-      advance: ``advance(data, ctrl [k, stride, nu]) -> (data, (time, qpos, qvel, qacc,
-        sensordata))``: ``k`` sample intervals of physics; the records have a leading ``[k]``.
+      start: ``start(decision [D], fields=None) -> (data, ctrl [n_samples, stride, nu])``: the
+        initial ``mjx.Data`` of the gait and its servo targets, one row of ``stride`` control
+        steps per sample pose (through :func:`servo_filter` when ``fields`` has
+        :data:`SERVO_FIELDS`).
+      advance: ``advance(data, ctrl [k, stride, nu], model=None) -> (data, (time, qpos, qvel,
+        qacc, sensordata))``: ``k`` sample intervals of physics on ``model`` (an ``mjx.Model``;
+        ``None``: the spec's, a compile-time constant); the records have a leading ``[k]``.
+      model: the spec's ``mjx.Model``.
       n_samples, stride: sample poses per rollout, physics steps per sample interval.
       carried, rebuild: ``carried(data) -> state`` keeps the leaves of ``mjx.Data`` that the
         next step reads and a step changes (a tuple of arrays); ``rebuild(state) -> data`` puts
@@ -60,6 +103,7 @@ class MjxParts(NamedTuple):
     stride: int
     carried: Callable
     rebuild: Callable
+    model: object
 
 
 _SEGMENT_SUM = jax.ops.segment_sum
@@ -119,23 +163,25 @@ def make_mjx_parts(spec: BipedSpec, gait: GaitConfig, precision: str = "highest"
     if fixed is None:  # default: on a GPU only (BipedSpec.mjx_fixed_order_sums)
         fixed = device.platform == "gpu"
 
-    def step(d, ctrl):
+    def step(d, ctrl, model=m):
         with fixed_order_sums(fixed):  # traced once: only mjx.step sees it
-            return mjx.step(m, d.replace(ctrl=ctrl))
+            return mjx.step(model, d.replace(ctrl=ctrl))
 
-    def start(decision):
+    def start(decision, fields=None):
         ctrl, qpos, qvel = controls(decision)
         ctrl = ctrl.astype(d0.ctrl.dtype)
+        if fields is not None and "lag_a" in fields:
+            ctrl = servo_filter(ctrl, fields["lag_a"], fields["backlash"])
         d = d0.replace(qpos=qpos.astype(d0.qpos.dtype), qvel=qvel.astype(d0.qvel.dtype))
         return d, ctrl.reshape(n_samples, stride, ctrl.shape[-1])
 
-    def interval(d, ctrl_k):
+    def interval(d, ctrl_k, model=m):
         # One scan over the stride's control steps; the first step's state, realized
         # acceleration and sensors are kept in the carry (mjx.step is traced only once).
         def body(carry, inp):
             d, rec = carry
             i, c = inp
-            d1 = step(d, c)
+            d1 = step(d, c, model)
             new = (d.time, d.qpos, d.qvel, (d1.qvel - d.qvel) / dt, d1.sensordata)
             rec = jax.tree.map(lambda a, b: jnp.where(i == 0, a, b), new, rec)
             return (d1, rec), None
@@ -144,8 +190,10 @@ def make_mjx_parts(spec: BipedSpec, gait: GaitConfig, precision: str = "highest"
         (d2, rec), _ = jax.lax.scan(body, (d, blank), (jnp.arange(stride), ctrl_k))
         return d2, rec
 
-    def advance(d, ctrl):
-        return jax.lax.scan(interval, d, ctrl)
+    def advance(d, ctrl, model=None):
+        if model is None:
+            return jax.lax.scan(interval, d, ctrl)
+        return jax.lax.scan(lambda d, c: interval(d, c, model), d, ctrl)
 
     leaves0, treedef = jax.tree.flatten(d0)
     with P.x64_scope(precision):
@@ -162,7 +210,7 @@ def make_mjx_parts(spec: BipedSpec, gait: GaitConfig, precision: str = "highest"
         return jax.tree.unflatten(treedef, leaves)
 
     return MjxParts(start=start, advance=advance, n_samples=n_samples, stride=stride,
-                    carried=carried, rebuild=rebuild)
+                    carried=carried, rebuild=rebuild, model=m)
 
 
 def _carried_leaves(step, d0) -> tuple[int, ...]:
@@ -224,6 +272,24 @@ def make_mjx_rollout(spec: BipedSpec, gait: GaitConfig, precision: str = "highes
     return rollout
 
 
+def make_mjx_model_rollout(spec: BipedSpec, gait: GaitConfig, precision: str = "highest"):
+    """Return ``rollout(decision [D], fields) -> Samples`` (jit/vmap-able) on a robot of its
+    own: ``fields`` a dict of :data:`MODEL_FIELDS` (replacing the spec's model's, see
+    :func:`with_fields`) and optionally :data:`SERVO_FIELDS` (:func:`servo_filter`). Vmapped
+    over decisions and fields together, every lane simulates a different robot (a batched
+    model). Otherwise as :func:`make_mjx_rollout`."""
+    parts = make_mjx_parts(spec, gait, precision)
+
+    def rollout(decision, fields) -> Samples:
+        P.require_x64(precision)
+        with P.matmul_scope(precision):
+            d, ctrl = parts.start(decision, fields)
+            _, records = parts.advance(d, ctrl, with_fields(parts.model, fields))
+            return samples_from_records(records)
+
+    return rollout
+
+
 class MjxSimulator(Simulator):
     """Batched MJX simulation: ``vmap`` of :func:`make_mjx_rollout` in ``lax.map`` chunks,
     sharded over devices, one jitted program per ``per_gait`` function.
@@ -260,8 +326,9 @@ class MjxSimulator(Simulator):
         devices = jax.devices() if shard else jax.local_devices()
         self.devices = devices if (shard and len(devices) > 1) else devices[:1]
         self.rollout = make_mjx_rollout(spec, gait, self.precision)  # decision [D] -> Samples
-        to_traj = make_trajectory_fn(spec, load_model(spec))
-        self.trajectory = lambda d: to_traj(self.rollout(d))  # decision [D] -> Trajectory
+        self._to_traj = make_trajectory_fn(spec, load_model(spec))
+        self.trajectory = lambda d: self._to_traj(self.rollout(d))  # decision [D] -> Trajectory
+        self._model_rollout = None  # make_mjx_model_rollout, built on first use
         self.chunk = 0  # the largest chunk compiled so far
         # One jitted program over the chunks per function (the rollout, or a per_gait function).
         self._programs: dict[Callable, Callable] = {}
@@ -271,13 +338,32 @@ class MjxSimulator(Simulator):
         self._programs.clear()
 
     def simulate(self, decisions) -> Samples:
-        return self._batched(decisions, self.rollout, lambda: self.rollout)
+        return self._batched((decisions,), self.rollout, lambda: self.rollout)
 
     def evaluate(self, decisions, per_gait):
         """Chunked (``lax.map``) and, with several devices, sharded MJX evaluation of
         ``decisions [P, D]``: rollout, trajectory and ``per_gait`` in one jitted program."""
-        return self._batched(decisions, per_gait,
+        return self._batched((decisions,), per_gait,
                              lambda: lambda d: per_gait(d, self.trajectory(d)))
+
+    def evaluate_models(self, decisions, fields: dict, per_gait):
+        """:meth:`evaluate` with a robot of its own per row: ``decisions [B, D]`` and ``fields``
+        a dict of ``[B, ...]`` arrays (:func:`make_mjx_model_rollout`; ``edagait_jax.robust``
+        builds them), chunked and sharded over B as :meth:`evaluate` does over P. The fields
+        are inputs of the program (not constants), so a new set of robots does not
+        recompile; a new set of field names does."""
+        names = tuple(sorted(fields))
+        if self._model_rollout is None:
+            self._model_rollout = make_mjx_model_rollout(self.spec, self.gait, self.precision)
+        rollout = self._model_rollout
+
+        def make():
+            def one(d, *values):
+                smp = rollout(d, dict(zip(names, values, strict=True)))
+                return per_gait(d, self._to_traj(smp))
+            return one
+
+        return self._batched((decisions, *(fields[k] for k in names)), (per_gait, names), make)
 
     def _program(self, key, make_per_decision):
         if key not in self._programs:
@@ -287,26 +373,31 @@ class MjxSimulator(Simulator):
                 mesh = jax.sharding.Mesh(np.asarray(self.devices), ("pop",))
                 kwargs["out_shardings"] = jax.sharding.NamedSharding(
                     mesh, jax.sharding.PartitionSpec())
-            self._programs[key] = jax.jit(lambda xs: jax.lax.map(batched, xs), **kwargs)
+            self._programs[key] = jax.jit(lambda xs: jax.lax.map(lambda a: batched(*a), xs),
+                                          **kwargs)
         return self._programs[key]
 
-    def _batched(self, decisions, key, make_per_decision):
-        """``decisions [P, D]`` padded into chunks, mapped by the program of ``key``, unpadded."""
-        x = jnp.asarray(decisions, jnp.float32)
-        p, d = x.shape
-        ndev = len(self.devices)
-        chunk = p if self.chunk_size is None else min(self.chunk_size, p)
-        chunk = -(-chunk // ndev) * ndev  # a multiple of the device count
-        # Reuse the compiled chunk shape for smaller populations (pad instead of recompiling).
-        chunk = max(chunk, min(self.chunk, self.chunk_size or 1 << 62))
-        self.chunk = chunk
-        n = -(-p // chunk)
-        xs = pad_rows(x, n * chunk).reshape(n, chunk, d)
-        if ndev > 1:
-            mesh = jax.sharding.Mesh(np.asarray(self.devices), ("pop",))
-            xs = jax.device_put(xs, jax.sharding.NamedSharding(
-                mesh, jax.sharding.PartitionSpec(None, "pop")))
-        program = self._program(key, make_per_decision)
-        with P.x64_scope(self.precision):  # float64: traced and run with 64-bit types, then reset
-            out = program(xs)
+    def _batched(self, inputs, key, make_per_decision):
+        """``inputs`` (decisions ``[P, D]``, then any ``[P, ...]`` arrays of the same rows)
+        padded into chunks, mapped by the program of ``key``, unpadded."""
+        # float64: padded, traced and run with 64-bit types (the fields stay double), then reset
+        with P.x64_scope(self.precision):
+            xs = (jnp.asarray(inputs[0], jnp.float32), *(jnp.asarray(v) for v in inputs[1:]))
+            p = xs[0].shape[0]
+            for v in xs[1:]:
+                if v.shape[:1] != (p,):
+                    raise ValueError(f"every input needs {p} rows, got shape {v.shape}")
+            ndev = len(self.devices)
+            chunk = p if self.chunk_size is None else min(self.chunk_size, p)
+            chunk = -(-chunk // ndev) * ndev  # a multiple of the device count
+            # Reuse the compiled chunk shape for smaller populations (pad, not recompile).
+            chunk = max(chunk, min(self.chunk, self.chunk_size or 1 << 62))
+            self.chunk = chunk
+            n = -(-p // chunk)
+            xs = tuple(pad_rows(v, n * chunk).reshape((n, chunk) + v.shape[1:]) for v in xs)
+            if ndev > 1:
+                mesh = jax.sharding.Mesh(np.asarray(self.devices), ("pop",))
+                xs = jax.device_put(xs, jax.sharding.NamedSharding(
+                    mesh, jax.sharding.PartitionSpec(None, "pop")))
+            out = self._program(key, make_per_decision)(xs)
         return jax.tree.map(lambda v: v.reshape((n * chunk,) + v.shape[2:])[:p], out)
