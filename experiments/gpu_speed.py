@@ -18,9 +18,11 @@ Parts (results appended to OUT/speed.jsonl as they come, tables to OUT/*.md):
   rows; Newton 1 iteration; 2 line-search iterations): physics steps/s of the full evaluation
   (median of 3 calls after compilation), and agreement with native MuJoCo at the baseline
   physics over the first 400 of the gaits (Q-best overlap, Spearman, same best gait).
-* ``segmented``: a real optimization (PBILc, P, Q = P/2, alpha 0.01, from the nominal at sigma0
-  0.02 and 0.05) evaluated lockstep and segmented (one segment per gait step): seconds per
-  generation after the first, gaits simulated per segment.
+* ``segmented``: a real optimization (PBILc, P, Q = P/2, alpha 0.01, from the nominal at each
+  ``--sigmas`` sigma0) evaluated lockstep and segmented (one segment per gait step), run twice
+  with the same seed: the second pass timed (every program compiled by the first), its
+  evaluations per second and gaits simulated per segment. (The figures of the first H100 call
+  in docs/benchmarks.md were medians of generations 2-3 of a single pass.)
 * ``determinism``: throughput and a repeat evaluation (bit-identical or not) under the XLA
   flags this process was started with (``--tag`` names them), and a profile of the phases.
 
@@ -31,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
 import json
 import os
 import sys
@@ -134,6 +137,9 @@ def part_variants(args, out, x, nat, names):
 
 
 def part_segmented(args, out, sigmas, population, generations):
+    """The same seeded optimization twice per mode: the first pass compiles every program it
+    meets (the segmented evaluation compiles one per batch size it needs), the second is
+    timed; evaluations per second over the whole second pass."""
     ref = BipedProblem(backend="mujoco").ensure_reference()
     lock = BipedProblem(backend="mjx", reference=ref)
     seg = BipedProblem(backend="mjx", reference=ref, segments=lock.gait.num_steps)
@@ -142,26 +148,28 @@ def part_segmented(args, out, sigmas, population, generations):
             eda = pbilc(num_dims=prob.num_dims, population_size=population,
                         num_selected=population // 2, learning_rate=0.01, lower=prob.lower,
                         upper=prob.upper)
-            key = jax.random.key(0)
-            state = eda.init(key, jnp.asarray(prob.nominal(), jnp.float32), sigma)
-            times, counts, feasible, best = [], [], [], []
-            for _ in range(generations):
-                key, k = jax.random.split(key)
-                pop, state = eda.ask(k, state)
-                t0 = time.perf_counter()
-                fit, _ = prob.evaluate(pop)
-                fit = np.asarray(fit)
-                times.append(time.perf_counter() - t0)
-                state = eda.tell(state, pop, jnp.asarray(fit))
-                feasible.append(float(np.mean(fit < 1000)))
-                best.append(float(fit.min()))
-                if name == "segmented":
-                    counts.append(list(prob.simulator.last_counts))
-            per_gen = float(np.median(times[1:])) if len(times) > 1 else times[0]
+            for timed_pass in (False, True):
+                key = jax.random.key(0)
+                state = eda.init(key, jnp.asarray(prob.nominal(), jnp.float32), sigma)
+                times, counts, feasible, best = [], [], [], []
+                for _ in range(generations):
+                    key, k = jax.random.split(key)
+                    pop, state = eda.ask(k, state)
+                    t0 = time.perf_counter()
+                    fit, _ = prob.evaluate(pop)
+                    fit = np.asarray(fit)
+                    times.append(time.perf_counter() - t0)
+                    state = eda.tell(state, pop, jnp.asarray(fit))
+                    feasible.append(float(np.mean(fit < 1000)))
+                    best.append(float(fit.min()))
+                    if name == "segmented":
+                        counts.append(list(prob.simulator.last_counts))
+                if not timed_pass:
+                    compile_pass_s = float(np.sum(times))
             log(out, dict(part="segmented", mode=name, sigma0=sigma, population=population,
-                          generations=generations, first_gen_s=times[0], s_per_gen=per_gen,
-                          evals_per_s=population / per_gen, feasible_share=feasible,
-                          best=best, segment_counts=counts))
+                          generations=generations, compile_pass_s=compile_pass_s,
+                          s_per_gen=times, evals_per_s=population * generations / sum(times),
+                          feasible_share=feasible, best=best, segment_counts=counts))
 
 
 def part_determinism(args, out, x):
@@ -179,8 +187,13 @@ def part_determinism(args, out, x):
                for k in a)
     flips = max(int(np.sum((a["violation"] <= 0) != (b["violation"] <= 0))) for b in repeats)
     same = all(np.array_equal(a[k], b[k]) for b in repeats for k in a)
+    # A digest of the first evaluation's metrics: equal digests in two processes = the same
+    # bits across processes (experiments/gpu_checks.sh compares the saved arrays too).
+    digest = hashlib.sha256(b"".join(np.ascontiguousarray(a[k]).tobytes()
+                                     for k in sorted(a))).hexdigest()
+    np.savez(out / f"determinism_{args.tag}.npz", **a)
     extra = {}
-    if args.sums == "fixed":  # the same physics: against MJX's scatter-add, same process
+    if args.sums == "fixed" and not args.no_scatter_check:  # vs MJX's scatter-add, same process
         other = dataclasses.replace(spec, mjx_fixed_order_sums=False)
         plain = {k: np.asarray(v) for k, v in BipedProblem(
             backend="mjx", spec=other, reference=(1.0, 1.0)).raw_metrics(xs).items()}
@@ -192,7 +205,7 @@ def part_determinism(args, out, x):
                   sums=args.sums, repeats=args.repeats,
                   population=len(x), wall_s=wall, compile_s=first - wall,
                   steps_per_s=len(x) * steps_per_gait(prob) / wall, repeat_max_abs_diff=diff,
-                  feasibility_flips=flips, bit_identical=same))
+                  feasibility_flips=flips, bit_identical=same, digest=digest))
     if not args.no_det_profile:
         part_profile(args, out, x, "auto", spec)
 
@@ -208,6 +221,9 @@ def main(argv=None):
     ap.add_argument("--generations", type=int, default=4)
     ap.add_argument("--tag", default="default_flags")
     ap.add_argument("--no-det-profile", action="store_true")
+    ap.add_argument("--no-scatter-check", action="store_true",
+                    help="determinism part with fixed sums: skip the comparison with MJX's "
+                         "scatter-add sums")
     ap.add_argument("--sums", choices=("fixed", "scatter"), default="fixed",
                     help="profile and determinism parts: MJX's body-tree sums in a fixed order "
                          "(the default, BipedSpec.mjx_fixed_order_sums) or by MJX's scatter-add "

@@ -10,6 +10,7 @@ One simulation per backend serves every test (``_run`` is cached): 6 named decis
 NUM_PERTURBED gaits from N(nominal, 0.02 rad), 10 walking steps, so MJX compiles once.
 """
 
+import dataclasses
 import os
 
 import jax
@@ -27,8 +28,12 @@ from edagait_jax.problem import BipedProblem
 from edagait_jax.sim.precision import x64_scope
 
 # The solver settings under test (default: the library's); the GPU benchmark reruns this file
-# with EDAGAIT_TEST_SOLVER set to each setting it reports, e.g. "Newton1/4".
-SPEC = solver_spec(os.environ.get("EDAGAIT_TEST_SOLVER", "Newton2/4"))
+# with EDAGAIT_TEST_SOLVER set to each setting it reports, e.g. "Newton1/4", with
+# EDAGAIT_TEST_JOINT_LIMITS=0 for the model without joint-limit rows and EDAGAIT_TEST_PRECISION
+# for MJX's numerics (default "auto").
+SPEC = dataclasses.replace(solver_spec(os.environ.get("EDAGAIT_TEST_SOLVER", "Newton2/4")),
+                           joint_limits=os.environ.get("EDAGAIT_TEST_JOINT_LIMITS", "1") != "0")
+PRECISION = os.environ.get("EDAGAIT_TEST_PRECISION", "auto")
 STEPS = 10
 GAIT10 = GaitConfig(num_steps=STEPS)
 # Standing: every key pose the same symmetric crouch with flat feet (ankle = knee - hip).
@@ -56,7 +61,7 @@ def _run(backend):
 
 
 def _simulate(backend):
-    problem = BipedProblem(spec=SPEC, gait=GAIT10, backend=backend)
+    problem = BipedProblem(spec=SPEC, gait=GAIT10, backend=backend, precision=PRECISION)
     x = _population(problem)
     if backend == "mjx":
         with x64_scope(problem.precision):  # float64 MJX (the GPU default) runs in this scope
