@@ -3,6 +3,7 @@
 #
 #     OUT=/path/to/results bash experiments/gpu_checks.sh robust   # issue 14
 #     OUT=/path/to/results bash experiments/gpu_checks.sh speed    # issue 15
+#     OUT=/path/to/results bash experiments/gpu_checks.sh all      # the first parts of both
 #
 # robust: `edagait optimize --preset best --robust 8` on MJX, timed, and `edagait robustness`
 #         of its gait over the same 1,000 fresh robots as docs/results.md section 8 (seed
@@ -61,5 +62,22 @@ print(json.dumps(dict(part='determinism_across_processes', bit_identical=all(
     np.array_equal(a[k], b[k]) for k in a.files), max_abs_diff=max(d.values()),
     feasibility_flips=int(np.sum((a['violation'] <= 0) != (b['violation'] <= 0))))))" \
         | tee -a "$OUT/speed.jsonl"
+fi
+if [ "$WHAT" = all ]; then  # one call for both, when only one can be had (~9 minutes)
+    if [ "$SMALL" = 1 ]; then R=(--small); G=(--population 8 --generations 2); N=20; S=(--small)
+    else R=(); G=(); N=1000; S=(); fi
+    block optimize_robust_mjx 130 bash -c \
+        "t0=\$(date +%s.%N); ${ED[*]} optimize --preset best --robust 8 --backend mjx \
+        ${G[*]} --no-progress --out $OUT/robust_best_mjx && \
+        awk -v t0=\$t0 -v t1=\$(date +%s.%N) 'BEGIN{print \"wall_s\", t1 - t0}'"
+    [ -f "$OUT/robust_best_mjx/best_gait.json" ] && block robustness_mjx 40 bash -c \
+        "${ED[*]} robustness $OUT/robust_best_mjx/best_gait.json --num $N --seed 12345 \
+        --json > $OUT/robustness_mjx.json && head -c 400 $OUT/robustness_mjx.json"
+    block robust_gpu 120 env XLA_FLAGS= $PY experiments/robust_gpu.py --out "$OUT" "${R[@]}"
+    block segmented_wide 200 env XLA_FLAGS= $PY experiments/gpu_speed.py --out "$OUT" \
+        "${S[@]}" --parts segmented --sigmas 0.1 0.2 --generations 4
+    block physics_highest_no_limits 150 env XLA_FLAGS= EDAGAIT_TEST_PRECISION=highest \
+        EDAGAIT_TEST_JOINT_LIMITS=0 $PY -m pytest -q -p no:cacheprovider tests/test_physics.py \
+        > >(tee "$OUT/physics_highest_no_limits_pytest.txt")
 fi
 echo "## done in $(( $(date +%s) - START )) s" | tee -a "$LOG"
