@@ -33,7 +33,17 @@ so the all-zero set reproduces the plain replay bit for bit):
   the walking direction), simulated by rotating gravity in the sagittal plane (the same physics
   for a robot on an inclined plane; heights are then measured normal to the floor).
 
-Horizontal pushes on the torso are not modelled yet.
+* ``push``: one horizontal push on the torso per rollout (0, the default: none), a force
+  uniform in ``[-push, +push]`` N along world x (positive: forward, the walking direction) at
+  the torso's centre of mass (MuJoCo's ``xfrc_applied`` of the torso body), held for
+  ``push_duration`` seconds (default 0.1 s) from a start drawn uniform in the middle 80 % of
+  the rollout's own horizon (a fraction in ``[0.1, 0.9]``, so the same draw lands in the 4-step
+  objective's rollout or in the 100-step replay at the same relative instant). The push acts on
+  whole control steps (:func:`push_schedule`), the same steps in native MuJoCo (the
+  ``xfrc_applied`` rows of the rollout's controls, :func:`push_xfrc`) and in MJX (the
+  ``push_*`` fields of :func:`model_fields`, compared with the simulated time). A push running
+  past the end of the horizon is cut there. Pushes are drawn after every other field, so a seed
+  draws the same robots whatever ``push``.
 """
 
 from __future__ import annotations
@@ -55,6 +65,9 @@ __all__ = ["PerturbationSet", "PerturbedReplay", "Perturbations", "RobustProblem
            "robustness", "sample",
            "wilson_interval", "zero"]
 
+# mujoco.rollout's control vector with pushes: the servo targets, then every body's
+# xfrc_applied (mj_setState's order: mjSTATE_CTRL before mjSTATE_XFRC_APPLIED).
+CONTROL_XFRC = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED)
 LINKS = ("torso", "thigh_l", "shank_l", "foot_l", "thigh_r", "shank_r", "foot_r")
 NUM_JOINTS = 6
 
@@ -71,6 +84,8 @@ class Perturbations:
       servo_lag: (low, high) first-order lag time constant of each servo target (s).
       backlash: (low, high) gear play width of each servo (rad).
       slope_deg: floor slope spread (degrees, +- this).
+      push: peak horizontal force of the one push on the torso (N; 0: no pushes, the default).
+      push_duration: how long the push lasts (s).
     """
 
     mass: float = 0.10
@@ -80,6 +95,8 @@ class Perturbations:
     servo_lag: tuple[float, float] = (0.0, 0.02)
     backlash: tuple[float, float] = (0.0, 0.0175)
     slope_deg: float = 2.0
+    push: float = 0.0
+    push_duration: float = 0.1
 
     def __post_init__(self):
         for name in ("mass", "servo_gain"):
@@ -97,6 +114,11 @@ class Perturbations:
             if not (math.isfinite(lo) and math.isfinite(hi) and low <= lo <= hi):
                 raise ValueError(f"Perturbations.{name} must be (low, high) with {low} <= low "
                                  f"<= high, got {(lo, hi)!r}")
+        if not (math.isfinite(self.push) and self.push >= 0):
+            raise ValueError(f"Perturbations.push must be a force >= 0 (N), got {self.push!r}")
+        if not (math.isfinite(self.push_duration) and self.push_duration > 0):
+            raise ValueError(f"Perturbations.push_duration must be > 0 (s), got "
+                             f"{self.push_duration!r}")
 
 
 class PerturbationSet(NamedTuple):
@@ -110,6 +132,9 @@ class PerturbationSet(NamedTuple):
       lag: ``[M, 6]`` servo lag time constants (s).
       backlash: ``[M, 6]`` gear play widths (rad).
       slope: ``[M]`` floor slope (rad, positive uphill).
+      push_at: ``[M]`` start of the push on the torso, a fraction of the rollout's horizon
+        (in ``[0.1, 0.9]``; :func:`push_schedule`).
+      push_force: ``[M]`` its force along world x (N, positive forward; 0: no push).
     """
 
     mass_scale: np.ndarray
@@ -119,6 +144,8 @@ class PerturbationSet(NamedTuple):
     lag: np.ndarray
     backlash: np.ndarray
     slope: np.ndarray
+    push_at: np.ndarray
+    push_force: np.ndarray
 
     @property
     def num(self) -> int:
@@ -137,7 +164,8 @@ def zero(num: int = 1) -> PerturbationSet:
     """``num`` identity perturbations: the plain model, bit for bit."""
     return PerturbationSet(np.ones((num, len(LINKS))), np.zeros(num), np.full(num, np.nan),
                            np.ones((num, NUM_JOINTS)), np.zeros((num, NUM_JOINTS)),
-                           np.zeros((num, NUM_JOINTS)), np.zeros(num))
+                           np.zeros((num, NUM_JOINTS)), np.zeros(num), np.full(num, 0.5),
+                           np.zeros(num))
 
 
 def sample(spec: BipedSpec, perturbations: Perturbations, num: int, seed: int) -> PerturbationSet:
@@ -150,7 +178,9 @@ def sample(spec: BipedSpec, perturbations: Perturbations, num: int, seed: int) -
     def uniform(lo, hi, shape):
         return rng.uniform(lo, hi, shape) if hi > lo else np.full(shape, float(lo))
 
-    return PerturbationSet(
+    # The fields in the order they have always been drawn; the pushes after all of them (and
+    # only when on), so that push = 0 gives the robots of before, draw for draw.
+    drawn = dict(
         mass_scale=uniform(1 - p.mass, 1 + p.mass, (num, len(LINKS))),
         torso_com_shift=uniform(-p.torso_com, p.torso_com, num) * spec.torso_length,
         friction=uniform(*p.friction, num),
@@ -159,6 +189,51 @@ def sample(spec: BipedSpec, perturbations: Perturbations, num: int, seed: int) -
         backlash=uniform(*p.backlash, (num, NUM_JOINTS)),
         slope=np.deg2rad(uniform(-p.slope_deg, p.slope_deg, num)),
     )
+    if p.push > 0:
+        drawn["push_at"] = rng.uniform(0.1, 0.9, num)
+        drawn["push_force"] = rng.uniform(-p.push, p.push, num)
+    else:
+        drawn["push_at"], drawn["push_force"] = np.full(num, 0.5), np.zeros(num)
+    return PerturbationSet(**drawn)
+
+
+def has_pushes(ps: PerturbationSet) -> bool:
+    """Whether any perturbation of ``ps`` pushes (a non-zero ``push_force``)."""
+    return bool(np.any(np.asarray(ps.push_force) != 0))
+
+
+def push_schedule(ps: PerturbationSet, num_steps: int, dt: float, duration: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """When and how hard each perturbation of ``ps`` pushes in a rollout of ``num_steps``
+    control steps of ``dt``: ``(start [M], stop [M], force [M])`` in s and N.
+
+    The push acts on the control steps k with ``start < k * dt < stop``: the ``n_push =
+    max(1, round(duration / dt))`` steps from ``k0 = round(push_at * num_steps)``, with the
+    edges half a step off the step times (``start = (k0 - 0.5) dt``, ``stop = (k0 + n_push -
+    0.5) dt``) so that float rounding of the simulated time (float32 in MJX) cannot move them.
+    A zero force is no push."""
+    if not (isinstance(num_steps, (int, np.integer)) and num_steps >= 1):
+        raise ValueError(f"num_steps must be an int >= 1, got {num_steps!r}")
+    if not (math.isfinite(duration) and duration > 0):
+        raise ValueError(f"push duration must be > 0 (s), got {duration!r}")
+    k0 = np.rint(np.asarray(ps.push_at, np.float64) * num_steps)
+    n_push = max(1, round(duration / dt))
+    return ((k0 - 0.5) * dt, (k0 + n_push - 0.5) * dt,
+            np.asarray(ps.push_force, np.float64).copy())
+
+
+def push_xfrc(base: mujoco.MjModel, ps: PerturbationSet, num_steps: int, dt: float,
+              duration: float) -> np.ndarray:
+    """The pushes of ``ps`` as native MuJoCo's external forces: ``[M, num_steps, nbody * 6]``
+    (float64), row k of rollout i the ``xfrc_applied`` of control step k (per body ``[fx, fy,
+    fz, tx, ty, tz]``, a force at the body's centre of mass): the push's force in the torso's
+    ``fx`` on the steps of :func:`push_schedule`, zeros elsewhere."""
+    start, stop, force = push_schedule(ps, num_steps, dt, duration)
+    t = np.arange(num_steps) * dt
+    on = (t[None] > start[:, None]) & (t[None] < stop[:, None])
+    out = np.zeros((ps.num, num_steps, base.nbody, 6))
+    out[:, :, base.body("torso").id, 0] = np.where(on, force[:, None], 0.0)
+    return out.reshape(ps.num, num_steps, base.nbody * 6)
 
 
 def perturbed_model(base: mujoco.MjModel, ps: PerturbationSet, i: int) -> mujoco.MjModel:
@@ -188,15 +263,20 @@ def perturbed_model(base: mujoco.MjModel, ps: PerturbationSet, i: int) -> mujoco
     return m
 
 
-def model_fields(base: mujoco.MjModel, ps: PerturbationSet, dt: float = 0.005
+def model_fields(base: mujoco.MjModel, ps: PerturbationSet, dt: float = 0.005,
+                 num_steps: int | None = None, push_duration: float = 0.1
                  ) -> dict[str, np.ndarray]:
     """The perturbations of ``ps`` as the batched fields of an MJX evaluation
     (:meth:`~edagait_jax.sim.mjx.MjxSimulator.evaluate_models`): a dict of ``[M, ...]`` arrays,
     the model fields of :data:`~edagait_jax.sim.mjx.MODEL_FIELDS` read off
     :func:`perturbed_model` (so MJX's robots are native MuJoCo's, value for value) and the
     servos' ``lag_a = dt / (tau + dt)`` and ``backlash`` per joint (the recurrences of
-    :func:`perturbed_targets`)."""
-    from edagait_jax.sim.mjx import MODEL_FIELDS
+    :func:`perturbed_targets`). When any perturbation pushes, also the
+    :data:`~edagait_jax.sim.mjx.PUSH_FIELDS` ``push_start, push_stop, push_force`` of
+    :func:`push_schedule` for a rollout of ``num_steps`` control steps (then required) and
+    pushes of ``push_duration``; without pushes the fields are those of before (the same
+    program)."""
+    from edagait_jax.sim.mjx import MODEL_FIELDS, PUSH_FIELDS
 
     rows = {k: [] for k in MODEL_FIELDS}
     for i in range(ps.num):
@@ -206,6 +286,12 @@ def model_fields(base: mujoco.MjModel, ps: PerturbationSet, dt: float = 0.005
     out = {k: np.stack(v) for k, v in rows.items()}
     out["lag_a"] = dt / (np.asarray(ps.lag, np.float64) + dt)
     out["backlash"] = np.asarray(ps.backlash, np.float64)
+    if has_pushes(ps):
+        if num_steps is None:
+            raise ValueError("model_fields: pushes need the rollout's num_steps (control steps)")
+        for k, v in zip(PUSH_FIELDS, push_schedule(ps, num_steps, dt, push_duration),
+                        strict=True):
+            out[k] = v
     return out
 
 
@@ -241,14 +327,20 @@ class PerturbedReplay(LongReplay):
     [G, D], ps)`` replays every gait on every model of ``ps`` (one ``MjModel`` per rollout in
     ``mujoco.rollout``) and returns a :class:`~edagait_jax.sim.replay.ReplayResult` of
     ``[G, M]`` arrays. The rollouts go in chunks of ``chunk`` (a 100-step replay records about
-    3 MB of states per rollout), so memory stays bounded whatever G x M."""
+    3 MB of states per rollout), so memory stays bounded whatever G x M. Pushes (a non-zero
+    ``ps.push_force``, lasting ``push_duration`` s) go in as the rollouts' ``xfrc_applied``
+    (:func:`push_xfrc` over the replay's ``num_steps * per_step`` control steps: 48 doubles a
+    step and rollout, more than the 19 of the recorded state), in chunks of at most 16
+    rollouts; without pushes the rollouts are those of before, bit for bit."""
 
     def __init__(self, spec: BipedSpec, gait: GaitConfig, num_steps: int = 100, *,
-                 chunk: int = 64, **kwargs):
+                 chunk: int = 64, push_duration: float = 0.1, **kwargs):
         super().__init__(spec, gait, num_steps, **kwargs)
         if not (isinstance(chunk, int) and chunk >= 1):
             raise ValueError(f"chunk must be an int >= 1, got {chunk!r}")
-        self.spec, self.chunk = spec, chunk
+        if not (math.isfinite(push_duration) and push_duration > 0):
+            raise ValueError(f"push_duration must be > 0 (s), got {push_duration!r}")
+        self.spec, self.chunk, self.push_duration = spec, chunk, push_duration
 
     def __call__(self, decisions, ps: PerturbationSet | None = None) -> ReplayResult:
         if ps is None:
@@ -259,22 +351,29 @@ class PerturbedReplay(LongReplay):
         g, m = x.shape[0], ps.num
         n = self.num_steps * self.per_step
         models = [perturbed_model(self.model, ps, i) for i in range(m)]
+        pushed = has_pushes(ps)
+        chunk = min(self.chunk, 16) if pushed else self.chunk
+        kw = dict(control_spec=CONTROL_XFRC) if pushed else {}
         out = [np.zeros((g, m), int), np.zeros((g, m)), np.zeros((g, m), bool)]
         for a, xi in enumerate(x):
             targets, qpos, qvel = self.cycle(xi)
             cycle_n = np.resize(targets, (n, targets.shape[1]))
-            for i0 in range(0, m, self.chunk):
-                idx = np.arange(i0, min(m, i0 + self.chunk))
+            for i0 in range(0, m, chunk):
+                idx = np.arange(i0, min(m, i0 + chunk))
                 ctrl = perturbed_targets(cycle_n, ps.rows(idx), None, self.dt)
+                if pushed:
+                    xfrc = push_xfrc(self.model, ps.rows(idx), n, self.dt, self.push_duration)
+                    ctrl = np.concatenate([ctrl, xfrc], -1)
+                    del xfrc
                 state0 = np.tile(self._reset, (idx.size, 1))
                 state0[:, self._qpos] = qpos
                 state0[:, self._qvel] = qvel
                 state, _ = mj_rollout.rollout([models[i] for i in idx], self._datas, state0,
-                                              ctrl, persistent_pool=False)
+                                              ctrl, persistent_pool=False, **kw)
                 res = self._judge(state, state0, n)
                 for k, v in enumerate(res):
                     out[k][a, idx] = v
-                del state
+                del state, ctrl
         return ReplayResult(*out)
 
 
@@ -295,11 +394,19 @@ class RobustProblem:
     ``mean``, ``cvar`` (mean of the worst ``1 - level`` share) or ``worst``. Every other
     attribute is the wrapped problem's, so the long-replay confirmation
     (:class:`~edagait_jax.confirm.ConfirmedObjective`) still replays on the exact model.
+
+    Pushes (a non-zero ``push_force`` of ``perturbations``, each lasting ``push_duration`` s)
+    are scheduled over the objective's own horizon (:func:`push_schedule` over its control
+    steps): native MuJoCo gets them as ``xfrc_applied`` (:func:`push_xfrc`; 48 doubles per
+    control step and rollout, about 150 kB a rollout of the 4-step objective, for all P x K
+    rollouts of a call at once), MJX as the ``push_*`` fields (:func:`model_fields`). Without
+    pushes nothing changes, bit for bit.
     """
 
     def __init__(self, problem, perturbations: PerturbationSet, risk: str = "mean",
-                 level: float = 0.75):
+                 level: float = 0.75, push_duration: float = 0.1):
         from edagait_jax.biped.model import load_model
+        from edagait_jax.sim.controls import control_times
         from edagait_jax.sim.mjx import MjxSimulator
         from edagait_jax.sim.native import NativeSimulator
 
@@ -312,12 +419,18 @@ class RobustProblem:
         self.problem, self.perturbations, self.risk, self.level = (problem, perturbations,
                                                                    risk, level)
         self._native = isinstance(sim, NativeSimulator)
+        dt = problem.spec.timestep
+        num_steps = len(control_times(problem.spec, problem.gait))  # the rollout's horizon
+        self._xfrc = None  # [K, N, nbody * 6] pushes of the native rollouts, or None
         if self._native:
             self._models = [perturbed_model(sim.rollout.model, perturbations, i)
                             for i in range(perturbations.num)]
+            if has_pushes(perturbations):
+                self._xfrc = push_xfrc(sim.rollout.model, perturbations, num_steps, dt,
+                                       push_duration)
         else:
-            self._fields = model_fields(load_model(problem.spec), perturbations,
-                                        problem.spec.timestep)
+            self._fields = model_fields(load_model(problem.spec), perturbations, dt,
+                                        num_steps=num_steps, push_duration=push_duration)
         self._metrics = None
 
     def __getattr__(self, name):
@@ -340,8 +453,9 @@ class RobustProblem:
         ctrl, qpos, qvel = sim.controls(x)
         ctrl_k = np.concatenate([perturbed_targets(c, ps, None, prob.spec.timestep)
                                  for c in ctrl])
+        xfrc = None if self._xfrc is None else np.tile(self._xfrc, (p, 1, 1))
         samples = sim.rollout(ctrl_k, np.repeat(qpos, k, 0), np.repeat(qvel, k, 0),
-                              models=self._models * p)
+                              models=self._models * p, xfrc=xfrc)
         if self._metrics is None:
             self._metrics = jax.jit(jax.vmap(prob.gait_metrics))
         traj = sim._to_trajectory(samples)
@@ -402,7 +516,8 @@ def robustness(spec: BipedSpec, gait: GaitConfig, decisions, perturbations: Pert
     ``success_rate [G]``, ``interval [G, 2]`` (95 % Wilson), ``perturbations`` (the set drawn).
     """
     ps = sample(spec, perturbations, num, seed)
-    res = PerturbedReplay(spec, gait, num_steps, **thresholds)(decisions, ps)
+    res = PerturbedReplay(spec, gait, num_steps, push_duration=perturbations.push_duration,
+                          **thresholds)(decisions, ps)
     ok = np.asarray(res.walks, bool)
     k = ok.sum(axis=1)
     return dict(steps_walked=res.steps_walked, distance=res.distance, walks=ok,
@@ -411,4 +526,5 @@ def robustness(spec: BipedSpec, gait: GaitConfig, decisions, perturbations: Pert
                 perturbations=ps)
 
 
-__all__ += ["LINKS", "model_fields", "perturbed_model", "perturbed_targets"]
+__all__ += ["LINKS", "has_pushes", "model_fields", "perturbed_model", "perturbed_targets",
+            "push_schedule", "push_xfrc"]

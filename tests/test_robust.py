@@ -6,7 +6,10 @@
 * a seeded perturbation set is the same every time, and another seed gives another;
 * each perturbation does what it says to the model (masses, friction, gains, gravity), the lag
   and the play operator behave as written (a hand-computed sequence), and a steep slope makes
-  the nominal gait fall while the plain model walks.
+  the nominal gait fall while the plain model walks;
+* a push on the torso acts on the control steps its schedule says (by hand), adds its impulse
+  to the robot's momentum, makes the nominal gait fall, and is the same push on MJX and on
+  native MuJoCo; a zero push is no push, bit for bit.
 """
 
 import math
@@ -102,6 +105,105 @@ def test_a_steep_uphill_makes_the_nominal_gait_fall(gaits, replay):
     assert bool(res.walks[0, 0]) and not bool(res.walks[0, 1])
 
 
+def test_push_schedule_by_hand():
+    """push_schedule and push_xfrc on a 20-step rollout of dt 5 ms: the push starts on step
+    round(push_at * 20) and lasts round(duration / dt) steps (at least one), cut at the horizon;
+    its edges lie half a step off the step times; the force sits in the torso's fx slot of
+    xfrc_applied; a zero force is no push. sample() draws the pushes after every other field
+    (push = 0 leaves the robots as they were) and inside their ranges; bad ranges are errors."""
+    dt = 0.005
+    ps = robust.zero(4)._replace(push_at=np.array([0.1, 0.5, 0.9, 0.52]),
+                                 push_force=np.array([5.0, 0.0, -3.0, 2.0]))
+    start, stop, force = robust.push_schedule(ps, 20, dt, 0.012)  # n_push = round(2.4) = 2
+    np.testing.assert_allclose(start, np.array([1.5, 9.5, 17.5, 9.5]) * dt)
+    np.testing.assert_allclose(stop, np.array([3.5, 11.5, 19.5, 11.5]) * dt)
+    np.testing.assert_array_equal(force, ps.push_force)
+    s1, t1, _ = robust.push_schedule(ps, 20, dt, 0.001)  # shorter than a step: one step
+    np.testing.assert_allclose(t1 - s1, dt)
+    model = robust_model()
+    xf = robust.push_xfrc(model, ps, 20, dt, 0.05).reshape(4, 20, model.nbody, 6)
+    torso = model.body("torso").id
+    want = np.zeros((4, 20))
+    want[0, 2:12], want[2, 18:], want[3, 10:20] = 5.0, -3.0, 2.0  # 10 steps; cut at step 20
+    np.testing.assert_array_equal(xf[:, :, torso, 0], want)
+    xf[:, :, torso, 0] = 0.0
+    assert not xf.any()  # nothing but the torso's fx
+    # model_fields: the push fields only when some robot is pushed, then the same schedule
+    assert not any(k.startswith("push") for k in robust.model_fields(model, robust.zero(2)))
+    f = robust.model_fields(model, ps, dt, num_steps=20, push_duration=0.012)
+    for k, v in zip(("push_start", "push_stop", "push_force"), (start, stop, force),
+                    strict=True):
+        np.testing.assert_array_equal(f[k], v)
+    with pytest.raises(ValueError, match="num_steps"):
+        robust.model_fields(model, ps, dt)
+    # sampling: the robots of push = 0, then the pushes
+    a = robust.sample(SPEC, robust.Perturbations(), 50, seed=5)
+    b = robust.sample(SPEC, robust.Perturbations(push=20.0), 50, seed=5)
+    for u, v in zip(a[:7], b[:7], strict=True):
+        np.testing.assert_array_equal(u, v)
+    assert not a.push_force.any() and np.all(a.push_at == 0.5)
+    assert np.all((b.push_at >= 0.1) & (b.push_at <= 0.9)) and np.all(np.abs(b.push_force) <= 20)
+    assert (b.push_force > 0).any() and (b.push_force < 0).any()
+    assert np.array_equal(b.rows([3, 7]).push_force, b.push_force[[3, 7]])
+    assert not robust.zero(3).push_force.any()
+    for bad in (dict(push=-1.0), dict(push=math.nan), dict(push_duration=0.0),
+                dict(push_duration=math.inf)):
+        with pytest.raises(ValueError, match="push"):
+            robust.Perturbations(**bad)
+
+
+def test_a_backward_push_makes_the_nominal_gait_fall(gaits, replay):
+    """An 8-step replay, a -20 N push for 0.1 s from mid-replay (step 4 of 8: an impulse of
+    2 N*s, 1 m/s on the 2 kg robot): the pushed nominal gait walks until the push, then falls;
+    the unpushed robot of the same (pushed) batch is the plain replay bit for bit (a zero force
+    is no push)."""
+    ps = robust.zero(2)._replace(push_force=np.array([0.0, -20.0]), push_at=np.full(2, 0.5))
+    res = replay(gaits[:1], ps)
+    plain = LongReplay(SPEC, GAIT, STEPS)(gaits[:1])
+    for a, b in zip(plain, res, strict=True):
+        np.testing.assert_array_equal(np.asarray(b)[:, 0], np.asarray(a))
+    assert bool(res.walks[0, 0]) and not bool(res.walks[0, 1])
+    assert STEPS // 2 <= int(res.steps_walked[0, 1]) < STEPS
+
+
+def test_a_push_adds_its_impulse_to_the_momentum(problem, gaits):
+    """Newton on native MuJoCo's pushed rollouts (the 4-step nominal gait, +-60 N for 0.05 s
+    from mid-rollout, xfrc_applied through NativeRollout): the rollouts are identical up to the
+    push's first step and part there; over the push window the robot's horizontal momentum
+    ``M v_com,x`` gains ``F tau`` more than without the push (3 N*s here), to within 10 %: the
+    floor's friction impulse, which also changes as the push shifts the load, is small against
+    it for a strong short push."""
+    import mujoco
+
+    sim = problem.simulator
+    model, dt, stride = sim.rollout.model, SPEC.timestep, sim.rollout.stride
+    ctrl, qpos, qvel = sim.controls(gaits[:1])
+    n, tau = ctrl.shape[1], 0.05
+    forces = np.array([0.0, 60.0, -60.0])
+    ps = robust.zero(3)._replace(push_force=forces, push_at=np.full(3, 0.5))
+    xfrc = robust.push_xfrc(model, ps, n, dt, tau)
+    smp = sim.rollout(np.repeat(ctrl, 3, 0), np.repeat(qpos, 3, 0), np.repeat(qvel, 3, 0),
+                      xfrc=xfrc)
+    k0, k1 = n // 2, n // 2 + round(tau / dt)
+    assert k0 % stride == 0 and k1 % stride == 0  # the window's edges are sample poses
+    j0, j1 = k0 // stride, k1 // stride
+    for a in (smp.qpos, smp.qvel):
+        np.testing.assert_array_equal(a[1:, : j0 + 1], np.broadcast_to(a[:1, : j0 + 1],
+                                                                        a[1:, : j0 + 1].shape))
+        assert np.all(np.abs(a[1:, j0 + 1] - a[:1, j0 + 1]).max(axis=-1) > 0)
+    d = mujoco.MjData(model)
+    mass = float(model.body_subtreemass[model.body("torso").id])
+
+    def momentum(i, j):
+        d.qpos[:], d.qvel[:] = smp.qpos[i, j], smp.qvel[i, j]
+        mujoco.mj_forward(model, d)
+        mujoco.mj_subtreeVel(model, d)
+        return mass * d.subtree_linvel[model.body("torso").id, 0]
+
+    gain = np.array([momentum(i, j1) - momentum(i, j0) for i in range(3)])
+    np.testing.assert_allclose(gain[1:] - gain[0], forces[1:] * tau, rtol=0.1)
+
+
 def test_robustness_summary_and_bad_ranges(gaits):
     out = robust.robustness(SPEC, GAIT, gaits[:1], robust.Perturbations(), 6, seed=0,
                             num_steps=STEPS)
@@ -135,7 +237,12 @@ def test_the_robustness_command(tmp_path, gaits, capsys):
     doc = json.loads(capsys.readouterr().out)
     assert doc["ranges"]["slope_deg"] == 0 and doc["gaits"][0]["success_rate"] in (0, .25, .5,
                                                                                     .75, 1)
-    for bad in (["--set", "mas=0.1"], ["--set", "mass=2"], ["--out", str(tmp_path / "x.jpg")]):
+    assert main(["robustness", str(path), "--num", "2", "--steps", "2", "--json",
+                 "--set", "push=20", "--set", "push_duration=0.2"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["ranges"]["push"] == 20 and doc["ranges"]["push_duration"] == 0.2
+    for bad in (["--set", "mas=0.1"], ["--set", "mass=2"], ["--out", str(tmp_path / "x.jpg")],
+                ["--set", "push=-5"], ["--set", "push_duration=0"], ["--set", "push=1,2"]):
         assert main(["robustness", str(path), "--num", "2", *bad]) == 2
         assert capsys.readouterr().err.count("\n") == 1
 
@@ -251,30 +358,36 @@ def robust_model():
 @pytest.fixture(scope="module")
 def mjx_robust():
     """A short (one-step) float64 MJX problem, its robust problem over 3 robots, and the 2 x 3
-    batched metrics (one compile for the module)."""
+    batched metrics (one compile for the module). The robots are pushed (a push of up to 20 N
+    for 0.1 s; robot 1's push zeroed, a lane without a push in the pushed program), so the
+    MJX tests below check the push fields too."""
     prob = BipedProblem(gait=GaitConfig(num_steps=1), backend="mjx", precision="float64")
     x = np.stack([prob.nominal(), prob.nominal() + 0.01]).astype(np.float32)
-    ps = robust.sample(SPEC, robust.Perturbations(), 3, seed=1)
+    ps = robust.sample(SPEC, robust.Perturbations(push=20.0), 3, seed=1)
+    ps = ps._replace(push_force=ps.push_force * np.array([1.0, 0.0, 1.0]))
     rp = robust.RobustProblem(prob, ps)
     return prob, x, ps, rp, rp.raw_metrics_per_model(x)
 
 
 def test_mjx_batched_models_match_each_model_alone(mjx_robust):
-    """MJX with a batched model (one vmapped program, every lane its robot's fields) = each
-    robot simulated alone: native MuJoCo's perturbed MjModel put on MJX as a whole model (a jit
-    argument), driven with scipy's lagged targets."""
+    """MJX with a batched model (one vmapped program, every lane its robot's fields and push)
+    = each robot simulated alone: native MuJoCo's perturbed MjModel put on MJX as a whole model
+    (a jit argument), driven with scipy's lagged targets and pushed by ``advance(..., push)``
+    with the robot's push_schedule."""
     import jax
     import jax.numpy as jnp
     from mujoco import mjx
 
     from edagait_jax.sim import precision as P
+    from edagait_jax.sim.controls import control_times
     from edagait_jax.sim.mjx import make_mjx_parts, samples_from_records
 
     prob, x, ps, _, batched = mjx_robust
     parts = make_mjx_parts(SPEC, prob.gait, "float64")
     base = robust_model()
+    push = robust.push_schedule(ps, len(control_times(SPEC, prob.gait)), SPEC.timestep, 0.1)
     with P.x64_scope("float64"):
-        run = jax.jit(lambda model, d, ctrl: parts.advance(d, ctrl, model)[1])
+        run = jax.jit(lambda model, d, ctrl, push: parts.advance(d, ctrl, model, push)[1])
         score = jax.jit(lambda a, smp: prob.gait_metrics(a, prob.simulator._to_traj(smp)))
         for i in range(ps.num):
             model = mjx.put_model(robust.perturbed_model(base, ps, i))
@@ -282,7 +395,8 @@ def test_mjx_batched_models_match_each_model_alone(mjx_robust):
                 d, ctrl = parts.start(jnp.asarray(x[a]))
                 c = robust.perturbed_targets(np.asarray(ctrl).reshape(-1, ctrl.shape[-1]), ps,
                                              i, SPEC.timestep).reshape(ctrl.shape)
-                smp = samples_from_records(run(model, d, jnp.asarray(c)))
+                smp = samples_from_records(run(model, d, jnp.asarray(c),
+                                               tuple(float(v[i]) for v in push)))
                 alone = score(jnp.asarray(x[a]), smp)
                 for k in ("zmp_dev", "torque", "violation", "distance"):
                     np.testing.assert_allclose(batched[k][a, i], float(alone[k]), rtol=1e-5,
@@ -301,11 +415,20 @@ def test_mjx_zero_perturbation_is_the_plain_mjx_evaluation(mjx_robust):
 
 
 def test_mjx_robust_ranks_like_native(mjx_robust):
-    """Backend agreement on perturbed robots: the MJX batched-model metrics and native MuJoCo's
-    one-MjModel-per-rollout metrics of the same gaits on the same robots agree (torque within
-    2 %, feasibility the same)."""
+    """Backend agreement on perturbed, pushed robots: the MJX batched-model metrics (the push
+    as the PUSH_FIELDS) and native MuJoCo's one-MjModel-per-rollout metrics (the push as
+    xfrc_applied) of the same gaits on the same robots agree (torque and distance within 2 %,
+    feasibility the same); and the pushes matter: without them native MuJoCo's pushed robots
+    walk more than 5 % farther (the pushes are backward here)."""
     prob, x, ps, _, batched = mjx_robust
     native = BipedProblem(gait=prob.gait, backend="mujoco")
     nat = robust.RobustProblem(native, ps).raw_metrics_per_model(x)
     np.testing.assert_allclose(batched["torque"], nat["torque"], rtol=0.02)
+    np.testing.assert_allclose(batched["distance"], nat["distance"], rtol=0.02)
     np.testing.assert_array_equal(batched["violation"] > 0, nat["violation"] > 0)
+    pushed = ps.push_force != 0
+    assert pushed.any() and np.all(ps.push_force[pushed] < 0)
+    free = robust.RobustProblem(native, ps._replace(push_force=0 * ps.push_force))
+    unpushed = free.raw_metrics_per_model(x)
+    np.testing.assert_array_equal(unpushed["distance"][:, ~pushed], nat["distance"][:, ~pushed])
+    assert np.all(unpushed["distance"][:, pushed] > 1.05 * nat["distance"][:, pushed])

@@ -30,9 +30,9 @@ from edagait_jax.sim.base import Simulator, pad_rows
 from edagait_jax.sim.controls import control_times, make_controls_fn
 from edagait_jax.sim.trajectory import Samples, make_trajectory_fn
 
-__all__ = ["MODEL_FIELDS", "SERVO_FIELDS", "MjxParts", "MjxSimulator", "control_times",
-           "make_controls_fn", "make_mjx_model_rollout", "make_mjx_parts", "make_mjx_rollout",
-           "samples_from_records", "servo_filter", "with_fields"]
+__all__ = ["MODEL_FIELDS", "PUSH_FIELDS", "SERVO_FIELDS", "MjxParts", "MjxSimulator",
+           "control_times", "make_controls_fn", "make_mjx_model_rollout", "make_mjx_parts",
+           "make_mjx_rollout", "samples_from_records", "servo_filter", "with_fields"]
 
 # The mjx.Model fields a batched-model evaluation may vary per rollout (edagait_jax.robust's
 # perturbations), plus "gravity" (``opt.gravity``). Each is a traced array in ``mjx.Model``, so
@@ -42,6 +42,10 @@ MODEL_FIELDS = ("body_mass", "body_inertia", "body_ipos", "geom_friction", "actu
 # Servo fields of a batched evaluation: per joint, the first-order lag's coefficient
 # ``lag_a = dt / (tau + dt)`` (1: no lag) and the gear play's width (0: none), servo_filter.
 SERVO_FIELDS = ("lag_a", "backlash")
+# Push fields of a batched evaluation (edagait_jax.robust.push_schedule): a horizontal force
+# ``push_force`` (N, world x) on the torso's centre of mass on the control steps whose start
+# time t has ``push_start < t < push_stop`` (s); elsewhere, and with a zero force, none.
+PUSH_FIELDS = ("push_start", "push_stop", "push_force")
 
 
 def with_fields(m, fields: dict):
@@ -82,9 +86,13 @@ class MjxParts(NamedTuple):
         initial ``mjx.Data`` of the gait and its servo targets, one row of ``stride`` control
         steps per sample pose (through :func:`servo_filter` when ``fields`` has
         :data:`SERVO_FIELDS`).
-      advance: ``advance(data, ctrl [k, stride, nu], model=None) -> (data, (time, qpos, qvel,
-        qacc, sensordata))``: ``k`` sample intervals of physics on ``model`` (an ``mjx.Model``;
-        ``None``: the spec's, a compile-time constant); the records have a leading ``[k]``.
+      advance: ``advance(data, ctrl [k, stride, nu], model=None, push=None) -> (data, (time,
+        qpos, qvel, qacc, sensordata))``: ``k`` sample intervals of physics on ``model`` (an
+        ``mjx.Model``; ``None``: the spec's, a compile-time constant); the records have a
+        leading ``[k]``. ``push``: optionally ``(start, stop, force)`` (scalars, the
+        :data:`PUSH_FIELDS`): each step whose ``data.time`` lies strictly between start and
+        stop has ``xfrc_applied`` the force along x on the torso (zeros elsewhere); ``None``
+        leaves ``xfrc_applied`` alone (the program of before).
       model: the spec's ``mjx.Model``.
       n_samples, stride: sample poses per rollout, physics steps per sample interval.
       carried, rebuild: ``carried(data) -> state`` keeps the leaves of ``mjx.Data`` that the
@@ -163,7 +171,16 @@ def make_mjx_parts(spec: BipedSpec, gait: GaitConfig, precision: str = "highest"
     if fixed is None:  # default: on a GPU only (BipedSpec.mjx_fixed_order_sums)
         fixed = device.platform == "gpu"
 
-    def step(d, ctrl, model=m):
+    torso = mjm.body("torso").id
+
+    def step(d, ctrl, model=m, push=None):
+        if push is not None:  # the torso's x force while start < time < stop, zeros elsewhere
+            t0, t1, f = (jnp.asarray(v, d.time.dtype) for v in push)
+            fx = jnp.where((d.time > t0) & (d.time < t1), f, jnp.zeros_like(f))
+            xfrc = jnp.zeros_like(d.xfrc_applied).at[torso, 0].set(
+                fx.astype(d.xfrc_applied.dtype))
+            with fixed_order_sums(fixed):
+                return mjx.step(model, d.replace(ctrl=ctrl, xfrc_applied=xfrc))
         with fixed_order_sums(fixed):  # traced once: only mjx.step sees it
             return mjx.step(model, d.replace(ctrl=ctrl))
 
@@ -175,13 +192,13 @@ def make_mjx_parts(spec: BipedSpec, gait: GaitConfig, precision: str = "highest"
         d = d0.replace(qpos=qpos.astype(d0.qpos.dtype), qvel=qvel.astype(d0.qvel.dtype))
         return d, ctrl.reshape(n_samples, stride, ctrl.shape[-1])
 
-    def interval(d, ctrl_k, model=m):
+    def interval(d, ctrl_k, model=m, push=None):
         # One scan over the stride's control steps; the first step's state, realized
         # acceleration and sensors are kept in the carry (mjx.step is traced only once).
         def body(carry, inp):
             d, rec = carry
             i, c = inp
-            d1 = step(d, c, model)
+            d1 = step(d, c, model, push)
             new = (d.time, d.qpos, d.qvel, (d1.qvel - d.qvel) / dt, d1.sensordata)
             rec = jax.tree.map(lambda a, b: jnp.where(i == 0, a, b), new, rec)
             return (d1, rec), None
@@ -190,10 +207,11 @@ def make_mjx_parts(spec: BipedSpec, gait: GaitConfig, precision: str = "highest"
         (d2, rec), _ = jax.lax.scan(body, (d, blank), (jnp.arange(stride), ctrl_k))
         return d2, rec
 
-    def advance(d, ctrl, model=None):
-        if model is None:
+    def advance(d, ctrl, model=None, push=None):
+        if model is None and push is None:
             return jax.lax.scan(interval, d, ctrl)
-        return jax.lax.scan(lambda d, c: interval(d, c, model), d, ctrl)
+        model = m if model is None else model
+        return jax.lax.scan(lambda d, c: interval(d, c, model, push), d, ctrl)
 
     leaves0, treedef = jax.tree.flatten(d0)
     with P.x64_scope(precision):
@@ -275,7 +293,8 @@ def make_mjx_rollout(spec: BipedSpec, gait: GaitConfig, precision: str = "highes
 def make_mjx_model_rollout(spec: BipedSpec, gait: GaitConfig, precision: str = "highest"):
     """Return ``rollout(decision [D], fields) -> Samples`` (jit/vmap-able) on a robot of its
     own: ``fields`` a dict of :data:`MODEL_FIELDS` (replacing the spec's model's, see
-    :func:`with_fields`) and optionally :data:`SERVO_FIELDS` (:func:`servo_filter`). Vmapped
+    :func:`with_fields`), optionally :data:`SERVO_FIELDS` (:func:`servo_filter`) and
+    optionally :data:`PUSH_FIELDS` (a push on the torso, :attr:`MjxParts.advance`). Vmapped
     over decisions and fields together, every lane simulates a different robot (a batched
     model). Otherwise as :func:`make_mjx_rollout`."""
     parts = make_mjx_parts(spec, gait, precision)
@@ -284,7 +303,9 @@ def make_mjx_model_rollout(spec: BipedSpec, gait: GaitConfig, precision: str = "
         P.require_x64(precision)
         with P.matmul_scope(precision):
             d, ctrl = parts.start(decision, fields)
-            _, records = parts.advance(d, ctrl, with_fields(parts.model, fields))
+            push = (tuple(fields[k] for k in PUSH_FIELDS) if "push_force" in fields
+                    else None)
+            _, records = parts.advance(d, ctrl, with_fields(parts.model, fields), push)
             return samples_from_records(records)
 
     return rollout

@@ -34,6 +34,9 @@ from edagait_jax.sim.controls import make_controls_fn
 from edagait_jax.sim.trajectory import Samples, Trajectory, make_trajectory_fn
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+# The control vector of a rollout with external forces: ctrl, then every body's xfrc_applied
+# (mj_setState writes the components of a spec in this order).
+CONTROL_XFRC = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED)
 
 
 class NativeRollout:
@@ -87,20 +90,31 @@ class NativeRollout:
         out[:, self._qvel_adr:self._qvel_adr + nv] = qvel
         return out
 
-    def __call__(self, ctrl, qpos0, qvel0, models=None) -> Samples:
+    def __call__(self, ctrl, qpos0, qvel0, models=None, xfrc=None) -> Samples:
         """Roll out ``ctrl [P, N, 6]`` from ``qpos0, qvel0 [P, 9]``; return batched Samples.
         ``models``: optionally one ``MjModel`` per rollout (of this model's sizes), e.g. the
-        perturbed robots of :mod:`edagait_jax.robust`."""
+        perturbed robots of :mod:`edagait_jax.robust`. ``xfrc``: optionally external forces
+        ``[P, N, nbody * 6]``, each step's ``xfrc_applied`` (per body ``[fx, fy, fz, tx, ty,
+        tz]`` at its centre of mass, world frame), e.g. the pushes of
+        :func:`edagait_jax.robust.push_xfrc`; without them the rollout is that of before."""
         ctrl = np.asarray(ctrl, dtype=np.float64)
         qpos0 = np.asarray(qpos0, dtype=np.float64)
         qvel0 = np.asarray(qvel0, dtype=np.float64)
         p, n, _ = ctrl.shape
         if models is not None and len(models) != p:
             raise ValueError(f"models: one per rollout ({p}), got {len(models)}")
+        kw = {}
+        if xfrc is not None:
+            xfrc = np.asarray(xfrc, dtype=np.float64)
+            if xfrc.shape != (p, n, self.model.nbody * 6):
+                raise ValueError(f"xfrc must have shape [{p}, {n}, {self.model.nbody * 6}], "
+                                 f"got {xfrc.shape}")
+            ctrl = np.concatenate([ctrl, xfrc], -1)
+            kw["control_spec"] = CONTROL_XFRC
         state, sensordata = mj_rollout.rollout(
             self.model if models is None else list(models), self.datas,
             self.initial_states(qpos0, qvel0), ctrl,
-            persistent_pool=False,
+            persistent_pool=False, **kw,
         )
         nq, nv = self.model.nq, self.model.nv
         qpos = np.concatenate([qpos0[:, None], state[:, :, self._qpos_adr:self._qpos_adr + nq]], 1)
