@@ -305,6 +305,11 @@ def test_robust_host_objective_and_its_errors(gaits):
     assert isinstance(obj.problem, robust.RobustProblem) and obj.problem.perturbations.num == 2
     fitness, aux = obj(gaits, best_so_far=np.inf)
     assert fitness.shape == (2,) and np.all(np.isfinite(fitness))
+    pushed = runs.host_objective(runs.make_problem(cfg.with_overrides(
+        {"objective.robust_push": "5"}))).problem.perturbations
+    assert np.all(np.abs(pushed.push_force) <= 5) and np.any(pushed.push_force != 0)
+    with pytest.raises(ConfigError, match="robust_push"):
+        preset("paper").with_overrides({"objective.robust_push": "-1"})
     with pytest.raises(ConfigError, match="robust_risk"):
         preset("paper").with_overrides({"objective.robust_risk": "median"})
     with pytest.raises(ConfigError, match="robust_models"):

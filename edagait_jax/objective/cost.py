@@ -80,6 +80,9 @@ class ObjectiveConfig:
     robust_risk: str = "mean"
     robust_level: float = 0.75
     robust_seed: int = 0
+    # Peak horizontal push on the torso of each robot (N; robust.Perturbations.push, one push
+    # of 0.1 s at a random instant of the rollout); 0: no pushes (the default).
+    robust_push: float = 0.0
 
     def __post_init__(self):
         for name in ("beta_f", "beta_g"):
@@ -132,6 +135,9 @@ class ObjectiveConfig:
         if not (isinstance(self.robust_seed, int) and self.robust_seed >= 0):
             raise ValueError(f"ObjectiveConfig.robust_seed must be an int >= 0, got "
                              f"{self.robust_seed!r}")
+        if not (math.isfinite(self.robust_push) and self.robust_push >= 0):
+            raise ValueError(f"ObjectiveConfig.robust_push must be a finite force >= 0 (N), "
+                             f"got {self.robust_push!r}")
         for name in ("w_gc1", "w_gc2", "w_vc", "w_zc", "w_fall", "w_progress", "w_scuff",
                      "w_replay"):
             v = getattr(self, name)

@@ -108,7 +108,8 @@ def host_objective(prob) -> Callable:
     if o.robust_models > 0:  # eq. 12 over K perturbed robots (edagait_jax.robust)
         from edagait_jax import robust
 
-        ps = robust.sample(prob.spec, robust.Perturbations(), o.robust_models, o.robust_seed)
+        ps = robust.sample(prob.spec, robust.Perturbations(push=o.robust_push),
+                           o.robust_models, o.robust_seed)
         try:
             prob = robust.RobustProblem(prob, ps, o.robust_risk, o.robust_level)
         except ValueError as e:
