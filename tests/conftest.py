@@ -4,8 +4,17 @@ The command line turns on JAX's persistent compilation cache by default (under t
 directory). Tests that run the command line in-process or in subprocesses should neither write to
 the user's cache nor depend on what an earlier run left there, so the cache is off for the test
 session unless a test asks for it (tests/test_start.py builds its own environment for that).
+Ctrl-C is handled as in a terminal even when the suite was started with SIGINT ignored.
 """
 
 import os
+import signal
 
 os.environ.setdefault("EDAGAIT_COMPILE_CACHE", "0")
+
+# A shell that starts the suite in the background (``pytest &`` in a script) leaves SIGINT
+# ignored, and Python then installs no KeyboardInterrupt handler, in this process or in the
+# subprocesses it starts (an ignored signal is inherited across exec). The Ctrl-C tests need the
+# usual handling: restore it (a Python handler is reset to the default at exec).
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
