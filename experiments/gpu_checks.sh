@@ -13,6 +13,8 @@
 # speed:  the segmented evaluation on real generations at wider sigma0; tests/test_physics.py
 #         at `highest` without joint-limit rows (the fastest setting); the determinism part
 #         twice, in two processes, with fixed-order sums: equal bits across processes?
+# Needs evosax on the device's Python (--preset best is CMA-ES); without it the robust run fails
+# and the rest goes on.
 # Results: $OUT/log.txt, $OUT/robust_gpu.jsonl, $OUT/speed.jsonl, run folders, pytest output.
 set -u -o pipefail
 OUT=${OUT:-runs/gpu_checks}
