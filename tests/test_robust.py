@@ -440,3 +440,18 @@ def test_mjx_robust_ranks_like_native(mjx_robust):
     unpushed = free.raw_metrics_per_model(x)
     np.testing.assert_array_equal(unpushed["distance"][:, ~pushed], nat["distance"][:, ~pushed])
     assert np.all(unpushed["distance"][:, pushed] > 1.05 * nat["distance"][:, pushed])
+
+
+def test_a_robust_run_says_what_it_ranked(tmp_path, capsys):
+    """`optimize --robust K`: the summary's costs are the exact model's, so it names K and the
+    best robust fitness, and says so when no gait was feasible on all K robots."""
+    from edagait_jax.cli import main
+
+    assert main(["optimize", "--robust", "2", "--backend", "mujoco", "--generations", "2",
+                 "--population", "8", "--no-progress", "--no-figures",
+                 "--set", "objective.replay_steps=5", "--out", str(tmp_path / "r")]) == 0
+    out = capsys.readouterr().out
+    assert "ranked over 2 perturbed robots: best robust fitness" in out
+    rows = (tmp_path / "r" / "metrics.csv").read_text().splitlines()
+    best = float(rows[-1].split(",")[rows[0].split(",").index("best_so_far")])
+    assert (best >= 1000.0) == ("NO GAIT feasible on all 2" in out)

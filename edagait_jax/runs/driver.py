@@ -116,11 +116,18 @@ class RunSummary:
                       f"{n.get('replay_steps_walked', float('nan')):.0f} steps, "
                       f"{n.get('replay_distance', float('nan')):.2f} m); {self.num_replays} "
                       f"long replays confirmed the best so far")
+        robust = ""
+        if self.robust_models > 0:  # the costs above are the exact model's; say what was ranked
+            robust = (f" (ranked over {self.robust_models} perturbed robots: best robust fitness "
+                      f"{self.robust_best:.4f}"
+                      + (f", NO GAIT feasible on all {self.robust_models}; the figures here are "
+                         f"the exact model's" if self.robust_best >= 1000.0 else "") + ")")
         files = ", ".join(self.files())
         return (
             f"Done: {self.generations} generations ({self.evaluations} evaluations, "
             f"{self.backend} backend) in {self.wall_time:.1f} s this call "
-            f"({self.total_time:.1f} s in all). {verdict}; ZMP deviation {b['zmp_dev']:.3g} m^2 "
+            f"({self.total_time:.1f} s in all). {verdict}{robust}; ZMP deviation "
+            f"{b['zmp_dev']:.3g} m^2 "
             f"(nominal {n['zmp_dev']:.3g}), mean summed |torque| {b['torque']:.3f} N*m "
             f"(nominal {n['torque']:.3f}); steps walked {b['steps_walked']:.0f} of "
             f"{self.steps_total} (nominal {n['steps_walked']:.0f}), distance "
@@ -131,6 +138,9 @@ class RunSummary:
     steps_total: int = 0
     replay_steps: int = 0
     num_replays: int = 0
+    # A robust run (objective.robust_models = K > 0): K and the best robust fitness found.
+    robust_models: int = 0
+    robust_best: float = float("nan")
 
     def files(self) -> list[str]:
         """The run's files and folders that exist on disk (folders with a trailing slash)."""
@@ -290,6 +300,9 @@ def _run(cfg: RunConfig, run_dir: Path, where: dict, *, prob, resume: bool, prog
                       nominal=nom_m, wall_time=result.wall_time, total_time=total,
                       backend=prob.backend, figures=figs, steps_total=cfg.gait.num_steps,
                       replay_steps=cfg.objective.replay_steps,
-                      num_replays=getattr(objective, "num_replays", 0))
+                      num_replays=getattr(objective, "num_replays", 0),
+                      robust_models=cfg.objective.robust_models,
+                      robust_best=(float(final_rows[-1]["best_so_far"]) if final_rows
+                                   else float("nan")))
 
 
