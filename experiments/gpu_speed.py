@@ -61,12 +61,14 @@ VARIANTS = {
 }
 
 
-def log(out: Path, rec: dict) -> None:
+def log(out: Path, rec: dict, name: str = "speed.jsonl") -> None:
+    """Print ``rec`` (with the device and XLA flags) as one JSON line and append it to
+    ``out / name``."""
     rec = dict(rec, device=str(jax.local_devices()[0].device_kind),
                xla_flags=os.environ.get("XLA_FLAGS", ""))
     line = json.dumps(rec, default=float)
     print(line, flush=True)
-    with open(out / "speed.jsonl", "a") as f:
+    with open(out / name, "a") as f:
         f.write(line + "\n")
 
 

@@ -20,7 +20,6 @@ Each record is one JSON line in ``OUT/robust_gpu.jsonl`` (device and XLA flags i
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -31,22 +30,16 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import gpu_speed  # noqa: E402  (a script of this folder: its log and step count)
+
 from edagait_jax import BipedProblem, robust  # noqa: E402
 from edagait_jax.agreement import compare, sample_gaits  # noqa: E402
 from edagait_jax.objective.cost import INFEASIBLE  # noqa: E402
 
 
 def log(out: Path, rec: dict) -> None:
-    rec = dict(rec, device=str(jax.local_devices()[0].device_kind),
-               xla_flags=os.environ.get("XLA_FLAGS", ""))
-    line = json.dumps(rec, default=float)
-    print(line, flush=True)
-    with open(out / "robust_gpu.jsonl", "a") as f:
-        f.write(line + "\n")
-
-
-def steps_per_gait(problem) -> int:
-    return problem.gait.control_steps_per_step(problem.spec.timestep) * problem.gait.num_steps
+    """One JSON line of ``rec`` in ``out / robust_gpu.jsonl`` (and on stdout)."""
+    gpu_speed.log(out, rec, "robust_gpu.jsonl")
 
 
 def timed(fn, reps: int = 3) -> tuple[float, float]:
@@ -70,7 +63,7 @@ def part_throughput(args, out, ref):
     xb = sample_gaits(prob, b, 0.02, seed=1)
     ps = robust.sample(prob.spec, robust.Perturbations(), k, seed=0)
     rp = robust.RobustProblem(prob, ps)
-    n = steps_per_gait(prob)
+    n = gpu_speed.steps_per_gait(prob)
     first_p, plain = timed(lambda: prob.raw_metrics(xb))
     first_r, rob = timed(lambda: rp.raw_metrics_per_model(x))
     log(out, dict(part="throughput", backend="mjx", precision=prob.precision, rollouts=b,
