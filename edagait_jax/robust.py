@@ -432,6 +432,7 @@ class RobustProblem:
             self._fields = model_fields(load_model(problem.spec), perturbations, dt,
                                         num_steps=num_steps, push_duration=push_duration)
         self._metrics = None
+        self._tiled: dict = {}  # MJX: P -> the K robots' fields tiled for P gaits, on device
 
     def __getattr__(self, name):
         return getattr(self.problem, name)
@@ -447,7 +448,14 @@ class RobustProblem:
             raise ValueError(f"decisions must have shape [P, {prob.num_dims}], got {x.shape}")
         p, k = x.shape[0], ps.num
         if not self._native:  # row a * K + j: gait a on robot j
-            fields = {n: np.tile(v, (p,) + (1,) * (v.ndim - 1)) for n, v in self._fields.items()}
+            fields = self._tiled.get(p)
+            if fields is None:  # the same K robots every generation: tile and upload once per P
+                from edagait_jax.sim.precision import x64_scope
+
+                with x64_scope(sim.precision):  # float64 MJX keeps the fields in double
+                    fields = {n: jnp.asarray(np.tile(v, (p,) + (1,) * (v.ndim - 1)))
+                              for n, v in self._fields.items()}
+                self._tiled = {p: fields}
             m = sim.evaluate_models(np.repeat(x, k, 0), fields, prob.gait_metrics)
             return {name: np.asarray(v).reshape(p, k) for name, v in m.items()}
         ctrl, qpos, qvel = sim.controls(x)
