@@ -195,6 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="simulator (mujoco: native; mjx compiles for ~30 s on CPU)")
     e.add_argument("--json", action="store_true",
                    help="print JSON (metric names, values and units) instead of a table")
+    _check_options(e)
 
     s = sub.add_parser(
         "sweep", formatter_class=_Formatter,
@@ -230,6 +231,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="initial std (rad) around the nominal gait (default: the preset's)")
     s.add_argument("--backend", choices=BACKENDS, default=None,
                    help="simulator (default: the preset's, auto)")
+    _check_options(s)
     s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="any config field by dotted key (repeatable)")
     s.add_argument("--out", metavar="DIR", default=None,
@@ -329,7 +331,9 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("gait", metavar="GAIT.json", nargs="+", help="gait files written by optimize")
     q.add_argument("--num", type=_positive_int, default=200,
                    help="perturbed robots drawn (the same for every file)")
-    q.add_argument("--seed", type=int, default=0, help="seed of the perturbation draws")
+    q.add_argument("--seed", type=int, default=12345,
+                   help="seed of the perturbation draws (default 12345, the robots of the "
+                        "studies' 1,000-robot check; robust runs train on robust_seed 0)")
     q.add_argument("--steps", type=_positive_int, default=100, help="steps of each replay")
     q.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="a perturbation range, e.g. mass=0.2, friction=0.4,1.0, slope_deg=5 "
@@ -437,8 +441,19 @@ def _search_options(o: argparse.ArgumentParser) -> None:
                         "servos, slope; native MuJoCo, or MJX with batched models; "
                         "objective.robust_risk picks mean, "
                         "cvar or worst); 0: the exact model (paper: 0)")
+    _check_options(g)
     g.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="any config field by dotted key (repeatable)")
+
+
+def _check_options(g) -> None:
+    """The robustness check of the gait handed over (optimize, sweep, evaluate)."""
+    g.add_argument("--check", type=_integer, default=None, metavar="N",
+                   help="robustness check of the gait handed over: the share of N fresh "
+                        "perturbed robots it walks 100 steps on (objective.check_robots; "
+                        "default 200; 0 = off)")
+    g.add_argument("--no-check", action="store_const", const=0, dest="check",
+                   help="no robustness check (the same as --check 0)")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -450,6 +465,7 @@ FLAG_KEYS = {
     "seed": "eda.seed", "backend": "eda.backend", "strategy": "eda.strategy",
     "checkpoint_every": "eda.checkpoint_every", "precision": "eda.precision",
     "deterministic": "eda.deterministic", "robust": "objective.robust_models",
+    "check": "objective.check_robots",
 }
 #: The option a user types for each config key that has one (``eda.population`` ->
 #: ``--population``), so that errors name what was typed.
@@ -637,17 +653,30 @@ def cmd_evaluate(args: argparse.Namespace, argv: list[str]) -> int:
         prob = runs.make_problem(cfg, reference=ref, backend=args.backend)
         name = str(args.gait)
     (m,) = runs.evaluate_gaits(prob, decision[None])
+    if args.check is not None:  # the check's size is this command's, the robot the gait's
+        try:
+            cfg = cfg.with_overrides({"objective.check_robots": args.check})
+        except ConfigError as e:
+            raise UsageError(name_options(str(e), {"objective.check_robots": "--check"})) \
+                from None
+    check = None
+    if cfg.objective.check_robots > 0:
+        (check,) = runs.check_gaits(prob, decision[None], cfg.objective)
     if args.json:
         _print(json.dumps({"gait": "nominal" if args.nominal else str(args.gait),
                            "backend": prob.backend, "reference": list(prob.reference),
-                           "metrics": m, "units": {k: runs.METRIC_UNITS[k][0] for k in m}},
-                          indent=2))
+                           "metrics": m, "units": {k: runs.METRIC_UNITS[k][0] for k in m},
+                           "robustness": check}, indent=2))
         return 0
     _print(f"{name} on the {prob.backend} backend ({cfg.gait.num_steps} steps simulated, "
            f"{cfg.objective.replay_steps} in the long replay):")
     for k, v in m.items():
         unit, meaning = runs.METRIC_UNITS[k]
         _print(f"  {k:<19} {v:>12.6g} {'-' if unit == '1' else unit:<6} {meaning}")
+    if check is not None:
+        from edagait_jax.robust import check_line
+
+        _print(f"  robustness: {check_line(check)}")
     return 0
 
 
@@ -731,7 +760,8 @@ def cmd_sweep(args: argparse.Namespace, argv: list[str]) -> int:
 
     base = config_with_overrides(args.preset, {
         "eda.generations": args.generations, "objective.beta_f": args.beta_f,
-        "eda.sigma0": args.sigma0, "eda.backend": args.backend}, args.set)
+        "eda.sigma0": args.sigma0, "eda.backend": args.backend,
+        "objective.check_robots": args.check}, args.set)
     out = Path(args.out) if args.out else Path("runs") / time.strftime("sweep-%Y%m%d-%H%M%S")
     populations = [base.eda.population] if args.populations is None else args.populations
     try:
@@ -857,21 +887,22 @@ def cmd_robustness(args: argparse.Namespace, argv: list[str]) -> int:
                          ci95=[float(lo), float(hi)], median_steps=float(np.median(steps)),
                          q10_steps=float(np.quantile(steps, 0.1)),
                          median_distance_m=float(np.median(out["distance"][i]))))
-    if args.out:
-        _robustness_figure(Path(args.out), rows, out, args)
+    # The results first, the figure after: a figure that cannot be written loses nothing.
     if args.json:
         _print(json.dumps(dict(num=args.num, seed=args.seed, steps=args.steps,
                                ranges=dataclasses.asdict(ranges), wall_s=wall, gaits=rows),
                           indent=2))
-        return 0
-    _print(f"{args.num} perturbed robots (seed {args.seed}), {args.steps}-step replays, "
-           f"{wall:.1f} s:")
-    for r in rows:
-        _print(f"  {r['gait']}: walks {r['success_rate']:.1%} (95 % CI {r['ci95'][0]:.1%} to "
-               f"{r['ci95'][1]:.1%}); steps walked median {r['median_steps']:.0f}, 10th "
-               f"percentile {r['q10_steps']:.0f}")
+    else:
+        _print(f"{args.num} perturbed robots (seed {args.seed}), {args.steps}-step replays, "
+               f"{wall:.1f} s:")
+        for r in rows:
+            _print(f"  {r['gait']}: walks {r['success_rate']:.1%} (95 % CI {r['ci95'][0]:.1%} "
+                   f"to {r['ci95'][1]:.1%}); steps walked median {r['median_steps']:.0f}, 10th "
+                   f"percentile {r['q10_steps']:.0f}")
     if args.out:
-        _print(f"edagait: wrote {args.out}")
+        _robustness_figure(Path(args.out), rows, out, args)
+        if not args.json:
+            _print(f"edagait: wrote {args.out}")
     return 0
 
 

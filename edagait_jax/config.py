@@ -348,6 +348,12 @@ PRESETS: dict[str, RunConfig] = {
     # 16 threads match an H100 up to P = 1,024). 30 seeds: median cost 0.291 against 0.453 for
     # the paper's PBILc at the same budget (0.430 at its own 8,000).
     "best": RunConfig(eda=EDAConfig(strategy="cma_es", generations=100, backend="mujoco")),
+    # For a real robot (docs/results.md section 9, experiments/robust_preset_study.py): the
+    # best preset's CMA-ES, ranked by eq. 12 averaged over 8 perturbed robots redrawn every
+    # generation (common random numbers within a generation; objective.robust_redraw), for
+    # 200 generations (8,000 evaluations of 8 rollouts each).
+    "robust": RunConfig(objective=ObjectiveConfig(robust_models=8, robust_redraw=True),
+                        eda=EDAConfig(strategy="cma_es", generations=200, backend="mujoco")),
 }
 
 

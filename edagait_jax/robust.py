@@ -67,6 +67,12 @@ __all__ = ["PerturbationSet", "PerturbedReplay", "Perturbations", "RobustProblem
 
 # mujoco.rollout's control vector with pushes: the servo targets, then every body's
 # xfrc_applied (mj_setState's order: mjSTATE_CTRL before mjSTATE_XFRC_APPLIED).
+# The stream tags of the robots' seeds (numpy SeedSequence entropy): a redrawn run's training
+# robots come from (robust_seed, REDRAW_STREAM, population hash), the robustness check's from
+# (check_seed, CHECK_STREAM), the fixed training robots from the plain int robust_seed; three
+# streams that cannot meet.
+REDRAW_STREAM = 0x726F62  # "rob"
+CHECK_STREAM = 0x636B  # "ck"
 CONTROL_XFRC = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED)
 LINKS = ("torso", "thigh_l", "shank_l", "foot_l", "thigh_r", "shank_r", "foot_r")
 NUM_JOINTS = 6
@@ -168,10 +174,15 @@ def zero(num: int = 1) -> PerturbationSet:
                            np.zeros(num))
 
 
-def sample(spec: BipedSpec, perturbations: Perturbations, num: int, seed: int) -> PerturbationSet:
-    """Draw ``num`` perturbations, reproducibly from ``seed`` (numpy's PCG64)."""
+def sample(spec: BipedSpec, perturbations: Perturbations, num: int,
+           seed: int | tuple[int, ...]) -> PerturbationSet:
+    """Draw ``num`` perturbations, reproducibly from ``seed`` (numpy's PCG64 seeded by
+    ``SeedSequence(seed)``: an int, or a tuple of ints for a stream of its own, as the redrawn
+    training robots of :class:`RobustProblem` use)."""
     if not (isinstance(num, int) and num >= 1):
         raise ValueError(f"num must be an int >= 1, got {num!r}")
+    if isinstance(seed, tuple):
+        seed = list(seed)
     p = perturbations
     rng = np.random.default_rng(seed)
 
@@ -395,6 +406,11 @@ class RobustProblem:
     attribute is the wrapped problem's, so the long-replay confirmation
     (:class:`~edagait_jax.confirm.ConfirmedObjective`) still replays on the exact model.
 
+    With ``redraw`` (the ranges to draw from), every generation meets K new robots instead
+    (:meth:`generation_robots`; ``perturbations`` only gives K and the first robots): the same
+    K for all gaits of one generation (common random numbers), so the ranking within a
+    generation still compares, while the run cannot fit one fixed set of robots.
+
     Pushes (a non-zero ``push_force`` of ``perturbations``, each lasting ``push_duration`` s)
     are scheduled over the objective's own horizon (:func:`push_schedule` over its control
     steps): native MuJoCo gets them as ``xfrc_applied`` (:func:`push_xfrc`; 48 doubles per
@@ -404,9 +420,8 @@ class RobustProblem:
     """
 
     def __init__(self, problem, perturbations: PerturbationSet, risk: str = "mean",
-                 level: float = 0.75, push_duration: float = 0.1):
-        from edagait_jax.biped.model import load_model
-        from edagait_jax.sim.controls import control_times
+                 level: float = 0.75, push_duration: float = 0.1, redraw: Perturbations | None
+                 = None, redraw_seed: int = 0):
         from edagait_jax.sim.mjx import MjxSimulator
         from edagait_jax.sim.native import NativeSimulator
 
@@ -416,12 +431,25 @@ class RobustProblem:
                              "lockstep evaluation (eda.segments = 1)")
         if risk not in ("mean", "cvar", "worst"):
             raise ValueError(f"risk must be mean, cvar or worst, got {risk!r}")
-        self.problem, self.perturbations, self.risk, self.level = (problem, perturbations,
-                                                                   risk, level)
+        self.problem, self.risk, self.level = problem, risk, level
         self._native = isinstance(sim, NativeSimulator)
+        self._redraw, self._redraw_seed = redraw, redraw_seed
+        self._push_duration = push_duration
+        self._tiled: dict = {}  # MJX: P -> the K robots' fields tiled for P gaits, on device
+        self._metrics = None
+        self._use(perturbations)
+
+    def _use(self, perturbations: PerturbationSet) -> None:
+        """Makes ``perturbations`` the K robots of the next evaluations."""
+        from edagait_jax.biped.model import load_model
+        from edagait_jax.sim.controls import control_times
+
+        problem, sim, push_duration = self.problem, self.problem.simulator, self._push_duration
+        self.perturbations = perturbations
         dt = problem.spec.timestep
         num_steps = len(control_times(problem.spec, problem.gait))  # the rollout's horizon
         self._xfrc = None  # [K, N, nbody * 6] pushes of the native rollouts, or None
+        self._tiled = {}
         if self._native:
             self._models = [perturbed_model(sim.rollout.model, perturbations, i)
                             for i in range(perturbations.num)]
@@ -429,10 +457,21 @@ class RobustProblem:
                 self._xfrc = push_xfrc(sim.rollout.model, perturbations, num_steps, dt,
                                        push_duration)
         else:
-            self._fields = model_fields(load_model(problem.spec), perturbations, dt,
+            if not hasattr(self, "_base_model"):
+                self._base_model = load_model(problem.spec)
+            self._fields = model_fields(self._base_model, perturbations, dt,
                                         num_steps=num_steps, push_duration=push_duration)
-        self._metrics = None
-        self._tiled: dict = {}  # MJX: P -> the K robots' fields tiled for P gaits, on device
+
+    def generation_robots(self, decisions) -> PerturbationSet:
+        """The K robots a redrawn run (``redraw``) meets for the population ``decisions``:
+        drawn from ``(redraw_seed, crc32 of the population's float32 bytes)``, so every gait
+        of one generation meets the same robots, each generation new ones, and a resumed run
+        (the same populations) the same ones as the uninterrupted run."""
+        import zlib
+
+        tag = zlib.crc32(np.ascontiguousarray(decisions, np.float32).tobytes())
+        return sample(self.problem.spec, self._redraw, self.perturbations.num,
+                      (int(self._redraw_seed), REDRAW_STREAM, int(tag)))
 
     def __getattr__(self, name):
         return getattr(self.problem, name)
@@ -479,6 +518,8 @@ class RobustProblem:
         from edagait_jax.objective.cost import INFEASIBLE
 
         self.problem.ensure_reference()
+        if self._redraw is not None:
+            self._use(self.generation_robots(decisions))
         m = self.raw_metrics_per_model(decisions)
         p, k = m["zmp_dev"].shape
         flat = {name: jnp.asarray(v.reshape(-1)) for name, v in m.items()}
@@ -534,5 +575,52 @@ def robustness(spec: BipedSpec, gait: GaitConfig, decisions, perturbations: Pert
                 perturbations=ps)
 
 
+def check_robots(spec: BipedSpec, num: int, seed: int) -> PerturbationSet:
+    """The robots of the robustness check (:func:`check`): ``num`` draws of the default ranges
+    from the check's own stream ``(seed, CHECK_STREAM)``, which no training draw uses."""
+    return sample(spec, Perturbations(), num, (int(seed), CHECK_STREAM))
+
+
+def check(spec: BipedSpec, gait: GaitConfig, decisions, num: int = 200, seed: int = 12345,
+          num_steps: int = 100, **thresholds) -> list[dict]:
+    """The robustness check of the gaits handed over: each of ``decisions [G, D]`` replayed
+    as its gait file plays (:class:`PerturbedReplay`, native MuJoCo on the host's threads) on
+    the same ``num`` fresh robots (:func:`check_robots`) for ``num_steps`` steps.
+
+    Returns one JSON-ready dict per gait: ``robots``, ``seed``, ``steps``, ``walks`` (robots
+    walked on), ``share``, ``interval`` (95 % Wilson), ``median_steps`` and ``p10_steps``
+    (steps walked before a fall, over the robots), ``wall_s`` (the whole check's seconds).
+    """
+    import time
+
+    t0 = time.perf_counter()
+    x = np.atleast_2d(np.asarray(decisions, np.float64))
+    ps = check_robots(spec, num, seed)
+    res = PerturbedReplay(spec, gait, num_steps, **thresholds)(x, ps)
+    wall = time.perf_counter() - t0
+    out = []
+    for i in range(x.shape[0]):
+        k = int(np.sum(res.walks[i]))
+        lo, hi = wilson_interval(k, num)
+        out.append(dict(robots=num, seed=int(seed), steps=num_steps, walks=k, share=k / num,
+                        interval=[lo, hi],
+                        median_steps=float(np.median(res.steps_walked[i])),
+                        p10_steps=float(np.percentile(res.steps_walked[i], 10)),
+                        wall_s=round(wall, 3)))
+    return out
+
+
+def check_line(c: dict | None) -> str:
+    """One phrase for a check's result: ``walks on 97.0 % (95 % CI 93.6-98.6 %) of 200
+    perturbed robots (seed 12345; median 100 of 100 steps)``."""
+    if not c:
+        return "robustness not checked"
+    lo, hi = c["interval"]
+    return (f"walks on {100 * c['share']:.1f} % (95 % CI {100 * lo:.1f}-{100 * hi:.1f} %) of "
+            f"{c['robots']} perturbed robot{'s' * (c['robots'] != 1)} (check seed {c['seed']}; "
+            f"median {c['median_steps']:.0f} of {c['steps']} steps)")
+
+
+__all__ += ["CHECK_STREAM", "REDRAW_STREAM", "check", "check_line", "check_robots"]
 __all__ += ["LINKS", "has_pushes", "model_fields", "perturbed_model", "perturbed_targets",
             "push_schedule", "push_xfrc"]

@@ -21,6 +21,7 @@ import pytest
 from edagait_jax.agreement import compare, scored
 from edagait_jax.benchmark import solver_spec
 from edagait_jax.biped.gait import GaitConfig
+from edagait_jax.biped.spec import BipedSpec
 from edagait_jax.objective import constraints as C
 from edagait_jax.objective.cost import INFEASIBLE
 from edagait_jax.objective.zmp import centre_of_pressure, link_mass_inertia, zmp_x
@@ -202,3 +203,39 @@ def test_backends_agree_on_the_nominal_and_on_ranking(both):
     assert a["spearman_cost_feasible"] >= 0.5, summary
     assert a["overlap_mean"] >= 0.8, summary
     assert a["overlap_worst"] >= 0.7, summary
+
+
+def test_initial_contacts_are_active_and_the_first_step_is_the_same_in_both_backends():
+    """The initial pose starts every foot contact ``spec.initial_penetration`` deep (10 um), so
+    its constraint set is defined, not the sign of a rounding error: native MuJoCo's and MJX's
+    forward dynamics (the same equations of motion, float64) give the same accelerations in the
+    first state of a rollout. With the feet exactly on the floor MJX saw two of the four contacts
+    inactive (about +-1e-17 m) and its first accelerations differed by tens of rad/s^2."""
+    import mujoco
+    from mujoco import mjx
+
+    from edagait_jax.biped.gait import make_initial_state, nominal_decision
+    from edagait_jax.biped.model import load_model
+
+    spec, gait = BipedSpec(), GaitConfig()
+    model = load_model(spec)
+    init = make_initial_state(spec, gait)
+    rng = np.random.default_rng(3)
+    x0 = nominal_decision(spec, gait)
+    forward = None
+    for i, x in enumerate([x0] + list(x0 + rng.normal(0, 0.02, (2, x0.size)))):
+        qpos, qvel = (np.asarray(v, np.float64) for v in init(jnp.asarray(x, jnp.float32)))
+        d = mujoco.MjData(model)
+        d.qpos[:], d.qvel[:], d.ctrl[:] = qpos, qvel, qpos[3:]
+        mujoco.mj_forward(model, d)
+        # The nominal starts on both flat feet (heel and toe of each); a perturbed first pose
+        # on its lowest sphere(s); the lowest is initial_penetration deep (to the float32
+        # rounding of the pose, 0.1 um).
+        assert d.ncon == 4 if i == 0 else d.ncon >= 1
+        np.testing.assert_allclose(d.contact.dist[:d.ncon].min(), -spec.initial_penetration,
+                                   atol=1e-7)
+        with x64_scope("float64"):
+            if forward is None:
+                mx, forward = mjx.put_model(model), jax.jit(mjx.forward)
+            qacc = np.asarray(forward(mx, mjx.put_data(model, d)).qacc)
+        np.testing.assert_allclose(qacc, d.qacc, rtol=1e-6, atol=1e-6)

@@ -214,8 +214,10 @@ def make_initial_state(spec: BipedSpec, gait: GaitConfig):
 
     The stance (right) foot is flat on the floor with its ankle at x = 0; the torso pitch
     follows from that (``pitch = hip_r - knee_r + ankle_r``); the root height puts the lowest
-    contact sphere on the floor. Joint rates are the splines' at t = 0 and the root velocity is
-    the one that keeps the stance foot still (a consistent start, not a robot thrown forward).
+    contact sphere ``spec.initial_penetration`` (10 um) into the floor, so that every contact
+    of the first pose starts active in every backend. Joint rates are the splines' at t = 0
+    and the root velocity is the one that keeps the stance foot still (a consistent start, not
+    a robot thrown forward).
     """
     fk = make_forward_kinematics(spec)
     targets = make_target_fn(gait)
@@ -229,7 +231,7 @@ def make_initial_state(spec: BipedSpec, gait: GaitConfig):
         kin = fk(q0)
         ankle_r_x = kin.foot_points[2, 0] + spec.heel_length - r  # flat foot: heel + offset
         lowest = jnp.min(kin.foot_points[:, 1])
-        qpos = q0.at[0].set(-ankle_r_x).at[1].set(r - lowest)
+        qpos = q0.at[0].set(-ankle_r_x).at[1].set(r - lowest - spec.initial_penetration)
         pitch_rate = qd_j[3] - qd_j[4] + qd_j[5]
         v_rel = jnp.concatenate([jnp.zeros(2), pitch_rate[None], qd_j])
         _, heel_vel = jax.jvp(lambda q: fk(q).foot_points[2], (qpos,), (v_rel,))

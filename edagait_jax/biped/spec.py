@@ -63,6 +63,14 @@ class BipedSpec:
     foot_width: float = 0.06  # visual only
     torso_depth: float = 0.06  # torso extent along x, for its inertia
     contact_radius: float = 0.005  # heel and toe contact spheres
+    # How deep the feet start in the floor (m). The first key pose is placed with its lowest
+    # contact sphere this far below the floor, not exactly on it: at exactly zero the four
+    # contact distances come out near +-1e-17 m and their sign is the rounding of each
+    # backend's forward kinematics (native MuJoCo had all four active, MJX two), so the first
+    # step's contact forces and the first ZMP sample differed between the backends. 10 um is
+    # far inside the contacts' own penetration under load (about 0.36 mm with the first pose held
+    # for 1 s) and makes the initial contact set defined: every foot contact starts active.
+    initial_penetration: float = 1e-5
 
     # GC2: joint limits (lower, upper) in radians, for hip, knee, ankle.
     hip_range: tuple[float, float] = (-1.2, 1.2)
@@ -109,7 +117,7 @@ class BipedSpec:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ValueError(f"BipedSpec.{name} must be a finite number > 0, got {value!r}")
-        for name in ("armature", "damping"):
+        for name in ("armature", "damping", "initial_penetration"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"BipedSpec.{name} must be >= 0, got {value!r}")

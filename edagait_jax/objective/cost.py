@@ -83,6 +83,19 @@ class ObjectiveConfig:
     # Peak horizontal push on the torso of each robot (N; robust.Perturbations.push, one push
     # of 0.1 s at a random instant of the rollout); 0: no pushes (the default).
     robust_push: float = 0.0
+    # Fresh robots every generation instead of the same K all run: generation g's K robots are
+    # drawn from (robust_seed, a hash of generation g's population), so all P gaits of one
+    # generation meet the same K robots (common random numbers: their ranking compares) while
+    # no robot is met twice, and the run cannot fit a fixed set; the hash makes a resumed run
+    # draw what the uninterrupted one drew.
+    robust_redraw: bool = False
+    # The robustness check of every gait handed over (optimize, sweep, evaluate): the share of
+    # check_robots fresh perturbed robots (robust.Perturbations' default ranges, drawn from
+    # check_seed, never a training seed) on which the gait walks check_steps steps in the long
+    # replay, with its 95 % Wilson interval. 0 robots: no check.
+    check_robots: int = 200
+    check_seed: int = 12345
+    check_steps: int = 100
 
     def __post_init__(self):
         for name in ("beta_f", "beta_g"):
@@ -135,6 +148,18 @@ class ObjectiveConfig:
         if not (isinstance(self.robust_seed, int) and self.robust_seed >= 0):
             raise ValueError(f"ObjectiveConfig.robust_seed must be an int >= 0, got "
                              f"{self.robust_seed!r}")
+        for name, low in (("check_robots", 0), ("check_seed", 0), ("check_steps", 1)):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
+                raise ValueError(f"ObjectiveConfig.{name} must be an int >= {low}, got {v!r}")
+        if not isinstance(self.robust_redraw, bool):
+            raise ValueError(f"ObjectiveConfig.robust_redraw must be true or false, got "
+                             f"{self.robust_redraw!r}")
+        if self.robust_models > 0 and not self.robust_redraw and (
+                self.robust_seed == self.check_seed):
+            raise ValueError(f"ObjectiveConfig.robust_seed = {self.robust_seed} is the check's "
+                             "seed (check_seed): the robustness check must meet robots the run "
+                             "did not optimize against; choose another robust_seed")
         if not (math.isfinite(self.robust_push) and self.robust_push >= 0):
             raise ValueError(f"ObjectiveConfig.robust_push must be a finite force >= 0 (N), "
                              f"got {self.robust_push!r}")

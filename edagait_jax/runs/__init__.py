@@ -21,6 +21,7 @@ experiments do.
 
 
 from edagait_jax.runs.build import (  # noqa: F401
+    check_gaits,
     check_robust,
     evaluate_gaits,
     host_objective,

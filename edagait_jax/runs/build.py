@@ -108,10 +108,12 @@ def host_objective(prob) -> Callable:
     if o.robust_models > 0:  # eq. 12 over K perturbed robots (edagait_jax.robust)
         from edagait_jax import robust
 
-        ps = robust.sample(prob.spec, robust.Perturbations(push=o.robust_push),
-                           o.robust_models, o.robust_seed)
+        ranges = robust.Perturbations(push=o.robust_push)
+        ps = robust.sample(prob.spec, ranges, o.robust_models, o.robust_seed)
         try:
-            prob = robust.RobustProblem(prob, ps, o.robust_risk, o.robust_level)
+            prob = robust.RobustProblem(prob, ps, o.robust_risk, o.robust_level,
+                                        redraw=ranges if o.robust_redraw else None,
+                                        redraw_seed=o.robust_seed)
         except ValueError as e:
             raise ConfigError(f"objective.robust_models: {e}") from None
     return ConfirmedObjective(prob, AUX_NAMES)
@@ -139,6 +141,20 @@ def evaluate_gaits(prob, decisions: np.ndarray, *, replay: bool = True) -> list[
                        replay_walks=float(long.walks[i]))
         out.append({k: row[k] for k in REPORT_METRICS if k in row})
     return out
+
+
+def check_gaits(prob, decisions: np.ndarray, objective=None) -> list[dict | None]:
+    """The robustness check of gaits handed over (:func:`edagait_jax.robust.check` with the
+    ``check_*`` settings and fall thresholds of ``objective``, by default the problem's): one
+    dict per row of ``decisions [G, D]``, or Nones when ``check_robots`` is 0."""
+    from edagait_jax import robust
+
+    o = objective or prob.objective
+    x = np.atleast_2d(np.asarray(decisions, np.float64))
+    if o.check_robots <= 0:
+        return [None] * x.shape[0]
+    return robust.check(prob.spec, prob.gait, x, o.check_robots, o.check_seed, o.check_steps,
+                        height_ratio=o.fall_height_ratio, max_pitch=o.fall_pitch)
 
 
 def long_replay(prob):

@@ -46,9 +46,10 @@ PROBLEM_SECTIONS = ("spec", "gait", "objective")
 _NOT_RESULTS = ("eda.seed", "eda.checkpoint_every")
 RUN_COLUMNS = ("run", "strategy", "P", "Q", "alpha", "sigma0", "seed", "generations",
                "evaluations", "best_cost", "zmp_dev_m2", "torque_Nm", "replay_steps",
-               "wall_s")
+               "walks_on", "wall_s")
 GROUP_COLUMNS = ("group", "seeds", "best_cost_median", "best_cost_iqr", "zmp_dev_m2_median",
-                 "torque_Nm_median", "replay_steps_median", "wall_s_median")
+                 "torque_Nm_median", "replay_steps_median", "walks_on_median", "walks_on_iqr",
+                 "wall_s_median")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,6 +61,7 @@ class Run:
       cfg, doc: its config and the whole config.json.
       metrics: metrics.csv as columns, each ``[G]`` (one row per generation).
       best: the best gait's metrics from best_gait.json (``cost``, ``zmp_dev``, ...), or {}.
+      robustness: best_gait.json's robustness check (share, interval, robots, seed), or None.
       wall_s: the run's wall time (config.json ``wall_time_s``, else the last ``elapsed_s``).
       wall_shared_by: how many runs shared that wall time (a sweep's vmapped program), 1 alone.
     """
@@ -71,6 +73,7 @@ class Run:
     best: dict[str, float]
     wall_s: float
     wall_shared_by: int
+    robustness: dict[str, Any] | None = None
 
     @property
     def generations(self) -> int:
@@ -109,6 +112,9 @@ class Comparison:
     def text(self) -> str:
         """The tables as printed by ``edagait compare``."""
         lines = [format_table([_shown(r) for r in self.run_rows], RUN_COLUMNS)]
+        if any(r.get("walks_on_of") for r in self.run_rows):
+            lines.append("walks_on: share of the robustness check's fresh perturbed robots "
+                         "(best_gait.json's robustness) the run's gait walks 100 steps on")
         if any(r["wall_shared_by"] > 1 for r in self.run_rows):
             lines.append("wall_s marked *: wall time of one sweep program that ran several runs "
                          "together (vmapped), shared by them, not a per-run time")
@@ -188,17 +194,21 @@ def load_run(path: Path) -> Run:
         raise RunError(f"{metrics_path}: no column {', '.join(missing)}")
     metrics = {k: np.asarray([r[k] for r in rows], np.float64) for k in rows[0]}
     best: dict[str, float] = {}
+    check = None
     if (path / GAIT_FILE).is_file():
         gait = _read_json(path / GAIT_FILE)
         m = gait.get("metrics") if isinstance(gait, dict) else None
         if isinstance(m, dict):
             best = {k: float(v) for k, v in m.items() if isinstance(v, int | float)}
+        c = gait.get("robustness") if isinstance(gait, dict) else None
+        if isinstance(c, dict) and isinstance(c.get("share"), int | float):
+            check = c
     wall = doc.get("wall_time_s")
     wall = float(wall) if isinstance(wall, int | float) else float(metrics["elapsed_s"][-1])
     sweep = doc.get("sweep")
     shared = int(sweep.get("runs_in_program", 1)) if isinstance(sweep, dict) else 1
     return Run(path=path, cfg=cfg, doc=doc, metrics=metrics, best=best, wall_s=wall,
-               wall_shared_by=max(shared, 1))
+               wall_shared_by=max(shared, 1), robustness=check)
 
 
 def _flat(cfg: RunConfig, sections: Sequence[str] | None = None) -> dict[str, Any]:
@@ -321,6 +331,8 @@ def run_row(run: Run) -> dict[str, Any]:
         "best_cost": run.best_cost, "zmp_dev_m2": run.best.get("zmp_dev", math.nan),
         "torque_Nm": run.best.get("torque", math.nan),
         "replay_steps": run.best.get("replay_steps_walked", math.nan) if replay_of else math.nan,
+        "walks_on": (float(run.robustness["share"]) if run.robustness else math.nan),
+        "walks_on_of": run.robustness["robots"] if run.robustness else None,
         "replay_of": replay_of, "wall_s": run.wall_s, "wall_shared_by": run.wall_shared_by,
     }
 
@@ -339,10 +351,21 @@ def group_row(group: Group, rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "zmp_dev_m2_median": _iqr([r["zmp_dev_m2"] for r in rows])[0],
         "torque_Nm_median": _iqr([r["torque_Nm"] for r in rows])[0],
         "replay_steps_median": _iqr([r["replay_steps"] for r in rows])[0],
+        **_walks_on(rows),
         "wall_s_median": _iqr([r["wall_s"] for r in rows])[0],
         "wall_shared_by": max(r["wall_shared_by"] for r in rows),
         "runs": [r["run"] for r in rows],
     }
+
+
+def _walks_on(rows: Sequence[dict[str, Any]]) -> dict[str, float]:
+    """Median and IQR of the runs' robustness-check shares (NaN where no run was checked)."""
+    shares = [r["walks_on"] for r in rows if not math.isnan(r["walks_on"])]
+    if not shares:
+        return {"walks_on_median": math.nan, "walks_on_iqr": math.nan}
+    med, q25, q75 = _iqr(shares)
+    return {"walks_on_median": med, "walks_on_q25": q25, "walks_on_q75": q75,
+            "walks_on_iqr": q75 - q25}
 
 
 def _shown(row: dict[str, Any]) -> dict[str, Any]:
@@ -358,6 +381,8 @@ def _shown(row: dict[str, Any]) -> dict[str, Any]:
             out[k] = f"{v:.0f}/{row['replay_of']}"
         elif k == "replay_steps_median":
             out[k] = f"{v:.0f}"
+        elif k in ("walks_on", "walks_on_median", "walks_on_iqr"):
+            out[k] = f"{100 * v:.1f}%"
         elif k in ("wall_s", "wall_s_median"):
             out[k] = f"{v:.1f}" + ("*" if row.get("wall_shared_by", 1) > 1 else "")
         elif k in ("zmp_dev_m2", "zmp_dev_m2_median"):

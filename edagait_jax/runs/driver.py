@@ -11,7 +11,9 @@ from pathlib import Path
 import numpy as np
 
 from edagait_jax.config import RunConfig
+from edagait_jax.robust import check_line
 from edagait_jax.runs.build import (
+    check_gaits,
     check_robust,
     evaluate_gaits,
     host_objective,
@@ -123,6 +125,8 @@ class RunSummary:
                       + (f", NO GAIT feasible on all {self.robust_models}; the figures here are "
                          f"the exact model's" if self.robust_best >= 1000.0 else "") + ")")
         files = ", ".join(self.files())
+        check = (f" Robustness: the gait {check_line(self.robustness)}." if self.robustness
+                 else "")
         return (
             f"Done: {self.generations} generations ({self.evaluations} evaluations, "
             f"{self.backend} backend) in {self.wall_time:.1f} s this call "
@@ -131,7 +135,7 @@ class RunSummary:
             f"(nominal {n['zmp_dev']:.3g}), mean summed |torque| {b['torque']:.3f} N*m "
             f"(nominal {n['torque']:.3f}); steps walked {b['steps_walked']:.0f} of "
             f"{self.steps_total} (nominal {n['steps_walked']:.0f}), distance "
-            f"{b['distance']:.3f} m (nominal {n['distance']:.3f} m){replay}. Files in "
+            f"{b['distance']:.3f} m (nominal {n['distance']:.3f} m){replay}.{check} Files in "
             f"{self.run_dir}: {files}."
         )
 
@@ -141,6 +145,8 @@ class RunSummary:
     # A robust run (objective.robust_models = K > 0): K and the best robust fitness found.
     robust_models: int = 0
     robust_best: float = float("nan")
+    # The robustness check of the gait handed over (edagait_jax.robust.check), or None.
+    robustness: dict | None = None
 
     def files(self) -> list[str]:
         """The run's files and folders that exist on disk (folders with a trailing slash)."""
@@ -267,8 +273,17 @@ def _run(cfg: RunConfig, run_dir: Path, where: dict, *, prob, resume: bool, prog
                     if steps > 0 else "evaluating the best and the nominal gait")
          + f"; writing {GAIT_FILE}")
     best_m, nom_m = evaluate_gaits(prob, np.stack([best, nominal]))
+    check = None
+    if cfg.objective.check_robots > 0:
+        where["stage"] = "the robustness check"
+        o = cfg.objective
+        _say(progress, f"robustness check: replaying the best gait on {o.check_robots} fresh "
+                       f"perturbed robots for {o.check_steps} steps (--no-check skips it)")
+        check = check_gaits(prob, best[None])[0]
+        _say(progress, f"robustness: {check_line(check)}, {check['wall_s']:.1f} s")
     doc = gait_document(cfg, best, metrics=best_m, nominal_metrics=nom_m,
-                        reference=prob.reference, source=str(run_dir), degrees=degrees)
+                        reference=prob.reference, source=str(run_dir), degrees=degrees,
+                        robustness=check)
     write_gait(run_dir / GAIT_FILE, doc)
     if degrees:
         write_gait(run_dir / GAIT_DEG_FILE, degrees_document(doc))
@@ -294,7 +309,8 @@ def _run(cfg: RunConfig, run_dir: Path, where: dict, *, prob, resume: bool, prog
     total = final_rows[-1]["elapsed_s"] if final_rows else result.wall_time
     where["stage"] = "the final config.json"
     write_config(run_dir, cfg, prob, command=command, status="done",
-                 extra={"generations_done": len(final_rows), "wall_time_s": total})
+                 extra={"generations_done": len(final_rows), "wall_time_s": total,
+                        "summary": _summary_doc(best_m, nom_m, check)})
     return RunSummary(run_dir=run_dir, generations=len(final_rows),
                       evaluations=len(final_rows) * cfg.eda.population, best=best_m,
                       nominal=nom_m, wall_time=result.wall_time, total_time=total,
@@ -303,6 +319,15 @@ def _run(cfg: RunConfig, run_dir: Path, where: dict, *, prob, resume: bool, prog
                       num_replays=getattr(objective, "num_replays", 0),
                       robust_models=cfg.objective.robust_models,
                       robust_best=(float(final_rows[-1]["best_so_far"]) if final_rows
-                                   else float("nan")))
+                                   else float("nan")),
+                      robustness=check)
+
+
+def _summary_doc(best: dict, nominal: dict, check: dict | None) -> dict:
+    """``config.json``'s summary of a finished run: the handed-over gait's exact-model cost,
+    long replay and robustness check (None when the check is off), and the nominal's cost."""
+    return {"best_cost": best["cost"], "nominal_cost": nominal["cost"],
+            "replay_steps_walked": best.get("replay_steps_walked"),
+            "robustness": check}
 
 

@@ -34,7 +34,7 @@ def one_cycle(cfg: RunConfig, decision: np.ndarray) -> dict[str, np.ndarray]:
 
 def gait_document(cfg: RunConfig, decision: np.ndarray, *, metrics: dict | None = None,
                   nominal_metrics: dict | None = None, reference=None, source: str = "",
-                  degrees: bool = False) -> dict[str, Any]:
+                  degrees: bool = False, robustness: dict | None = None) -> dict[str, Any]:
     decision = np.asarray(decision, np.float64)
     cyc = one_cycle(cfg, decision)
     spec, gait = cfg.spec, cfg.gait
@@ -68,6 +68,7 @@ def gait_document(cfg: RunConfig, decision: np.ndarray, *, metrics: dict | None 
         "metrics": metrics,
         "nominal_metrics": nominal_metrics,
         "long_replay": _long_replay_doc(cfg, metrics),
+        "robustness": _robustness_doc(robustness),
         "reference": list(reference) if reference is not None else None,
         "config": cfg.to_dict(),
     }
@@ -97,6 +98,20 @@ def _long_replay_doc(cfg: RunConfig, metrics: dict | None) -> dict[str, Any] | N
                      f"|torso pitch| < {math.degrees(cfg.objective.fall_pitch):.0f} deg, "
                      f"finite state",
     }
+
+
+def _robustness_doc(check: dict | None) -> dict[str, Any] | None:
+    """The robustness check of the gait (:func:`edagait_jax.robust.check`), as its gait file
+    records it, with a sentence saying what it is."""
+    if not check:
+        return None
+    from edagait_jax.robust import check_line
+
+    return {**check, "note": f"{check_line(check)}: replayed from this file in native MuJoCo "
+                             f"on robots drawn with the default ranges of "
+                             f"edagait_jax.robust.Perturbations (masses, torso CoM, friction, "
+                             f"servo gain, lag and play, floor slope) that no run optimizes "
+                             f"against"}
 
 
 def write_gait(path: Path, doc: dict) -> None:

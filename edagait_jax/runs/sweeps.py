@@ -30,7 +30,13 @@ import numpy as np
 
 import edagait_jax
 from edagait_jax.config import RunConfig
-from edagait_jax.runs.build import evaluate_gaits, host_objective, make_problem, make_strategy
+from edagait_jax.runs.build import (
+    check_gaits,
+    evaluate_gaits,
+    host_objective,
+    make_problem,
+    make_strategy,
+)
 from edagait_jax.runs.files import (
     CONFIG_FILE,
     GAIT_FILE,
@@ -58,7 +64,8 @@ SWEEP_RUNS_DIR = "runs"
 SWEEP_FORMAT = "edagait-sweep/1"
 SWEEP_COLUMNS = ("population", "selected", "learning_rate", "seed", "best_cost", "zmp_dev",
                  "torque", "steps_walked", "distance", "replay_steps_walked", "replay_distance",
-                 "evaluations", "runs_in_program", "program_wall_s", "program_evals_per_s",
+                 "robust_share", "robust_lo", "robust_hi", "evaluations", "runs_in_program",
+                 "program_wall_s", "program_evals_per_s",
                  "run_dir")
 #: What the two program columns mean, printed under the table.
 WALL_NOTE = ("program_wall_s: wall time of the one program that ran runs_in_program runs "
@@ -197,10 +204,15 @@ def run_sweep(base: RunConfig, populations: Sequence[int], learning_rates: Seque
         wall = time.perf_counter() - t0
         best = np.asarray(states.best_solution)
         *scored, nominal_m = evaluate_gaits(prob, np.concatenate([best, nominal[None]]))
+        if progress is not None and base.objective.check_robots > 0:
+            progress(f"  robustness check of {len(group)} gait{'s' * (len(group) > 1)} on "
+                     f"{base.objective.check_robots} fresh perturbed robots")
+        checks = check_gaits(prob, best)
         for i, (cfg, m) in enumerate(zip(group, scored, strict=True)):
             name = run_name(cfg.eda.population, cfg.eda.learning_rate, cfg.eda.seed)
             _write_run(out / SWEEP_RUNS_DIR / name, cfg, prob, best[i], m, nominal_m,
-                       records[i], wall, len(group), command)
+                       records[i], wall, len(group), command, checks[i])
+            c = checks[i] or {"share": float("nan"), "interval": [float("nan")] * 2}
             evals = cfg.eda.generations * cfg.eda.population
             row = dict(population=cfg.eda.population, selected=cfg.eda.selected,
                        learning_rate=cfg.eda.learning_rate, seed=cfg.eda.seed,
@@ -208,7 +220,8 @@ def run_sweep(base: RunConfig, populations: Sequence[int], learning_rates: Seque
                        steps_walked=m["steps_walked"], distance=m["distance"],
                        replay_steps_walked=m.get("replay_steps_walked", float("nan")),
                        replay_distance=m.get("replay_distance", float("nan")),
-                       evaluations=evals, runs_in_program=len(group),
+                       robust_share=c["share"], robust_lo=c["interval"][0],
+                       robust_hi=c["interval"][1], evaluations=evals, runs_in_program=len(group),
                        program_wall_s=round(wall, 3),
                        program_evals_per_s=round(evals * len(group) / wall, 1),
                        run_dir=f"{SWEEP_RUNS_DIR}/{name}")
@@ -216,7 +229,9 @@ def run_sweep(base: RunConfig, populations: Sequence[int], learning_rates: Seque
             if progress is not None:
                 progress(f"  [{len(rows)}/{len(grid)}] P={row['population']} "
                          f"alpha={row['learning_rate']} seed={row['seed']}: best cost "
-                         f"{row['best_cost']:.4f}")
+                         f"{row['best_cost']:.4f}"
+                         + (f", walks on {100 * c['share']:.1f} % of the check's robots"
+                            if checks[i] else ""))
         if progress is not None:
             progress(f"  {len(group)} run{'s' * (len(group) > 1)} of P={group[0].eda.population}"
                      f" in one program{' (vmapped together)' * (len(group) > 1)}: {wall:.1f} s")
@@ -228,7 +243,7 @@ def run_sweep(base: RunConfig, populations: Sequence[int], learning_rates: Seque
 
 def _write_run(run_dir: Path, cfg: RunConfig, prob, best: np.ndarray, metrics: dict,
                nominal_metrics: dict, records: list[dict], wall: float, shared_by: int,
-               command: list[str] | None) -> None:
+               command: list[str] | None, check: dict | None = None) -> None:
     """One sweep run's directory: model.xml, metrics.csv, best_gait.json, config.json."""
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / MODEL_FILE).write_text(prob.mjcf)
@@ -236,7 +251,7 @@ def _write_run(run_dir: Path, cfg: RunConfig, prob, best: np.ndarray, metrics: d
     write_gait(run_dir / GAIT_FILE,
                gait_document(cfg, np.asarray(best, np.float64), metrics=metrics,
                              nominal_metrics=nominal_metrics, reference=prob.reference,
-                             source=str(run_dir)))
+                             source=str(run_dir), robustness=check))
     note = ("this run was one of the runs_in_program runs vmapped together in one program: "
             "wall_time_s and the elapsed_s of metrics.csv are that program's wall time, "
             "shared by its runs" if shared_by > 1 else
@@ -244,7 +259,11 @@ def _write_run(run_dir: Path, cfg: RunConfig, prob, best: np.ndarray, metrics: d
     write_config(run_dir, cfg, prob, command=command, status="done",
                  extra={"generations_done": len(records), "wall_time_s": round(wall, 4),
                         "sweep": {"dir": "../..", "runs_in_program": shared_by,
-                                  "wall_time_shared": shared_by > 1, "note": note}})
+                                  "wall_time_shared": shared_by > 1, "note": note},
+                        "summary": {"best_cost": metrics["cost"],
+                                    "nominal_cost": nominal_metrics["cost"],
+                                    "replay_steps_walked": metrics.get("replay_steps_walked"),
+                                    "robustness": check}})
 
 
 def format_table(rows: list[dict], columns) -> str:

@@ -39,20 +39,35 @@ STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 CONTROL_XFRC = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED)
 
 
+def default_threads() -> int:
+    """Threads of the native rollouts: ``$EDAGAIT_THREADS`` when set (e.g. several runs side by
+    side on one machine, each with its share of the cores), else every CPU core."""
+    text = os.environ.get("EDAGAIT_THREADS", "").strip()
+    if text:
+        try:
+            n = int(text)
+        except ValueError:
+            n = 0
+        if n < 1:
+            raise ValueError(f"EDAGAIT_THREADS must be an integer >= 1, got {text!r}")
+        return n
+    return os.cpu_count() or 1
+
+
 class NativeRollout:
     """Batched native rollouts of servo-target sequences.
 
     Args:
       spec: the biped (its model is compiled once here).
       gait: gives the number of control steps and the sample stride.
-      num_threads: worker threads (default: every CPU core).
+      num_threads: worker threads (default: :func:`default_threads`, every CPU core).
     """
 
     def __init__(self, spec: BipedSpec, gait: GaitConfig, num_threads: int | None = None):
         self.model = load_model(spec)
         self.dt = spec.timestep
         self.stride = gait.sample_stride(self.dt)
-        self.num_threads = num_threads or os.cpu_count() or 1
+        self.num_threads = num_threads or default_threads()
         self.datas = [mujoco.MjData(self.model) for _ in range(self.num_threads)]
         self.nstate = mujoco.mj_stateSize(self.model, STATE_SPEC)
         d = mujoco.MjData(self.model)

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import functools
 import math
-import os
 from typing import NamedTuple
 
 import mujoco
@@ -65,7 +64,9 @@ class LongReplay:
         self.dt = spec.timestep
         self.per_step = gait.control_steps_per_step(spec.timestep)
         self.cycle = make_cycle_fn(spec, gait)
-        threads = num_threads or os.cpu_count() or 1
+        from edagait_jax.sim.native import default_threads
+
+        threads = num_threads or default_threads()
         self._datas = [mujoco.MjData(self.model) for _ in range(threads)]
         d = mujoco.MjData(self.model)
         self.nstate = mujoco.mj_stateSize(self.model, STATE_SPEC)
