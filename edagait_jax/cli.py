@@ -488,9 +488,26 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
     return config_with_overrides(args.preset, flags, args.set)
 
 
+def default_check_robots() -> int:
+    """Robots of the robustness check when no option names them: ``$EDAGAIT_CHECK_ROBOTS``
+    where set (e.g. 0 on a machine that runs many small jobs; the test suite uses 4), else
+    ``objective.check_robots``'s default, 200."""
+    from edagait_jax.objective.cost import ObjectiveConfig
+
+    text = os.environ.get("EDAGAIT_CHECK_ROBOTS", "").strip()
+    if not text:
+        return ObjectiveConfig().check_robots
+    if not text.isdigit():
+        raise UsageError(f"EDAGAIT_CHECK_ROBOTS must be an integer >= 0, got {text!r}")
+    return int(text)
+
+
 def config_with_overrides(preset_name: str, flags: dict[str, Any], sets: list[str]) -> RunConfig:
-    """Preset, then the given dotted keys (None = not given), then ``--set KEY=VALUE`` items."""
+    """Preset, then the given dotted keys (None = not given), then ``--set KEY=VALUE`` items.
+    The robustness check's size, when not given, is :func:`default_check_robots`."""
     flags = {k: v for k, v in flags.items() if v is not None}
+    if "objective.check_robots" not in flags and "EDAGAIT_CHECK_ROBOTS" in os.environ:
+        flags["objective.check_robots"] = default_check_robots()
     typed = {k: KEY_OPTIONS[k] for k in flags if k in KEY_OPTIONS}
     if "eda.population" in flags and "eda.selected" not in flags:
         flags["eda.selected"] = max(2, flags["eda.population"] // 2)
@@ -653,9 +670,11 @@ def cmd_evaluate(args: argparse.Namespace, argv: list[str]) -> int:
         prob = runs.make_problem(cfg, reference=ref, backend=args.backend)
         name = str(args.gait)
     (m,) = runs.evaluate_gaits(prob, decision[None])
-    if args.check is not None:  # the check's size is this command's, the robot the gait's
+    # The check's size is this command's (--check, else the default), the robot the gait's.
+    n = default_check_robots() if args.check is None else args.check
+    if n != cfg.objective.check_robots:
         try:
-            cfg = cfg.with_overrides({"objective.check_robots": args.check})
+            cfg = cfg.with_overrides({"objective.check_robots": n})
         except ConfigError as e:
             raise UsageError(name_options(str(e), {"objective.check_robots": "--check"})) \
                 from None

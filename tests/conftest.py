@@ -11,6 +11,10 @@ import os
 import signal
 
 os.environ.setdefault("EDAGAIT_COMPILE_CACHE", "0")
+# The robustness check that ends every run replays the gait on 200 robots (about 8 s on two
+# cores); the suite's many small runs check on 4 (the same code), tests of the check itself
+# name their size with --check.
+os.environ.setdefault("EDAGAIT_CHECK_ROBOTS", "4")
 
 # A shell that starts the suite in the background (``pytest &`` in a script) leaves SIGINT
 # ignored, and Python then installs no KeyboardInterrupt handler, in this process or in the

@@ -70,7 +70,7 @@ def recorded_run(tmp_path_factory):
     try:
         buf = io.StringIO()
         with contextlib.redirect_stdout(buf):
-            rc = main(["optimize", *TINY, "--sigma0", "0.05", "--generations", "2", "--out",
+            rc = main(["optimize", *TINY, "--sigma0", "0.03", "--generations", "2", "--out",
                        str(out), "--no-figures"])
     finally:
         mp.undo()
@@ -185,7 +185,7 @@ def test_resume_appends_the_same_counts_as_a_straight_run(recorded_run, tmp_path
     shutil.copytree(recorded_run[0], resumed)
     assert main(["resume", str(resumed), "--generations", "3", "--no-progress",
                  "--no-figures"]) == 0
-    assert main(["optimize", *TINY, "--sigma0", "0.05", "--generations", "3", "--out",
+    assert main(["optimize", *TINY, "--sigma0", "0.03", "--generations", "3", "--out",
                  str(tmp_path / "straight"), "--no-figures"]) == 0
     a, b = _rows(resumed / "metrics.csv")[1], _rows(tmp_path / "straight" / "metrics.csv")[1]
     for col in ("num_feasible", "num_infeasible", "num_failed", "best_cost"):
