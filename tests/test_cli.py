@@ -182,6 +182,12 @@ def test_sweep(tmp_path: Path, capsys):
         rows = list(csv.DictReader(f))
     assert len(rows) == 2 and {r["learning_rate"] for r in rows} == {"0.01", "0.1"}
     assert "best_cost" in capsys.readouterr().out
+    # Every run's gait is checked on the same fresh robots (4 in the suite): its share and
+    # interval in the table and in its best_gait.json.
+    for r in rows:
+        gait = json.loads((out / r["run_dir"] / "best_gait.json").read_text())["robustness"]
+        assert gait["robots"] == 4 and float(r["robust_share"]) == gait["share"]
+        assert float(r["robust_lo"]) <= gait["share"] <= float(r["robust_hi"])
 
 
 # ----------------------------------------------------------------------------------------------

@@ -95,6 +95,9 @@ def test_compare_json_has_every_run(runs, tmp_path, capsys):
         assert r["replay_of"] == 100 and 0 <= r["replay_steps"] <= 100
         assert r["wall_s"] > 0 and r["wall_shared_by"] == 1
         assert r["zmp_dev_m2"] > 0 and r["torque_Nm"] > 0
+        # The robustness check of the run's gait, as its best_gait.json stores it.
+        check = json.loads((run / "best_gait.json").read_text())["robustness"]
+        assert r["walks_on"] == check["share"] and r["walks_on_of"] == check["robots"]
     assert doc["figure"] == str(tmp_path / "c.png") and doc["warnings"] == []
 
 

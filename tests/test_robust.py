@@ -455,3 +455,98 @@ def test_a_robust_run_says_what_it_ranked(tmp_path, capsys):
     rows = (tmp_path / "r" / "metrics.csv").read_text().splitlines()
     best = float(rows[-1].split(",")[rows[0].split(",").index("best_so_far")])
     assert (best >= 1000.0) == ("NO GAIT feasible on all 2" in out)
+
+
+# ----------------------------------------------------------------------------------------------
+# The robustness check of every gait handed over, and robots redrawn every generation.
+
+
+def _rows_of(ps):
+    """Each robot of a set as one tuple of all its drawn numbers (a robot's identity)."""
+    return {tuple(np.concatenate([np.ravel(np.asarray(f)[i]) for f in ps]).round(12))
+            for i in range(ps.num)}
+
+
+def test_the_checks_robots_are_none_a_robust_run_trains_on(problem, gaits):
+    """The check's robots come from their own seed stream: none of them is a training robot
+    of a robust run, fixed (robust_seed, any of several seeds, even the check's own number) or
+    redrawn (every generation's), and none of their drawn numbers coincides either."""
+    from edagait_jax import runs
+    from edagait_jax.config import ConfigError, preset
+
+    check = robust.check_robots(SPEC, 200, 12345)
+    assert check.num == 200 and _rows_of(check) == _rows_of(robust.check_robots(SPEC, 200, 12345))
+    first = np.asarray(check.mass_scale)[:, 0]
+    training = [robust.sample(SPEC, robust.Perturbations(), 64, s) for s in (0, 1, 2, 12345)]
+    cfg = preset("paper").with_overrides({"objective.robust_models": "8", "eda.backend":
+                                          "mujoco", "objective.robust_redraw": "true",
+                                          "objective.replay_steps": "0"})
+    rp = runs.host_objective(runs.make_problem(cfg)).problem
+    rng = np.random.default_rng(0)
+    for _ in range(3):  # three generations' populations
+        training.append(rp.generation_robots(rng.normal(size=(8, 18)).astype(np.float32)))
+    for ps in training:
+        assert not _rows_of(ps) & _rows_of(check)
+        assert not set(np.asarray(ps.mass_scale)[:, 0]) & set(first)
+    # Fixed training robots on the check's own seed number are refused outright.
+    with pytest.raises(ConfigError, match="check's seed"):
+        preset("paper").with_overrides({"objective.robust_models": "8",
+                                        "objective.robust_seed": "12345"})
+
+
+def test_redrawn_robots_are_common_within_a_generation_and_new_across(problem, gaits):
+    """robust_redraw: every gait of one population meets the same K robots (evaluating a gait
+    alone or in its population gives one fitness only if the robots are the population's), a
+    new population meets new robots, and the same population (a resumed run) the same ones."""
+    ranges = robust.Perturbations()
+    rp = robust.RobustProblem(problem, robust.sample(SPEC, ranges, 3, 0), redraw=ranges,
+                              redraw_seed=0)
+    pop = np.concatenate([gaits, gaits[:1] + 0.005]).astype(np.float32)
+    a, b = rp.generation_robots(pop), rp.generation_robots(pop.copy())
+    assert _rows_of(a) == _rows_of(b) and a.num == 3
+    assert not _rows_of(a) & _rows_of(rp.generation_robots(pop[::-1].copy()))
+    f, _ = rp.evaluate(pop)
+    assert _rows_of(rp.perturbations) == _rows_of(a)  # the robots of the evaluation
+    fixed = robust.RobustProblem(problem, a)  # the same robots, fixed: the same fitnesses
+    np.testing.assert_array_equal(np.asarray(f), np.asarray(fixed.evaluate(pop)[0]))
+
+
+def test_check_by_hand_from_the_replay(gaits):
+    """robust.check's share, Wilson interval and steps are those of PerturbedReplay on the
+    check's robots, counted here by hand."""
+    (c,) = robust.check(SPEC, GAIT, gaits[:1], num=6, seed=7, num_steps=STEPS)
+    res = robust.PerturbedReplay(SPEC, GAIT, STEPS)(gaits[:1], robust.check_robots(SPEC, 6, 7))
+    k = int(np.sum(res.walks[0]))
+    assert (c["robots"], c["seed"], c["steps"], c["walks"]) == (6, 7, STEPS, k)
+    assert c["share"] == k / 6 and c["interval"] == list(robust.wilson_interval(k, 6))
+    assert c["median_steps"] == float(np.median(res.steps_walked[0]))
+    assert "of 6 perturbed robots (check seed 7" in robust.check_line(c)
+
+
+def test_a_run_prints_and_stores_its_gaits_robustness(tmp_path, capsys):
+    """`optimize` ends with the robustness check: the final line says the share, its interval,
+    the robots and the seed; best_gait.json and config.json's summary store them; `evaluate`
+    checks a gait file again on the same robots and finds the same share; --no-check skips."""
+    import json
+
+    from edagait_jax.cli import main
+
+    base = ["--backend", "mujoco", "--generations", "2", "--population", "8", "--no-progress",
+            "--no-figures", "--set", "objective.replay_steps=5", "--set",
+            "objective.check_steps=5"]
+    assert main(["optimize", *base, "--check", "6", "--out", str(tmp_path / "r")]) == 0
+    out = capsys.readouterr().out
+    doc = json.loads((tmp_path / "r" / "best_gait.json").read_text())
+    c = doc["robustness"]
+    assert (c["robots"], c["seed"], c["steps"]) == (6, 12345, 5)
+    assert 0 <= c["share"] <= 1 and c["interval"][0] <= c["share"] <= c["interval"][1]
+    assert robust.check_line(c) in out and "Robustness: the gait walks on" in out
+    summary = json.loads((tmp_path / "r" / "config.json").read_text())["summary"]
+    assert summary["robustness"]["share"] == c["share"]
+    assert main(["evaluate", str(tmp_path / "r" / "best_gait.json"), "--check", "6",
+                 "--json"]) == 0
+    again = json.loads(capsys.readouterr().out)["robustness"]
+    assert again["walks"] == c["walks"]
+    assert main(["optimize", *base, "--no-check", "--out", str(tmp_path / "n")]) == 0
+    assert "Robustness:" not in capsys.readouterr().out
+    assert json.loads((tmp_path / "n" / "best_gait.json").read_text())["robustness"] is None
