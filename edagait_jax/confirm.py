@@ -62,12 +62,20 @@ class ConfirmedObjective:
 
     @property
     def replay(self):
+        """The long replay of a candidate: the exact model's (:class:`~edagait_jax.sim.replay.
+        LongReplay`), and with ``objective.confirm_robots`` = M > 0 also M perturbed robots'
+        (:class:`edagait_jax.robust.ConfirmReplay`: the gait must walk on all of them)."""
         if self._replay is None:
             from edagait_jax.sim.replay import long_replay
 
             o = self.config
             self._replay = long_replay(self.problem.spec, self.problem.gait, o.replay_steps,
                                        o.fall_height_ratio, o.fall_pitch)
+            if o.confirm_robots > 0:
+                from edagait_jax import robust
+
+                self._replay = robust.ConfirmReplay(
+                    self._replay, robust.confirm_robots(self.problem.spec, o))
         return self._replay
 
     def __call__(self, x, best_so_far=None):

@@ -72,6 +72,7 @@ __all__ = ["PerturbationSet", "PerturbedReplay", "Perturbations", "RobustProblem
 # (check_seed, CHECK_STREAM), the fixed training robots from the plain int robust_seed; three
 # streams that cannot meet.
 REDRAW_STREAM = 0x726F62  # "rob"
+CONFIRM_STREAM = 0x636F6E  # "con": the robots of the robust long-replay confirmation
 CHECK_STREAM = 0x636B  # "ck"
 CONTROL_XFRC = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_XFRC_APPLIED)
 LINKS = ("torso", "thigh_l", "shank_l", "foot_l", "thigh_r", "shank_r", "foot_r")
@@ -581,6 +582,41 @@ def check_robots(spec: BipedSpec, num: int, seed: int) -> PerturbationSet:
     return sample(spec, Perturbations(), num, (int(seed), CHECK_STREAM))
 
 
+def confirm_robots(spec: BipedSpec, objective) -> PerturbationSet:
+    """The M = ``objective.confirm_robots`` robots of the robust long-replay confirmation
+    (:class:`ConfirmReplay`): drawn once per run from ``(robust_seed, CONFIRM_STREAM)`` with the
+    default ranges (and ``robust_push``), training robots of their own, never the check's."""
+    return sample(spec, Perturbations(push=objective.robust_push), objective.confirm_robots,
+                  (int(objective.robust_seed), CONFIRM_STREAM))
+
+
+class ConfirmReplay:
+    """The long replay of the confirmation (:mod:`edagait_jax.confirm`) on the exact model and
+    on M perturbed robots: ``__call__(decisions [G, D])`` returns a
+    :class:`~edagait_jax.sim.replay.ReplayResult` of ``[G]`` arrays whose ``walks`` is true only
+    for a gait that walks the whole replay on the exact model *and* on every robot, whose
+    ``steps_walked`` is the fewest over them (so a fall anywhere ranks as that fall), and whose
+    ``distance`` is the exact model's. A would-be best gait must then be one that walks on
+    robots other than the model too: the rule aims the best-so-far at what the robustness check
+    measures, the whole replay on perturbed robots, which the 4-step objective cannot see."""
+
+    def __init__(self, exact: LongReplay, robots: PerturbationSet, push_duration: float = 0.1):
+        self.exact, self.robots = exact, robots
+        self.num_steps = exact.num_steps
+        self._perturbed = PerturbedReplay(exact.spec, exact.gait, exact.num_steps,
+                                          height_ratio=exact.height_ratio,
+                                          max_pitch=exact.max_pitch, push_duration=push_duration)
+
+    def __call__(self, decisions) -> ReplayResult:
+        a = self.exact(decisions)
+        x = np.asarray(decisions, np.float64)
+        if x.shape[0] == 0:
+            return a
+        b = self._perturbed(x, self.robots)
+        steps = np.minimum(a.steps_walked, b.steps_walked.min(axis=1))
+        return ReplayResult(steps, a.distance, np.asarray(a.walks) & b.walks.all(axis=1))
+
+
 def check(spec: BipedSpec, gait: GaitConfig, decisions, num: int = 200, seed: int = 12345,
           num_steps: int = 100, **thresholds) -> list[dict]:
     """The robustness check of the gaits handed over: each of ``decisions [G, D]`` replayed
@@ -621,6 +657,7 @@ def check_line(c: dict | None) -> str:
             f"median {c['median_steps']:.0f} of {c['steps']} steps)")
 
 
-__all__ += ["CHECK_STREAM", "REDRAW_STREAM", "check", "check_line", "check_robots"]
+__all__ += ["CHECK_STREAM", "CONFIRM_STREAM", "REDRAW_STREAM", "ConfirmReplay", "check",
+            "check_line", "check_robots", "confirm_robots"]
 __all__ += ["LINKS", "has_pushes", "model_fields", "perturbed_model", "perturbed_targets",
             "push_schedule", "push_xfrc"]

@@ -68,6 +68,20 @@ DESIGNS: dict[str, tuple[str, list[str]]] = {
     "redraw4": ("4 robots redrawn each generation, mean, 8,000 evaluations",
                 ["--robust", "4", "--generations", "200", *REDRAW]),
 }
+CONFIRM = ["--set", "objective.confirm_robots=8"]
+DESIGNS.update({
+    "plain_confirm8": ("exact model, 8 robots in the long-replay confirmation, 8,000 "
+                       "evaluations", ["--generations", "200", *CONFIRM]),
+    "plain_confirm8_g400": ("exact model, 8 robots in the confirmation, 16,000 evaluations",
+                            ["--generations", "400", *CONFIRM]),
+    "fixed8_confirm8": ("8 fixed robots, mean, 8 robots in the confirmation, 8,000 "
+                        "evaluations", ["--robust", "8", "--generations", "200", *CONFIRM]),
+    "redraw8_confirm8": ("8 robots redrawn each generation, mean, 8 robots in the "
+                         "confirmation, 8,000 evaluations",
+                         ["--robust", "8", "--generations", "200", *REDRAW, *CONFIRM]),
+    "plain_confirm16": ("exact model, 16 robots in the confirmation, 8,000 evaluations",
+                        ["--generations", "200", "--set", "objective.confirm_robots=16"]),
+})
 #: The robust preset: which design `--preset robust` ships (kept equal to config.PRESETS).
 PRESET_DESIGN = "preset"
 DESIGNS[PRESET_DESIGN] = ("--preset robust", ["--preset", "robust"])

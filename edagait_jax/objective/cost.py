@@ -89,6 +89,12 @@ class ObjectiveConfig:
     # no robot is met twice, and the run cannot fit a fixed set; the hash makes a resumed run
     # draw what the uninterrupted one drew.
     robust_redraw: bool = False
+    # The robust long-replay confirmation: a would-be best gait must walk the replay_steps
+    # replay on the exact model and on each of this many perturbed robots (drawn once from
+    # (robust_seed, robust.CONFIRM_STREAM), default ranges); 0: the exact model only. Works with
+    # or without robust_models: the ranking stays the objective's, what may become the best
+    # so far (the gait handed over) must walk on robots other than the model.
+    confirm_robots: int = 0
     # The robustness check of every gait handed over (optimize, sweep, evaluate): the share of
     # check_robots fresh perturbed robots (robust.Perturbations' default ranges, drawn from
     # check_seed, never a training seed) on which the gait walks check_steps steps in the long
@@ -148,7 +154,8 @@ class ObjectiveConfig:
         if not (isinstance(self.robust_seed, int) and self.robust_seed >= 0):
             raise ValueError(f"ObjectiveConfig.robust_seed must be an int >= 0, got "
                              f"{self.robust_seed!r}")
-        for name, low in (("check_robots", 0), ("check_seed", 0), ("check_steps", 1)):
+        for name, low in (("check_robots", 0), ("check_seed", 0), ("check_steps", 1),
+                          ("confirm_robots", 0)):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
                 raise ValueError(f"ObjectiveConfig.{name} must be an int >= {low}, got {v!r}")

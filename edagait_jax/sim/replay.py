@@ -58,6 +58,7 @@ class LongReplay:
         if not (isinstance(num_steps, int) and num_steps >= 1):
             raise ValueError(f"num_steps must be an int >= 1, got {num_steps!r}")
         self.model = load_model(spec)
+        self.spec, self.gait = spec, gait
         self.num_steps = num_steps
         self.height_ratio = height_ratio
         self.max_pitch = max_pitch
