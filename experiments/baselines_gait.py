@@ -45,7 +45,7 @@ from scipy.stats import mannwhitneyu
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from edagait_jax import runs  # noqa: E402
+from edagait_jax import robust, runs  # noqa: E402
 from edagait_jax.config import preset  # noqa: E402
 from edagait_jax.objective.cost import INFEASIBLE  # noqa: E402
 from edagait_jax.sweep import vmapped_runs  # noqa: E402
@@ -84,15 +84,51 @@ def random_search(objective, prob, seeds, nominal, sigma0, p, generations):
     return np.asarray(history), best_x
 
 
-def run_method(slug, base, seeds):
+class Tracked:
+    """The run objective, watched: the best gait of every run so far (as the strategy tracks
+    it: the lowest fitness it was handed) and a copy of them after the generations of
+    ``milestones``, so one run to 32,000 evaluations also gives the gaits it would have handed
+    over at 4,000, 8,000 and 16,000."""
+
+    takes_best_so_far = True
+
+    def __init__(self, inner, runs: int, p: int, milestones):
+        self.inner, self.runs, self.p = inner, runs, p
+        self.milestones = set(milestones)
+        self.best = np.full(runs, np.inf)
+        self.best_x = None
+        self.generation = 0
+        self.snapshots: dict[int, np.ndarray] = {}
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def __call__(self, x, best_so_far=None):
+        fitness, aux = self.inner(x, best_so_far=best_so_far)
+        x = np.asarray(x)
+        if self.best_x is None:
+            self.best_x = np.array(x.reshape(self.runs, self.p, -1)[:, 0])
+        f = np.asarray(fitness, np.float64).reshape(self.runs, self.p)
+        i = np.argmin(f, axis=1)
+        r = np.arange(self.runs)
+        better = f[r, i] < self.best
+        self.best = np.where(better, f[r, i], self.best)
+        self.best_x[better] = x.reshape(self.runs, self.p, -1)[r, i][better]
+        self.generation += 1
+        if self.generation in self.milestones:
+            self.snapshots[self.generation] = self.best_x.copy()
+        return fitness, aux
+
+
+def run_method(slug, base, seeds, milestones=()):
     label, strategy_name, overrides = METHODS[slug]
     cfg = base.with_overrides({**overrides, **({"eda.strategy": strategy_name}
                                                if strategy_name else {})})
     prob = runs.make_problem(cfg)
     prob.ensure_reference()
     nominal = np.asarray(prob.nominal(), np.float32)
-    objective = runs.host_objective(prob)
     e = cfg.eda
+    objective = Tracked(runs.host_objective(prob), len(seeds), e.population, milestones)
     if strategy_name is None:
         hist, best_x = random_search(objective, prob, seeds, nominal, e.sigma0, e.population,
                                      e.generations)
@@ -102,7 +138,9 @@ def run_method(slug, base, seeds):
         states, hist = vmapped_runs(objective, strategy, seeds, lr, nominal,
                                     np.float32(e.sigma0), e.generations)
         best_x = np.asarray(states.best_solution)
-    return label, prob, np.asarray(hist, np.float64), np.asarray(best_x, np.float32)
+    objective.snapshots[e.generations] = np.asarray(best_x)
+    return (label, prob, np.asarray(hist, np.float64), np.asarray(best_x, np.float32),
+            objective.snapshots)
 
 
 def main(argv=None):
@@ -117,6 +155,12 @@ def main(argv=None):
                     help=f"comma-separated subset of {','.join(METHODS)}")
     ap.add_argument("--backend", default="mujoco", choices=("auto", "mujoco", "mjx"))
     ap.add_argument("--resume", action="store_true", help="skip methods already in OUT/curves")
+    ap.add_argument("--budgets", default="4000,8000,16000,32000",
+                    help="evaluations at which each run's gait is checked for robustness (those "
+                         "within the run; the last generation always)")
+    ap.add_argument("--check-num", type=int, default=200,
+                    help="robots of the robustness check of each run's gait at each budget "
+                         "(robust.check, seed 12345, the check's own stream); 0: none")
     ap.add_argument("--quick", action="store_true",
                     help="2 seeds, P = 8, 3 generations, 10-step replays: a smoke test")
     args = ap.parse_args(argv)
@@ -131,9 +175,12 @@ def main(argv=None):
         over.update({"eda.population": 8, "eda.selected": 4, "eda.generations": 3,
                      "objective.replay_steps": 10})
         n_seeds = 2
+        args.check_num = min(args.check_num, 4)
     base = preset("paper").with_overrides(over)
     seeds = list(range(n_seeds))
     p, g = base.eda.population, base.eda.generations
+    milestones = sorted({int(b) // p for b in args.budgets.split(",") if b.strip()
+                         if 0 < int(b) // p <= g} | {g})
     out = Path(args.out)
     (out / "curves").mkdir(parents=True, exist_ok=True)
     results = {}
@@ -141,24 +188,36 @@ def main(argv=None):
         path = out / "curves" / f"{slug}.npz"
         if args.resume and path.exists():
             z = np.load(path)
-            if z["history"].shape == (g, n_seeds):
+            if z["history"].shape == (g, n_seeds) and "check_share" in z:
                 results[slug] = dict(z)
                 print(f"{slug}: loaded from {path}", flush=True)
                 continue
         t0 = time.perf_counter()
-        label, prob, hist, best_x = run_method(slug, base, seeds)
+        label, prob, hist, best_x, snaps = run_method(slug, base, seeds, milestones)
         wall = time.perf_counter() - t0
         check = runs.evaluate_gaits(prob, best_x)  # fresh eq. 12 and 100-step replay
         walks = np.array([c.get("replay_walks", 0.0) for c in check]) > 0.5
         feasible = np.array([c["cost"] for c in check]) < INFEASIBLE
+        # The robustness of every run's gait at every budget: the same fresh robots for all.
+        t1 = time.perf_counter()
+        share = np.full((len(milestones), n_seeds), np.nan)
+        if args.check_num > 0:
+            for k, gen in enumerate(milestones):
+                for r, c in enumerate(robust.check(prob.spec, prob.gait, snaps[gen],
+                                                   args.check_num)):
+                    share[k, r] = c["share"]
         res = dict(history=hist, best_x=best_x, walks=walks, feasible=feasible,
                    cost=np.array([c["cost"] for c in check]),
                    zmp_dev=np.array([c["zmp_dev"] for c in check]),
-                   torque=np.array([c["torque"] for c in check]), wall_s=np.float64(wall))
+                   torque=np.array([c["torque"] for c in check]), wall_s=np.float64(wall),
+                   check_generations=np.asarray(milestones), check_share=share,
+                   check_s=np.float64(time.perf_counter() - t1),
+                   check_cost=np.array([hist[gen - 1] for gen in milestones]))
         np.savez(path, **res)
         results[slug] = res
         print(f"{label:>28}: median best {np.median(hist[-1]):.4f}, walks "
-              f"{walks.sum()}/{len(walks)}, {wall:.0f} s ({p * g * n_seeds / wall:.0f} evals/s)",
+              f"{walks.sum()}/{len(walks)}, {wall:.0f} s ({p * g * n_seeds / wall:.0f} evals/s)"
+              f"; robustness median {np.nanmedian(share[-1]):.1%} ({res['check_s']:.0f} s)",
               flush=True)
     ref = results[REFERENCE]["history"][-1]
     rows = []
@@ -179,7 +238,10 @@ def main(argv=None):
             threshold=args.threshold, reached_share=float(ok.mean()),
             median_evals_to_threshold=float(np.median(evals)) if ok.any() else float("nan"),
             mannwhitney_p_vs_paper=pval, median_zmp_dev=float(np.median(res["zmp_dev"])),
-            median_torque=float(np.median(res["torque"])), wall_s=float(res["wall_s"])))
+            median_torque=float(np.median(res["torque"])), wall_s=float(res["wall_s"]),
+            median_robustness=float(np.nanmedian(res["check_share"][-1])),
+            robustness_q25=float(np.nanquantile(res["check_share"][-1], 0.25)),
+            robustness_q75=float(np.nanquantile(res["check_share"][-1], 0.75))))
     with open(out / "baselines_gait.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
@@ -200,6 +262,18 @@ def main(argv=None):
             f"{'-' if np.isnan(ev) else f'{ev:,.0f}'} | {r['median_zmp_dev']:.3g} | "
             f"{r['median_torque']:.3f} | {'-' if np.isnan(pv) else f'{pv:.2g}'} | "
             f"{r['wall_s']:.0f} |")
+    lines += ["", f"Cost and robustness by budget (robustness: share of the same {args.check_num} "
+              "fresh perturbed robots, robust.check seed 12345, on which the run's gait at that "
+              "budget walks 100 steps; medians over seeds, IQR in brackets):", "",
+              "| method | evaluations | median best cost [IQR] | median robustness [IQR] |",
+              "|---|---:|---|---|"]
+    for slug, res in results.items():
+        for k, gen in enumerate(res["check_generations"]):
+            c, sh = res["check_cost"][k], res["check_share"][k]
+            cq, sq = np.quantile(c, [0.5, 0.25, 0.75]), np.nanquantile(sh, [0.5, 0.25, 0.75])
+            lines.append(f"| {METHODS[slug][0]} | {int(gen) * p:,} | {cq[0]:.3f} [{cq[1]:.3f}, "
+                         f"{cq[2]:.3f}] | {100 * sq[0]:.1f} % [{100 * sq[1]:.1f}, "
+                         f"{100 * sq[2]:.1f}] |")
     (out / "baselines_gait.md").write_text("\n".join(lines) + "\n")
     (out / "baselines_gait.json").write_text(json.dumps(rows, indent=1))
     print("\n".join(lines))
@@ -208,7 +282,7 @@ def main(argv=None):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7.5, 4.5), dpi=100)
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 4.5), dpi=100)
     x = (np.arange(g) + 1) * p
     for slug, res in results.items():
         h = np.where(res["history"] < INFEASIBLE, res["history"], np.nan)  # feasible only
@@ -218,10 +292,24 @@ def main(argv=None):
             lo, hi = np.nanquantile(h, 0.25, axis=1), np.nanquantile(h, 0.75, axis=1)
         (line,) = ax.plot(x, med, label=METHODS[slug][0], lw=1.3)
         ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.15, lw=0)
+        xb = np.asarray(res["check_generations"]) * p
+        sh = 100 * np.asarray(res["check_share"])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            q = np.nanquantile(sh, [0.25, 0.5, 0.75], axis=1)
+        ax2.errorbar(xb, q[1], yerr=[q[1] - q[0], q[2] - q[1]], color=line.get_color(),
+                     marker="o", ms=4, capsize=3, lw=1.2, label=METHODS[slug][0])
     ax.axhline(args.threshold, color="k", ls=":", lw=0.8)
     ax.set(xlabel="evaluations", ylabel="best-so-far cost (eq. 12)",
            title=f"gait, {n_seeds} seeds: median and IQR band")
     ax.legend(fontsize=7)
+    if g * p > 8000:
+        ax.set_xscale("log")
+        ax2.set_xscale("log")
+    ax2.set(xlabel="evaluations (the run's gait at that budget)",
+            ylabel=f"walks 100 steps on {args.check_num} fresh robots (%)",
+            title="robustness of the gait handed over: median and IQR")
+    ax2.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(out / "baselines_gait.png")
     print(f"wrote {out}/baselines_gait.{{csv,md,json,png}}")
