@@ -349,10 +349,10 @@ PRESETS: dict[str, RunConfig] = {
     # the paper's PBILc at the same budget (0.430 at its own 8,000).
     "best": RunConfig(eda=EDAConfig(strategy="cma_es", generations=100, backend="mujoco")),
     # For a real robot (docs/results.md section 9, experiments/robust_preset_study.py): the
-    # best preset's CMA-ES, ranked by eq. 12 averaged over 8 perturbed robots redrawn every
-    # generation (common random numbers within a generation; objective.robust_redraw), for
-    # 200 generations (8,000 evaluations of 8 rollouts each).
-    "robust": RunConfig(objective=ObjectiveConfig(robust_models=8, robust_redraw=True),
+    # best preset's CMA-ES for 200 generations (8,000 evaluations, on the exact model), with
+    # the robust long-replay confirmation: a gait becomes the best so far only if it walks the
+    # 100-step replay on the exact model and on 8 perturbed robots (objective.confirm_robots).
+    "robust": RunConfig(objective=ObjectiveConfig(confirm_robots=8),
                         eda=EDAConfig(strategy="cma_es", generations=200, backend="mujoco")),
 }
 

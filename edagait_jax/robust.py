@@ -598,23 +598,84 @@ class ConfirmReplay:
     ``steps_walked`` is the fewest over them (so a fall anywhere ranks as that fall), and whose
     ``distance`` is the exact model's. A would-be best gait must then be one that walks on
     robots other than the model too: the rule aims the best-so-far at what the robustness check
-    measures, the whole replay on perturbed robots, which the 4-step objective cannot see."""
+    measures, the whole replay on perturbed robots, which the 4-step objective cannot see.
 
-    def __init__(self, exact: LongReplay, robots: PerturbationSet, push_duration: float = 0.1):
-        self.exact, self.robots = exact, robots
+    Cost: the exact replay first (a gait that falls there is done); then the robots, in pieces
+    of ``segment`` steps, each piece only for the (gait, robot) pairs still walking and only for
+    gaits still standing on all their robots, so a candidate stops at its first fall on any
+    robot. A piece starts from the state the previous one ended in, with the solver's warm
+    start reset (``mujoco.rollout`` takes no final warm start back): to the solver's tolerance
+    the same physics as one whole replay, not bit for bit (the check of the gait handed over,
+    :func:`check`, is a whole replay). Pushes (``has_pushes``) take the whole replay."""
+
+    def __init__(self, exact: LongReplay, robots: PerturbationSet, push_duration: float = 0.1,
+                 segment: int = 10):
+        if not (isinstance(segment, int) and segment >= 1):
+            raise ValueError(f"segment must be an int >= 1 (steps), got {segment!r}")
+        self.exact, self.robots, self.segment = exact, robots, segment
         self.num_steps = exact.num_steps
         self._perturbed = PerturbedReplay(exact.spec, exact.gait, exact.num_steps,
                                           height_ratio=exact.height_ratio,
                                           max_pitch=exact.max_pitch, push_duration=push_duration)
+        self._models = [perturbed_model(exact.model, robots, i) for i in range(robots.num)]
 
     def __call__(self, decisions) -> ReplayResult:
         a = self.exact(decisions)
         x = np.asarray(decisions, np.float64)
-        if x.shape[0] == 0:
-            return a
-        b = self._perturbed(x, self.robots)
-        steps = np.minimum(a.steps_walked, b.steps_walked.min(axis=1))
-        return ReplayResult(steps, a.distance, np.asarray(a.walks) & b.walks.all(axis=1))
+        steps = np.asarray(a.steps_walked).copy()
+        walks = np.asarray(a.walks).copy()
+        on = np.flatnonzero(walks)
+        if on.size:
+            if has_pushes(self.robots):
+                b = self._perturbed(x[on], self.robots)
+                ws, ok = b.steps_walked.min(axis=1), b.walks.all(axis=1)
+            else:
+                ws, ok = self._pieces(x[on])
+            steps[on] = np.minimum(steps[on], ws)
+            walks[on] = ok
+        return ReplayResult(steps, a.distance, walks)
+
+    def _pieces(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Fewest steps walked over the robots, and walks-on-all, of gaits ``x [G, D]``."""
+        rp, m, g = self._perturbed, self.robots.num, x.shape[0]
+        per, n_total = rp.per_step, rp.num_steps * rp.per_step
+        ctrl, state = [], []
+        for xi in x:
+            targets, qpos, qvel = rp.cycle(xi)
+            ctrl.append(perturbed_targets(np.resize(targets, (n_total, targets.shape[1])),
+                                          self.robots, None, rp.dt))
+            s0 = np.tile(rp._reset, (m, 1))
+            s0[:, rp._qpos], s0[:, rp._qvel] = qpos, qvel
+            state.append(s0)
+        ctrl = np.concatenate(ctrl)  # [G * M, N, 6]: row a * M + j is gait a on robot j
+        state = np.concatenate(state)
+        z0, t0 = state[:, rp._qpos][:, 1].copy(), 0
+        steps = np.full(g * m, rp.num_steps)
+        alive = np.ones(g * m, bool)
+        while t0 < n_total and alive.any():
+            n = min(self.segment * per, n_total - t0)
+            idx = np.flatnonzero(alive)
+            out, _ = mj_rollout.rollout([self._models[i % m] for i in idx], rp._datas,
+                                        state[idx], ctrl[idx, t0:t0 + n],
+                                        persistent_pool=False)
+            qpos = out[:, :, rp._qpos]
+            expected = rp.dt * np.arange(t0 + 1, t0 + n + 1)
+            with np.errstate(invalid="ignore"):
+                ok = (np.isfinite(out).all(axis=2)
+                      & (np.abs(out[:, :, 0] - expected[None]) <= 0.25 * rp.dt)
+                      & (qpos[:, :, 1] > rp.height_ratio * z0[idx, None])
+                      & (np.abs(qpos[:, :, 2]) < rp.max_pitch))
+            fell = ~ok.all(axis=1)
+            first = np.where(fell, (~ok).argmax(axis=1), n)
+            steps[idx[fell]] = (t0 + first[fell]) // per
+            state[idx] = out[:, -1]
+            alive[idx[fell]] = False
+            # A gait fallen on one robot is decided: its other robots stop too.
+            alive &= np.repeat(~(~alive.reshape(g, m) & (steps.reshape(g, m) <
+                                                          rp.num_steps)).any(axis=1), m)
+            t0 += n
+        s = steps.reshape(g, m)
+        return s.min(axis=1), (s >= rp.num_steps).all(axis=1)
 
 
 def check(spec: BipedSpec, gait: GaitConfig, decisions, num: int = 200, seed: int = 12345,

@@ -550,3 +550,23 @@ def test_a_run_prints_and_stores_its_gaits_robustness(tmp_path, capsys):
     assert main(["optimize", *base, "--no-check", "--out", str(tmp_path / "n")]) == 0
     assert "Robustness:" not in capsys.readouterr().out
     assert json.loads((tmp_path / "n" / "best_gait.json").read_text())["robustness"] is None
+
+
+def test_the_confirmation_on_robots_is_the_whole_replay_stopped_at_the_fall(gaits):
+    """robust.ConfirmReplay (objective.confirm_robots): a gait is confirmed only if it walks the
+    whole replay on the exact model and on every robot, as whole replays of each say; the replay
+    in pieces (stopped at a gait's first fall) changes no verdict and no fall's step by more
+    than the piece's warm-start reset can (one step)."""
+    exact = LongReplay(SPEC, GAIT, STEPS)
+    robots = robust.sample(SPEC, robust.Perturbations(), 5, seed=4)
+    rng = np.random.default_rng(5)
+    x = np.concatenate([gaits, gaits[0] + rng.normal(0, 0.03, (6, 18))]).astype(np.float32)
+    res = robust.ConfirmReplay(exact, robots, segment=3)(x)
+    e, b = exact(x), robust.PerturbedReplay(SPEC, GAIT, STEPS)(x, robots)
+    want = e.walks & b.walks.all(axis=1)
+    np.testing.assert_array_equal(res.walks, want)
+    # The sample tells them apart: some gaits walk on the exact model but fall on a robot.
+    assert want.any() and (e.walks & ~want).any()
+    on = e.walks  # robots replayed only for gaits that walk on the exact model
+    np.testing.assert_allclose(res.steps_walked[on], b.steps_walked[on].min(axis=1), atol=1)
+    np.testing.assert_array_equal(res.steps_walked[~on], e.steps_walked[~on])
