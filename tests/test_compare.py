@@ -75,7 +75,8 @@ def test_compare_writes_a_figure_and_a_table(runs, tmp_path, capsys):
     header = lines[0].split()
     assert header[:2] == ["run", "strategy"] and "best_cost" in header
     rows = [ln.split() for ln in lines[1:4]]
-    assert [r[0] for r in rows] == ["s0", "s1", "a01"] and lines[4].strip() == ""
+    assert [r[0] for r in rows] == ["s0", "s1", "a01"]
+    assert lines[4].startswith("walks_on: share of the robustness check") and lines[5] == ""
     col = header.index("best_cost")
     for r in rows:  # the real best cost of each run, as its gait file has it
         assert r[col] == f"{_best_cost(runs[r[0]]):.4f}"

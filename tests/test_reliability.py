@@ -621,11 +621,16 @@ def test_cli_ctrl_c_then_resume(tmp_path, capsys):
 
     capsys.readouterr()
     assert cli.main(["resume", str(run), "--no-figures", "--no-compile-cache"]) == 0
-    *progress, after = capsys.readouterr().err.strip().splitlines()  # stderr: not a terminal
-    assert progress and all(line.startswith("EDA: generation ") for line in progress), progress
+    err = capsys.readouterr().err.strip().splitlines()  # stderr: not a terminal
+    progress = [line for line in err if line.startswith("EDA: generation ")]
+    after = err[len(progress):]
+    assert progress and err[:len(progress)] == progress, err
     assert progress[-1].startswith(f"EDA: generation {SIGINT_G}/{SIGINT_G}, ")
-    assert after == ("edagait: replaying the best and the nominal gait for 100 steps in plain "
-                     "MuJoCo; writing best_gait.json")  # the step after the loop says so
+    # The steps after the loop say so, one line each: the replay, then the robustness check.
+    assert after[0] == ("edagait: replaying the best and the nominal gait for 100 steps in "
+                        "plain MuJoCo; writing best_gait.json")
+    assert [line.split(":")[1].strip() for line in after[1:]] == ["robustness check",
+                                                                  "robustness"], after
     assert [int(r["generation"]) for r in _metrics_rows(run)] == list(range(1, SIGINT_G + 1))
     doc = json.loads((run / "config.json").read_text())
     assert doc["status"] == "done" and doc["generations_done"] == SIGINT_G
