@@ -621,6 +621,7 @@ def cmd_resume(args: argparse.Namespace, argv: list[str]) -> int:
     run_dir = Path(args.run_dir)
     try:
         cfg, doc = runs.read_config(run_dir)
+        runs.check_run_writable(run_dir)
     except runs.RunError as e:
         raise UsageError(str(e)) from None
     apply_process_numerics(cfg)  # the run's own mode, before the first JAX computation
@@ -642,6 +643,28 @@ def cmd_resume(args: argparse.Namespace, argv: list[str]) -> int:
                                     command=[PROG, *argv])
     _print(summary.text())
     return 0
+
+
+def check_out_file(path: Path, option: str = "--out", **kw) -> Path:
+    """:func:`edagait_jax.runs.files.check_out_file` with its error as a usage error: an output
+    file of a command, checked before the command's work starts."""
+    from edagait_jax import runs
+
+    try:
+        return runs.check_out_file(path, option, **kw)
+    except runs.RunError as e:
+        raise UsageError(str(e)) from None
+
+
+def check_out_location(path: Path, option: str = "--out") -> None:
+    """:func:`edagait_jax.runs.files.check_out_location` with its error as a usage error: an
+    output folder of a command, checked before the command's work starts."""
+    from edagait_jax import runs
+
+    try:
+        runs.check_out_location(path, option)
+    except runs.RunError as e:
+        raise UsageError(str(e)) from None
 
 
 def _load_gait(path: str):
@@ -730,8 +753,7 @@ def cmd_render(args: argparse.Namespace, argv: list[str]) -> int:
         out = Path(args.out) if args.out else gait_path.with_name(gait_path.stem + "_sticks.png")
         if out.suffix.lower() != ".png":
             raise UsageError(f"--out {out}: only PNG output is supported")
-        if not out.parent.exists() and str(out.parent) not in ("", "."):
-            raise UsageError(f"--out {out}: directory {out.parent} does not exist")
+        check_out_file(out, "--out" if args.out else "the stick strip")
     clip = None
     if args.video is not None:
         clip = Path(args.video)
@@ -807,14 +829,20 @@ def cmd_compare(args: argparse.Namespace, argv: list[str]) -> int:
 
     default = Path("runs") / time.strftime("compare-%Y%m%d-%H%M%S.png")
     out = Path(args.out) if args.out else default
+    make_folder = args.out is None
     try:
-        result = compare.compare(args.run_dirs, out=out, x=args.x, force=args.force,
-                                 by_seed=not args.no_groups, make_folder=args.out is None)
+        compare.check_figure_path(out, make_folder)  # before the runs are read
+        result = compare.compare(args.run_dirs, x=args.x, force=args.force,
+                                 by_seed=not args.no_groups)
     except compare.RunError as e:
         raise UsageError(str(e)) from None
     for warning in result.warnings:
         print(f"{PROG}: warning: {warning}", file=sys.stderr, flush=True)
-    _print(json.dumps(result.to_json(), indent=2) if args.json else result.text())
+    if args.json:  # one document, which names the figure: drawn first
+        _print(json.dumps(compare.draw(result, out, make_folder).to_json(), indent=2))
+        return 0
+    _print(result.text())  # the tables first, the figure after
+    _print(f"\n{compare.draw(result, out, make_folder).figure_line()}")
     return 0
 
 
@@ -831,6 +859,7 @@ def cmd_benchmark(args: argparse.Namespace, argv: list[str]) -> int:
     pops = args.populations or list(preset_.populations)
     if any(p < 2 for p in pops):
         raise UsageError(f"--populations must all be >= 2, got {pops}")
+    check_out_location(Path(args.out))
     benchmark.run(pops, backends=tuple(args.backends), solvers=tuple(solvers),
                   out_dir=args.out,
                   time_budget_s=float("inf") if args.time_budget is None else args.time_budget,
@@ -883,8 +912,7 @@ def cmd_robustness(args: argparse.Namespace, argv: list[str]) -> int:
         out_path = Path(args.out)
         if out_path.suffix.lower() != ".png":
             raise UsageError(f"--out {out_path}: only PNG output is supported")
-        if not out_path.parent.exists() and str(out_path.parent) not in ("", "."):
-            raise UsageError(f"--out {out_path}: directory {out_path.parent} does not exist")
+        check_out_file(out_path)  # before the replays: their results are not lost to it
     loaded = [_load_gait(g) for g in args.gait]
     cfg0 = loaded[0][1]
     for g, (_, cfg, _, _) in zip(args.gait, loaded, strict=True):

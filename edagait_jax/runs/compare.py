@@ -26,6 +26,7 @@ from edagait_jax.runs.files import (
     METRICS_FILE,
     RunError,
     _read_json,
+    check_out_file,
     is_run_dir,
     read_config,
     read_csv,
@@ -33,8 +34,8 @@ from edagait_jax.runs.files import (
 from edagait_jax.runs.sweeps import SWEEP_RUNS_DIR, format_table, is_sweep_dir, sweep_run_dirs
 
 __all__ = ["GROUP_COLUMNS", "PROBLEM_SECTIONS", "RUN_COLUMNS", "X_AXES", "Comparison", "Group",
-           "Run", "compare", "fig_compare", "group_curve", "group_runs", "load_run",
-           "problem_differences", "resolve_run_dirs", "run_curve"]
+           "Run", "check_figure_path", "compare", "draw", "fig_compare", "group_curve",
+           "group_runs", "load_run", "problem_differences", "resolve_run_dirs", "run_curve"]
 
 #: The x axes of the figure and the metrics.csv column each reads.
 X_AXES = {"evaluations": "evaluations", "generations": "generation", "seconds": "elapsed_s"}
@@ -124,9 +125,14 @@ class Comparison:
                           "interquartile range (q25-q75)",
                       format_table([_shown(r) for r in seeded], GROUP_COLUMNS)]
         if self.figure is not None:
-            lines += ["", f"edagait: wrote {self.figure} (best cost so far against "
-                          f"{self.x}{'; seeds as median and IQR band' * bool(seeded)})"]
+            lines += ["", self.figure_line()]
         return "\n".join(lines)
+
+    def figure_line(self) -> str:
+        """The line that names the figure written (the last of :meth:`text`)."""
+        seeded = any(r["seeds"] > 1 for r in self.group_rows)
+        return (f"edagait: wrote {self.figure} (best cost so far against "
+                f"{self.x}{'; seeds as median and IQR band' * seeded})")
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-able dict (NaN as null)."""
@@ -453,15 +459,14 @@ def _marker(points: np.ndarray) -> str | None:
     return "." if len(points) <= 30 else None
 
 
-def check_figure_path(out: Path) -> None:
-    """Raises RunError unless ``out`` is a PNG path in an existing folder."""
+def check_figure_path(out: Path, make_folder: bool = False) -> None:
+    """Raises RunError unless ``out`` is a PNG path that can be written (in an existing,
+    writable folder, or with ``make_folder`` one that can be created:
+    :func:`edagait_jax.runs.files.check_out_file`)."""
     out = Path(out)
     if out.suffix.lower() != ".png":
         raise RunError(f"--out {out}: the figure is written as PNG (FILE.png)")
-    if out.is_dir():
-        raise RunError(f"--out {out} is a directory")
-    if not out.parent.is_dir():
-        raise RunError(f"--out {out}: directory {out.parent} does not exist")
+    check_out_file(out, make_folder=make_folder)
 
 
 def compare(paths: Sequence[str | Path], *, out: Path | None = None, x: str = "evaluations",
@@ -477,7 +482,7 @@ def compare(paths: Sequence[str | Path], *, out: Path | None = None, x: str = "e
     if x not in X_AXES:
         raise RunError(f"--x {x!r}: expected one of {', '.join(X_AXES)}")
     if out is not None:
-        check_figure_path(out if not make_folder else Path(out).name)
+        check_figure_path(out, make_folder)
     runs = [load_run(p) for p in resolve_run_dirs(paths)]
     warnings = []
     diff = problem_differences(runs)
@@ -492,10 +497,14 @@ def compare(paths: Sequence[str | Path], *, out: Path | None = None, x: str = "e
     rows_by_run = {id(r): run_row(r) for r in runs}
     run_rows = [rows_by_run[id(r)] for g in groups for r in g.runs]
     group_rows = [group_row(g, [rows_by_run[id(r)] for r in g.runs]) for g in groups]
-    figure = None
-    if out is not None:
-        if make_folder:
-            Path(out).parent.mkdir(parents=True, exist_ok=True)
-        figure = fig_compare(groups, out, x)
-    return Comparison(runs=runs, groups=groups, run_rows=run_rows, group_rows=group_rows, x=x,
-                      figure=figure, warnings=warnings)
+    result = Comparison(runs=runs, groups=groups, run_rows=run_rows, group_rows=group_rows,
+                        x=x, figure=None, warnings=warnings)
+    return result if out is None else draw(result, out, make_folder)
+
+
+def draw(result: Comparison, out: Path, make_folder: bool = False) -> Comparison:
+    """``result`` with its figure drawn into ``out`` (checked by :func:`check_figure_path`
+    beforehand; with ``make_folder``, its folder is created when missing)."""
+    if make_folder:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+    return dataclasses.replace(result, figure=fig_compare(result.groups, out, result.x))

@@ -22,6 +22,8 @@ from edagait_jax.config import RunConfig
 
 __all__ = [
     "check_out_location",
+    "check_out_file",
+    "check_run_writable",
     "CHECKPOINTS_DIR",
     "CONFIG_FILE",
     "METRICS_FILE",
@@ -119,17 +121,68 @@ def is_run_dir(path: Path) -> bool:
     return (Path(path) / CONFIG_FILE).is_file()
 
 
-def check_out_location(path: Path) -> None:
+def check_out_location(path: Path, option: str = "--out") -> None:
     """Raises RunError when ``path`` is a file, or when the nearest existing folder on the way
-    to it is not writable (the checks every ``--out`` shares; creates nothing)."""
+    to it is a file or is not writable (the check every output folder shares: ``--out`` of
+    optimize, sweep and benchmark; creates nothing)."""
     path = Path(path)
     if path.exists() and not path.is_dir():
-        raise RunError(f"--out {path} exists and is not a directory")
-    parent = path
-    while not parent.exists():
-        parent = parent.parent
-    if not os.access(parent, os.W_OK):
-        raise RunError(f"--out {path}: {parent} is not writable")
+        raise RunError(f"{option} {path} exists and is not a directory")
+    _check_folder(path, f"{option} {path}", missing_ok=True)
+
+
+def check_out_file(path: Path, option: str = "--out", *, make_folder: bool = False,
+                   error: type[RunError] | None = None) -> Path:
+    """``path`` if a file may be written there, else raises ``error`` (RunError by default) in
+    one line that starts with ``option path`` (with ``option=""``, with the path alone).
+
+    The check every output file shares (``render --out`` and ``--video``, ``compare --out``,
+    ``robustness --out``), made before any work so that nothing computed is lost to a figure
+    that cannot be written: ``path`` is not a folder, nor an existing file that cannot be
+    written; its folder exists (with ``make_folder``: or can be created), is a folder and is
+    writable. The file's kind (its extension) is the caller's to check. Creates nothing.
+    """
+    path = Path(path)
+    error = error or RunError
+    prefix = f"{option} {path}" if option else str(path)
+    if path.is_dir():
+        raise error(f"{prefix} is a directory")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise error(f"{prefix} exists and cannot be written")
+    _check_folder(path.parent, prefix, missing_ok=make_folder, error=error)
+    return path
+
+
+def _check_folder(folder: Path, prefix: str, *, missing_ok: bool,
+                  error: type[RunError] = RunError) -> None:
+    """Raises ``error`` unless ``folder`` is a writable directory or, with ``missing_ok``, would
+    be created under one (the nearest existing folder on the way to it). ``os.access`` asks
+    the system, which knows what the permission bits do not tell: root, read-only mounts,
+    immutable folders."""
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if existing != folder and not missing_ok:
+        raise error(f"{prefix}: directory {folder} does not exist")
+    if not existing.is_dir():
+        raise error(f"{prefix}: {existing} is not a directory")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise error(f"{prefix}: directory {existing} is not writable")
+
+
+def check_run_writable(run_dir: Path) -> None:
+    """Raises RunError unless ``resume`` may write into ``run_dir``: the folder, its
+    checkpoints/ and figures/ folders and the files a run rewrites, where they exist (creates
+    nothing)."""
+    run_dir = Path(run_dir)
+    prefix = f"cannot resume {run_dir}"
+    for folder in (run_dir, run_dir / CHECKPOINTS_DIR, run_dir / FIGURES_DIR):
+        if folder == run_dir or folder.exists():
+            _check_folder(folder, prefix, missing_ok=False)
+    for name in (CONFIG_FILE, METRICS_FILE, DISTRIBUTION_FILE, MODEL_FILE, GAIT_FILE,
+                 GAIT_DEG_FILE):
+        if (run_dir / name).exists() and not os.access(run_dir / name, os.W_OK):
+            raise RunError(f"{prefix}: {run_dir / name} cannot be written")
 
 
 def check_out_dir(path: Path, overwrite: bool) -> None:

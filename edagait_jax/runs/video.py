@@ -41,7 +41,7 @@ import numpy as np
 from edagait_jax.biped.model import build_mjcf, load_model
 from edagait_jax.biped.spec import BipedSpec
 from edagait_jax.config import RunConfig
-from edagait_jax.runs.files import FIGURES_DIR, RunError
+from edagait_jax.runs.files import FIGURES_DIR, RunError, check_out_file
 from edagait_jax.runs.gaitfile import one_cycle
 
 __all__ = [
@@ -181,20 +181,14 @@ def display_unavailable_reason() -> str | None:
 
 
 def check_video_path(path: Path) -> Path:
-    """``path`` if a video may be written there (.mp4 or .gif, in an existing folder, not a
-    folder itself); raises VideoError otherwise. Creates nothing."""
+    """``path`` if a video may be written there (.mp4 or .gif, in an existing, writable folder,
+    not a folder itself: :func:`edagait_jax.runs.files.check_out_file`); raises VideoError
+    otherwise. Creates nothing."""
     path = Path(path)
     if path.suffix.lower() not in VIDEO_SUFFIXES:
         raise VideoError(f"{path}: unknown video extension {path.suffix or '(none)'!r}; use "
                          f"{' or '.join(VIDEO_SUFFIXES)}")
-    parent = path.parent
-    if not parent.is_dir():
-        raise VideoError(f"{path}: directory {parent} does not exist")
-    if path.is_dir():
-        raise VideoError(f"{path} is a directory")
-    if not os.access(parent, os.W_OK):
-        raise VideoError(f"{path}: directory {parent} is not writable")
-    return path
+    return check_out_file(path, "", error=VideoError)
 
 
 def _check_request(path: Path, fps: float, width: int, height: int, dt: float,
