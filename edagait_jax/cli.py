@@ -986,36 +986,77 @@ COMMANDS = {"benchmark": cmd_benchmark, "robustness": cmd_robustness, "optimize"
             "render": cmd_render, "view": cmd_view}
 
 
+#: What ``main`` returns when the reader of stdout left (``edagait ... | head``): the shell's
+#: status of a process ended by SIGPIPE, quietly, as ``yes | head`` ends.
+BROKEN_PIPE_STATUS = 141
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``edagait`` console script; returns the exit status."""
+    """Entry point of the ``edagait`` console script; returns the exit status.
+
+    Nothing the user can cause ends in a traceback: a bad input or an output that cannot be
+    written is one line ``edagait: error: ...`` and status 2, before the command's work starts
+    (a file operation that fails later, e.g. on a full disk, is one line and status 2 too);
+    Ctrl-C is one line and status 130; a closed pipe on stdout ends quietly with status 141.
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser()
+    command = None
     try:
+        parser = build_parser()
         args = parser.parse_args(argv)
+        command = args.command
         if args.command is None:  # bare `edagait`: a short usage, not the whole help
             print(f"{parser.format_usage().strip()}\n{PROG}: a command is needed, one of "
                   f"{', '.join(sorted(_commands(parser)))} (`{PROG} --help` tells more)",
                   file=sys.stderr, flush=True)
             return 2
+        if sys.stdout is None:  # started with stdout closed (`edagait ... >&-`)
+            raise UsageError("stdout is closed, so nothing could be printed; redirect it to a "
+                             "file or to /dev/null instead")
         apply_compile_cache(args)  # before the command's first compilation
-        return COMMANDS[args.command](args, argv)
+        status = COMMANDS[args.command](args, argv)
+        sys.stdout.flush()  # a pipe closed by now raises here, not in Python's exit
+        return status
     except SystemExit as e:  # --help, --version
         return e.code if isinstance(e.code, int) else 0
     except (UsageError, ConfigError) as e:
-        print(f"{PROG}: error: {_one_line(e)}", file=sys.stderr, flush=True)
+        _error_line(f"error: {_one_line(e)}")
         return 2
     except KeyboardInterrupt as e:  # Ctrl-C: one line, no traceback, the shell's status 130
         driver = sys.modules.get("edagait_jax.runs.driver")
         if driver is not None and isinstance(e, driver.RunInterrupted):
             line = e.line(PROG)  # config.json records it; the progress bar is closed by now
-        else:
+        elif command in ("optimize", "resume"):
             line = f"interrupted (a run continues with `{PROG} resume RUN_DIR`)"
-        print(f"{PROG}: {line}", file=sys.stderr, flush=True)
+        else:
+            line = "interrupted"
+        _error_line(line)
         return 130
-    except BrokenPipeError:  # `edagait ... | head`: the reader left; no traceback
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())  # Python's exit flush would raise again
-        return 141  # the shell's status for SIGPIPE
+    except BrokenPipeError:  # `edagait ... | head`: the reader left; no traceback, no line
+        try:  # Python's flush of stdout at exit would raise again
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, AttributeError, ValueError):  # not a file (a program's own stdout)
+            pass
+        return BROKEN_PIPE_STATUS
+    except OSError as e:  # a file that could not be read or written after the checks
+        if e.filename is None:
+            raise
+        _error_line(f"error: {_os_error(e)}")
+        return 2
+
+
+def _error_line(text: str) -> None:
+    """``edagait: TEXT`` on stderr; nothing where stderr itself is closed."""
+    try:
+        print(f"{PROG}: {text}", file=sys.stderr, flush=True)
+    except (OSError, AttributeError):
+        pass
+
+
+def _os_error(e: OSError) -> str:
+    """``runs/x/metrics.csv: No space left on device``: the path and what went wrong."""
+    path = e.filename if e.filename2 is None else f"{e.filename} -> {e.filename2}"
+    return f"{path}: {e.strerror or _one_line(e)}"
 
 
 def _one_line(e: BaseException) -> str:
