@@ -8,14 +8,16 @@ and exits with status 2, before anything is written.
 
 from __future__ import annotations
 
+import _thread
 import argparse
+import contextlib
 import json
 import os
 import re
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from edagait_jax.config import BACKENDS, PRESETS, STRATEGY_NAMES, ConfigError, RunConfig, preset
 from edagait_jax.sim.precision import PRECISIONS
@@ -1014,7 +1016,8 @@ def main(argv: list[str] | None = None) -> int:
             raise UsageError("stdout is closed, so nothing could be printed; redirect it to a "
                              "file or to /dev/null instead")
         apply_compile_cache(args)  # before the command's first compilation
-        status = COMMANDS[args.command](args, argv)
+        with _interrupts_delivered():
+            status = COMMANDS[args.command](args, argv)
         sys.stdout.flush()  # a pipe closed by now raises here, not in Python's exit
         return status
     except SystemExit as e:  # --help, --version
@@ -1045,6 +1048,50 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
 
+@contextlib.contextmanager
+def _interrupts_delivered():
+    """A Ctrl-C that lands where Python cannot raise it, in a callback whose exceptions are
+    only reported (JAX's garbage-collection callback runs at any allocation), is raised again
+    in the main thread a moment later, once it has left the callback, instead of ending as an
+    "Exception ignored" traceback while the command goes on."""
+    import threading
+
+    previous = sys.unraisablehook
+    timers: list[threading.Timer] = []
+
+    def hook(unraisable) -> None:
+        if unraisable.exc_type is not None and issubclass(unraisable.exc_type,
+                                                          KeyboardInterrupt):
+            # From another thread: raised from the callback itself, it would be lost again.
+            timer = threading.Timer(0.005, _thread.interrupt_main)
+            timer.daemon = True
+            timer.start()
+            timers.append(timer)
+        else:
+            previous(unraisable)
+
+    sys.unraisablehook = hook
+    try:
+        yield
+    finally:
+        sys.unraisablehook = previous
+        for timer in timers:
+            timer.cancel()
+
+
+def exit_process(status: int) -> NoReturn:
+    """Ends the process with ``status``, as the console script does with :func:`main`'s: after
+    a Ctrl-C (130) at once, with stdout and stderr flushed but without Python's shutdown, in
+    which JAX can crash with a segmentation fault when the interrupt came during an XLA
+    compilation (jax 0.10)."""
+    if status != 130:
+        sys.exit(status)
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, AttributeError, ValueError):
+            stream.flush()
+    os._exit(130)
+
+
 def _error_line(text: str) -> None:
     """``edagait: TEXT`` on stderr; nothing where stderr itself is closed."""
     try:
@@ -1070,4 +1117,4 @@ def _commands(parser: argparse.ArgumentParser) -> list[str]:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_process(main())

@@ -1,0 +1,108 @@
+"""``edagait``, the console script: :func:`main` imports the command line
+(:mod:`edagait_jax.cli`), runs it and ends the process with its status.
+
+Importing edagait_jax starts JAX and MuJoCo, a few seconds on a small machine; a Ctrl-C in that
+time would end in a traceback of the import, raised before :func:`edagait_jax.cli.main` (which
+turns a Ctrl-C into one line and status 130) exists, or would be lost where the import code it
+lands in swallows it (JAX's garbage-collection callback, a library's ``except:`` around an
+optional import) and the command would run anyway. This module stands outside the package and
+imports nothing heavy itself, so that the import runs under a Ctrl-C handling of its own:
+one line, status 130, nothing done. ``python -m edagait`` runs it as the console script does
+(``python -m edagait_jax.cli`` works too, without this guard: Python imports the package
+before the module).
+"""
+
+from __future__ import annotations
+
+import _thread
+import contextlib
+import os
+import signal
+import sys
+import threading
+
+PROG = "edagait"
+INTERRUPTED = 130  # the shell's status of a process ended by Ctrl-C (SIGINT)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``edagait`` console script: :func:`run`, then the end of the process
+    (at once after a Ctrl-C: :func:`edagait_jax.cli.exit_process`)."""
+    status = run(argv)
+    if status == INTERRUPTED:
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(OSError, AttributeError, ValueError):
+                stream.flush()
+        os._exit(INTERRUPTED)
+    return status
+
+
+def run(argv: list[str] | None = None) -> int:
+    """Imports the command line and runs it on ``argv``; returns the exit status: that of
+    :func:`edagait_jax.cli.main`, or 130 with one line on stderr for a Ctrl-C during the
+    imports (also one that the imported code swallowed)."""
+    noted: list[int] = []
+    try:
+        with _interrupts_noted(noted):
+            from edagait_jax.cli import main as cli_main
+    except KeyboardInterrupt:
+        noted.append(signal.SIGINT)
+    if noted:
+        with contextlib.suppress(OSError, AttributeError):  # stderr closed: nowhere to say it
+            print(f"{PROG}: interrupted while starting (nothing was done)", file=sys.stderr,
+                  flush=True)
+        return INTERRUPTED
+    return cli_main(argv)
+
+
+@contextlib.contextmanager
+def _interrupts_noted(noted: list[int]):
+    """Within the block, every Ctrl-C is noted in ``noted`` and raised as usual; one that lands
+    in a callback whose exceptions are only reported (JAX's garbage-collection callback) is
+    noted too, and raised again in the main thread a moment later, once it has left the
+    callback, instead of being printed as "Exception ignored". Where SIGINT has a handler of
+    the program's own or is ignored (a background job), or outside the main thread, SIGINT is
+    left as it is."""
+    ours = (signal.getsignal(signal.SIGINT) is signal.default_int_handler
+            and threading.current_thread() is threading.main_thread())
+    previous_hook = sys.unraisablehook
+    timers: list[threading.Timer] = []
+
+    def on_sigint(signum, frame):
+        noted.append(signum)
+        raise KeyboardInterrupt
+
+    def hook(unraisable) -> None:
+        if unraisable.exc_type is not None and issubclass(unraisable.exc_type,
+                                                          KeyboardInterrupt):
+            noted.append(signal.SIGINT)
+            timers.append(redeliver_soon())
+        else:
+            previous_hook(unraisable)
+
+    if ours:
+        signal.signal(signal.SIGINT, on_sigint)
+    sys.unraisablehook = hook
+    try:
+        yield
+    finally:
+        sys.unraisablehook = previous_hook
+        for timer in timers:
+            timer.cancel()
+        if ours:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
+def redeliver_soon(delay_s: float = 0.005) -> threading.Timer:
+    """Raises KeyboardInterrupt in the main thread ``delay_s`` from now, from another thread:
+    raised from the callback that swallowed it, it would be swallowed again (Python runs the
+    SIGINT handler at the main thread's next instruction, the callback's own). Returns the
+    timer (``cancel()`` to call it off)."""
+    timer = threading.Timer(delay_s, _thread.interrupt_main)
+    timer.daemon = True
+    timer.start()
+    return timer
+
+
+if __name__ == "__main__":
+    sys.exit(main())
