@@ -19,7 +19,10 @@ __version__ = "0.1.0"
 import contextlib as _contextlib
 import io as _io
 
+from edagait_jax import _mujoco_gl
+
 with _contextlib.redirect_stdout(_io.StringIO()):  # mujoco.mjx prints "Failed to import warp"
+    _mujoco_gl.drop_invalid()  # first: a MUJOCO_GL that mujoco refuses would stop its import
     import mujoco.mjx as _mjx  # noqa: F401
 
 from edagait_jax.biped.gait import DECISION_NAMES, GaitConfig, nominal_decision

@@ -17,7 +17,8 @@ it cannot be made (and drops the run's own older clip that it does not replace).
 OpenGL: mujoco picks its backend from ``MUJOCO_GL`` when it is imported. Where the user set none,
 :func:`select_gl_backend` sets ``MUJOCO_GL=egl`` (headless; Mesa provides EGL on a machine
 without a GPU) and lets mujoco pick again, before any GL context exists; a value the user set is
-left as it is.
+left as it is, and an invalid one (``MUJOCO_GL=foo``, which mujoco refuses at its import) was
+removed before mujoco was imported and makes rendering refuse in one line.
 """
 
 from __future__ import annotations
@@ -109,8 +110,13 @@ def select_gl_backend() -> str:
     mujoco reads ``MUJOCO_GL`` once, when it is imported (here long before a video is asked
     for); with the variable unset it chose glfw, which needs a display. So where it is unset this
     sets it to ``egl`` and reloads mujoco's GL-context module, the one place that choice is
-    made, before any context exists.
+    made, before any context exists. Raises RenderUnavailable where the user's value was
+    invalid (the package removed it before mujoco was imported: :mod:`edagait_jax._mujoco_gl`).
     """
+    from edagait_jax import _mujoco_gl
+
+    if _mujoco_gl.ignored is not None:  # removed at import: mujoco would have refused it
+        raise RenderUnavailable(_mujoco_gl.invalid_message(_mujoco_gl.ignored))
     chosen = os.environ.get("MUJOCO_GL", "").strip().lower()
     if chosen:
         return chosen
