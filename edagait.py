@@ -40,13 +40,16 @@ def main(argv: list[str] | None = None) -> int:
 def run(argv: list[str] | None = None) -> int:
     """Imports the command line and runs it on ``argv``; returns the exit status: that of
     :func:`edagait_jax.cli.main`, or 130 with one line on stderr for a Ctrl-C during the
-    imports (also one that the imported code swallowed)."""
+    imports (also one that the imported code swallowed, or turned into another error)."""
     noted: list[int] = []
     try:
         with _interrupts_noted(noted):
             from edagait_jax.cli import main as cli_main
     except KeyboardInterrupt:
         noted.append(signal.SIGINT)
+    except Exception:  # an import that failed because the Ctrl-C landed in it (numpy turns
+        if not noted:  # one inside its C extensions into an ImportError)
+            raise
     if noted:
         with contextlib.suppress(OSError, AttributeError):  # stderr closed: nowhere to say it
             print(f"{PROG}: interrupted while starting (nothing was done)", file=sys.stderr,

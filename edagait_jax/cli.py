@@ -1001,6 +1001,21 @@ def main(argv: list[str] | None = None) -> int:
     (a file operation that fails later, e.g. on a full disk, is one line and status 2 too);
     Ctrl-C is one line and status 130; a closed pipe on stdout ends quietly with status 141.
     """
+    try:
+        status = _main(argv)
+        if sys.stdout is not None:  # what is still buffered (a --help) fails here, not in
+            sys.stdout.flush()      # Python's exit with "Exception ignored" and status 120
+        return status
+    except BrokenPipeError:  # `edagait ... | head`: the reader left; no traceback, no line
+        try:  # Python's flush of stdout at exit would raise again
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, AttributeError, ValueError):  # not a file (a program's own stdout)
+            pass
+        return BROKEN_PIPE_STATUS
+
+
+def _main(argv: list[str] | None) -> int:
+    """:func:`main` but for a closed pipe."""
     argv = list(sys.argv[1:] if argv is None else argv)
     command = None
     try:
@@ -1017,9 +1032,7 @@ def main(argv: list[str] | None = None) -> int:
                              "file or to /dev/null instead")
         apply_compile_cache(args)  # before the command's first compilation
         with _interrupts_delivered():
-            status = COMMANDS[args.command](args, argv)
-        sys.stdout.flush()  # a pipe closed by now raises here, not in Python's exit
-        return status
+            return COMMANDS[args.command](args, argv)
     except SystemExit as e:  # --help, --version
         return e.code if isinstance(e.code, int) else 0
     except (UsageError, ConfigError) as e:
@@ -1035,14 +1048,8 @@ def main(argv: list[str] | None = None) -> int:
             line = "interrupted"
         _error_line(line)
         return 130
-    except BrokenPipeError:  # `edagait ... | head`: the reader left; no traceback, no line
-        try:  # Python's flush of stdout at exit would raise again
-            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        except (OSError, AttributeError, ValueError):  # not a file (a program's own stdout)
-            pass
-        return BROKEN_PIPE_STATUS
     except OSError as e:  # a file that could not be read or written after the checks
-        if e.filename is None:
+        if e.filename is None or isinstance(e, BrokenPipeError):
             raise
         _error_line(f"error: {_os_error(e)}")
         return 2
