@@ -12,7 +12,9 @@ benchmark) is driven
 * with SIGINT during the imports (a subprocess through the console script's ``edagait.main``)
   and during the work (a SIGINT sent from inside the command's work, in-process; one real one
   through ``edagait.main``): one line ``edagait: interrupted ...``, status 130, the results
-  already computed printed first.
+  already computed printed first;
+* with an invalid ``MUJOCO_GL``, which mujoco refuses at its import: the package imports with
+  one warning line, what renders nothing works, and what renders refuses in one line.
 
 Tiny runs only: one generation of 8 gaits of one step, no figures, no robustness check.
 """
@@ -355,3 +357,44 @@ def test_ctrl_c_during_the_work_of_the_console_script(tmp_path):
     lines = _lines(err)
     assert len(lines) == 1 and lines[0].startswith("edagait: interrupted"), err
     assert out == "" or out.startswith(f"edagait: optimizing into {run} "), out  # by then
+
+
+# ----------------------------------------------------------------------------------------------
+# An invalid MUJOCO_GL.
+
+
+def test_an_invalid_mujoco_gl_is_dropped_before_mujoco_is_imported(capsys, monkeypatch):
+    """A value mujoco refuses at its import is removed, with one warning line naming the valid
+    values, and noted; values mujoco takes (any case, padded, or unset) are left as they are."""
+    from edagait_jax import _mujoco_gl
+
+    monkeypatch.setattr(_mujoco_gl, "ignored", None)
+    for value in ("egl", " OSMesa ", "glfw", "disable", ""):
+        env = {"MUJOCO_GL": value}
+        assert _mujoco_gl.drop_invalid(env) is None and env == {"MUJOCO_GL": value}
+    assert _mujoco_gl.drop_invalid({}) is None and _mujoco_gl.ignored is None
+    assert capsys.readouterr().err == ""
+    env = {"MUJOCO_GL": "foo", "OTHER": "1"}
+    assert _mujoco_gl.drop_invalid(env) == "foo" and env == {"OTHER": "1"}
+    assert _mujoco_gl.ignored == "foo"
+    lines = _lines(capsys.readouterr().err)
+    assert len(lines) == 1 and lines[0].startswith("edagait: warning: MUJOCO_GL='foo' ignored")
+    assert all(name in lines[0] for name in _mujoco_gl.BACKENDS)
+
+
+def test_with_an_invalid_mujoco_gl_the_package_imports_and_only_rendering_refuses(run1,
+                                                                                 tmp_path):
+    """MUJOCO_GL=foo (mujoco alone raises RuntimeError at its import): the package imports with
+    one warning, a command that renders nothing works (compare: its tables and figure), and
+    render --video says in one line that MUJOCO_GL is invalid, status 2, writing nothing."""
+    gait, figure, clip = run1 / "best_gait.json", tmp_path / "c.png", tmp_path / "v.gif"
+    code = ("import sys; from edagait_jax.cli import main; "
+            f"a = main(['compare', {str(run1)!r}, '--out', {str(figure)!r}]); "
+            f"b = main(['render', {str(gait)!r}, '--video', {str(clip)!r}]); print(a, b)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env=dict(_env(), MUJOCO_GL="foo"), cwd=tmp_path, timeout=120)
+    assert proc.returncode == 0 and proc.stdout.split()[-2:] == ["0", "2"], proc.stderr
+    warning, error = _lines(proc.stderr)
+    assert warning.startswith("edagait: warning: MUJOCO_GL='foo' ignored"), warning
+    assert error.startswith("edagait: error: MUJOCO_GL='foo' is invalid"), error
+    assert figure.is_file() and not clip.exists()
