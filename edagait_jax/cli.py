@@ -2,8 +2,10 @@
 render, view, benchmark).
 
 Every bad input (unknown option or config key, value out of range, missing or malformed gait
-file, an ``--out`` that already holds a run) prints one line ``edagait: error: ...`` on stderr
-and exits with status 2, before anything is written.
+file, an ``--out`` that already holds a run or cannot be written) prints one line ``edagait:
+error: ...`` on stderr and exits with status 2, before anything is written; Ctrl-C is one line
+and status 130, a reader of stdout that left ends it quietly with status 141 (:func:`main`).
+The console script runs :func:`main` through ``edagait.py``, which guards the imports too.
 """
 
 from __future__ import annotations
