@@ -2,20 +2,24 @@
 render, view, benchmark).
 
 Every bad input (unknown option or config key, value out of range, missing or malformed gait
-file, an ``--out`` that already holds a run) prints one line ``edagait: error: ...`` on stderr
-and exits with status 2, before anything is written.
+file, an ``--out`` that already holds a run or cannot be written) prints one line ``edagait:
+error: ...`` on stderr and exits with status 2, before anything is written; Ctrl-C is one line
+and status 130, a reader of stdout that left ends it quietly with status 141 (:func:`main`).
+The console script runs :func:`main` through ``edagait.py``, which guards the imports too.
 """
 
 from __future__ import annotations
 
+import _thread
 import argparse
+import contextlib
 import json
 import os
 import re
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from edagait_jax.config import BACKENDS, PRESETS, STRATEGY_NAMES, ConfigError, RunConfig, preset
 from edagait_jax.sim.precision import PRECISIONS
@@ -621,6 +625,7 @@ def cmd_resume(args: argparse.Namespace, argv: list[str]) -> int:
     run_dir = Path(args.run_dir)
     try:
         cfg, doc = runs.read_config(run_dir)
+        runs.check_run_writable(run_dir)
     except runs.RunError as e:
         raise UsageError(str(e)) from None
     apply_process_numerics(cfg)  # the run's own mode, before the first JAX computation
@@ -642,6 +647,28 @@ def cmd_resume(args: argparse.Namespace, argv: list[str]) -> int:
                                     command=[PROG, *argv])
     _print(summary.text())
     return 0
+
+
+def check_out_file(path: Path, option: str = "--out", **kw) -> Path:
+    """:func:`edagait_jax.runs.files.check_out_file` with its error as a usage error: an output
+    file of a command, checked before the command's work starts."""
+    from edagait_jax import runs
+
+    try:
+        return runs.check_out_file(path, option, **kw)
+    except runs.RunError as e:
+        raise UsageError(str(e)) from None
+
+
+def check_out_location(path: Path, option: str = "--out") -> None:
+    """:func:`edagait_jax.runs.files.check_out_location` with its error as a usage error: an
+    output folder of a command, checked before the command's work starts."""
+    from edagait_jax import runs
+
+    try:
+        runs.check_out_location(path, option)
+    except runs.RunError as e:
+        raise UsageError(str(e)) from None
 
 
 def _load_gait(path: str):
@@ -730,8 +757,7 @@ def cmd_render(args: argparse.Namespace, argv: list[str]) -> int:
         out = Path(args.out) if args.out else gait_path.with_name(gait_path.stem + "_sticks.png")
         if out.suffix.lower() != ".png":
             raise UsageError(f"--out {out}: only PNG output is supported")
-        if not out.parent.exists() and str(out.parent) not in ("", "."):
-            raise UsageError(f"--out {out}: directory {out.parent} does not exist")
+        check_out_file(out, "--out" if args.out else "the stick strip")
     clip = None
     if args.video is not None:
         clip = Path(args.video)
@@ -807,14 +833,20 @@ def cmd_compare(args: argparse.Namespace, argv: list[str]) -> int:
 
     default = Path("runs") / time.strftime("compare-%Y%m%d-%H%M%S.png")
     out = Path(args.out) if args.out else default
+    make_folder = args.out is None
     try:
-        result = compare.compare(args.run_dirs, out=out, x=args.x, force=args.force,
-                                 by_seed=not args.no_groups, make_folder=args.out is None)
+        compare.check_figure_path(out, make_folder)  # before the runs are read
+        result = compare.compare(args.run_dirs, x=args.x, force=args.force,
+                                 by_seed=not args.no_groups)
     except compare.RunError as e:
         raise UsageError(str(e)) from None
     for warning in result.warnings:
         print(f"{PROG}: warning: {warning}", file=sys.stderr, flush=True)
-    _print(json.dumps(result.to_json(), indent=2) if args.json else result.text())
+    if args.json:  # one document, which names the figure: drawn first
+        _print(json.dumps(compare.draw(result, out, make_folder).to_json(), indent=2))
+        return 0
+    _print(result.text())  # the tables first, the figure after
+    _print(f"\n{compare.draw(result, out, make_folder).figure_line()}")
     return 0
 
 
@@ -831,6 +863,7 @@ def cmd_benchmark(args: argparse.Namespace, argv: list[str]) -> int:
     pops = args.populations or list(preset_.populations)
     if any(p < 2 for p in pops):
         raise UsageError(f"--populations must all be >= 2, got {pops}")
+    check_out_location(Path(args.out))
     benchmark.run(pops, backends=tuple(args.backends), solvers=tuple(solvers),
                   out_dir=args.out,
                   time_budget_s=float("inf") if args.time_budget is None else args.time_budget,
@@ -883,8 +916,7 @@ def cmd_robustness(args: argparse.Namespace, argv: list[str]) -> int:
         out_path = Path(args.out)
         if out_path.suffix.lower() != ".png":
             raise UsageError(f"--out {out_path}: only PNG output is supported")
-        if not out_path.parent.exists() and str(out_path.parent) not in ("", "."):
-            raise UsageError(f"--out {out_path}: directory {out_path.parent} does not exist")
+        check_out_file(out_path)  # before the replays: their results are not lost to it
     loaded = [_load_gait(g) for g in args.gait]
     cfg0 = loaded[0][1]
     for g, (_, cfg, _, _) in zip(args.gait, loaded, strict=True):
@@ -958,36 +990,129 @@ COMMANDS = {"benchmark": cmd_benchmark, "robustness": cmd_robustness, "optimize"
             "render": cmd_render, "view": cmd_view}
 
 
+#: What ``main`` returns when the reader of stdout left (``edagait ... | head``): the shell's
+#: status of a process ended by SIGPIPE, quietly, as ``yes | head`` ends.
+BROKEN_PIPE_STATUS = 141
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``edagait`` console script; returns the exit status."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser()
+    """Entry point of the ``edagait`` console script; returns the exit status.
+
+    Nothing the user can cause ends in a traceback: a bad input or an output that cannot be
+    written is one line ``edagait: error: ...`` and status 2, before the command's work starts
+    (a file operation that fails later, e.g. on a full disk, is one line and status 2 too);
+    Ctrl-C is one line and status 130; a closed pipe on stdout ends quietly with status 141.
+    """
     try:
+        status = _main(argv)
+        if sys.stdout is not None:  # what is still buffered (a --help) fails here, not in
+            sys.stdout.flush()      # Python's exit with "Exception ignored" and status 120
+        return status
+    except BrokenPipeError:  # `edagait ... | head`: the reader left; no traceback, no line
+        try:  # Python's flush of stdout at exit would raise again
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, AttributeError, ValueError):  # not a file (a program's own stdout)
+            pass
+        return BROKEN_PIPE_STATUS
+
+
+def _main(argv: list[str] | None) -> int:
+    """:func:`main` but for a closed pipe."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    command = None
+    try:
+        parser = build_parser()
         args = parser.parse_args(argv)
+        command = args.command
         if args.command is None:  # bare `edagait`: a short usage, not the whole help
             print(f"{parser.format_usage().strip()}\n{PROG}: a command is needed, one of "
                   f"{', '.join(sorted(_commands(parser)))} (`{PROG} --help` tells more)",
                   file=sys.stderr, flush=True)
             return 2
+        if sys.stdout is None:  # started with stdout closed (`edagait ... >&-`)
+            raise UsageError("stdout is closed, so nothing could be printed; redirect it to a "
+                             "file or to /dev/null instead")
         apply_compile_cache(args)  # before the command's first compilation
-        return COMMANDS[args.command](args, argv)
+        with _interrupts_delivered():
+            return COMMANDS[args.command](args, argv)
     except SystemExit as e:  # --help, --version
         return e.code if isinstance(e.code, int) else 0
     except (UsageError, ConfigError) as e:
-        print(f"{PROG}: error: {_one_line(e)}", file=sys.stderr, flush=True)
+        _error_line(f"error: {_one_line(e)}")
         return 2
     except KeyboardInterrupt as e:  # Ctrl-C: one line, no traceback, the shell's status 130
         driver = sys.modules.get("edagait_jax.runs.driver")
         if driver is not None and isinstance(e, driver.RunInterrupted):
             line = e.line(PROG)  # config.json records it; the progress bar is closed by now
-        else:
+        elif command in ("optimize", "resume"):
             line = f"interrupted (a run continues with `{PROG} resume RUN_DIR`)"
-        print(f"{PROG}: {line}", file=sys.stderr, flush=True)
+        else:
+            line = "interrupted"
+        _error_line(line)
         return 130
-    except BrokenPipeError:  # `edagait ... | head`: the reader left; no traceback
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())  # Python's exit flush would raise again
-        return 141  # the shell's status for SIGPIPE
+    except OSError as e:  # a file that could not be read or written after the checks
+        if e.filename is None or isinstance(e, BrokenPipeError):
+            raise
+        _error_line(f"error: {_os_error(e)}")
+        return 2
+
+
+@contextlib.contextmanager
+def _interrupts_delivered():
+    """A Ctrl-C that lands where Python cannot raise it, in a callback whose exceptions are
+    only reported (JAX's garbage-collection callback runs at any allocation), is raised again
+    in the main thread a moment later, once it has left the callback, instead of ending as an
+    "Exception ignored" traceback while the command goes on."""
+    import threading
+
+    previous = sys.unraisablehook
+    timers: list[threading.Timer] = []
+
+    def hook(unraisable) -> None:
+        if unraisable.exc_type is not None and issubclass(unraisable.exc_type,
+                                                          KeyboardInterrupt):
+            # From another thread: raised from the callback itself, it would be lost again.
+            timer = threading.Timer(0.005, _thread.interrupt_main)
+            timer.daemon = True
+            timer.start()
+            timers.append(timer)
+        else:
+            previous(unraisable)
+
+    sys.unraisablehook = hook
+    try:
+        yield
+    finally:
+        sys.unraisablehook = previous
+        for timer in timers:
+            timer.cancel()
+
+
+def exit_process(status: int) -> NoReturn:
+    """Ends the process with ``status``, as the console script does with :func:`main`'s: after
+    a Ctrl-C (130) at once, with stdout and stderr flushed but without Python's shutdown, in
+    which JAX can crash with a segmentation fault when the interrupt came during an XLA
+    compilation (jax 0.10)."""
+    if status != 130:
+        sys.exit(status)
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, AttributeError, ValueError):
+            stream.flush()
+    os._exit(130)
+
+
+def _error_line(text: str) -> None:
+    """``edagait: TEXT`` on stderr; nothing where stderr itself is closed."""
+    try:
+        print(f"{PROG}: {text}", file=sys.stderr, flush=True)
+    except (OSError, AttributeError):
+        pass
+
+
+def _os_error(e: OSError) -> str:
+    """``runs/x/metrics.csv: No space left on device``: the path and what went wrong."""
+    path = e.filename if e.filename2 is None else f"{e.filename} -> {e.filename2}"
+    return f"{path}: {e.strerror or _one_line(e)}"
 
 
 def _one_line(e: BaseException) -> str:
@@ -1001,4 +1126,4 @@ def _commands(parser: argparse.ArgumentParser) -> list[str]:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_process(main())
