@@ -349,10 +349,12 @@ PRESETS: dict[str, RunConfig] = {
     # the paper's PBILc at the same budget (0.430 at its own 8,000).
     "best": RunConfig(eda=EDAConfig(strategy="cma_es", generations=100, backend="mujoco")),
     # For a real robot (docs/results.md section 9, experiments/robust_preset_study.py): the
-    # best preset's CMA-ES for 200 generations (8,000 evaluations, on the exact model), with
-    # the robust long-replay confirmation: a gait becomes the best so far only if it walks the
-    # 100-step replay on the exact model and on 8 perturbed robots (objective.confirm_robots).
-    "robust": RunConfig(objective=ObjectiveConfig(confirm_robots=8),
+    # best preset's CMA-ES for 200 generations (8,000 evaluations), ranked by eq. 12 averaged
+    # over 8 perturbed robots redrawn every generation (objective.robust_redraw), with the robust
+    # long-replay confirmation: a gait becomes the best so far only if it walks the 100-step
+    # replay on the exact model and on 16 perturbed robots (objective.confirm_robots).
+    "robust": RunConfig(objective=ObjectiveConfig(robust_models=8, robust_redraw=True,
+                                                  confirm_robots=16),
                         eda=EDAConfig(strategy="cma_es", generations=200, backend="mujoco")),
 }
 
