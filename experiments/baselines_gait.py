@@ -166,8 +166,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     bad = [m for m in methods if m not in METHODS]
-    if bad or REFERENCE not in methods:
-        ap.error(f"--methods: unknown {bad}" if bad else f"--methods must include {REFERENCE}")
+    if bad:
+        ap.error(f"--methods: unknown {bad}")
     over = {"eda.backend": args.backend, "eda.population": args.population,
             "eda.selected": args.population // 2, "eda.generations": args.generations}
     n_seeds = args.seeds
@@ -219,7 +219,8 @@ def main(argv=None):
               f"{walks.sum()}/{len(walks)}, {wall:.0f} s ({p * g * n_seeds / wall:.0f} evals/s)"
               f"; robustness median {np.nanmedian(share[-1]):.1%} ({res['check_s']:.0f} s)",
               flush=True)
-    ref = results[REFERENCE]["history"][-1]
+    # The paper's PBILc is the reference of the p-values (NaN where it was not run).
+    ref = results[REFERENCE]["history"][-1] if REFERENCE in results else None
     rows = []
     for slug, res in results.items():
         hist = res["history"]
@@ -228,7 +229,7 @@ def main(argv=None):
         ok = reached.any(axis=0)
         first = np.where(ok, reached.argmax(axis=0), -1)
         evals = (first[ok] + 1) * p
-        pval = (float("nan") if slug == REFERENCE
+        pval = (float("nan") if slug == REFERENCE or ref is None
                 else float(mannwhitneyu(final, ref, alternative="two-sided").pvalue))
         rows.append(dict(
             method=METHODS[slug][0], slug=slug, population=p, generations=g, budget=p * g,
