@@ -46,11 +46,15 @@ def test_baselines_gait_quick(tmp_path):
     assert z["history"].shape == (3, 2)  # [generations, seeds]
     assert np.all(np.diff(z["history"], axis=0) <= 0)  # best so far never worsens
     assert np.all(z["cost"] > 0)
+    # Each run's gait is checked for robustness at every budget (here the last generation).
+    assert z["check_share"].shape == (1, 2) and np.all((0 <= z["check_share"])
+                                                        & (z["check_share"] <= 1))
+    assert all(0 <= float(r["median_robustness"]) <= 1 for r in rows)
     # --resume loads the finished methods instead of running them again
     assert main(["--quick", "--out", str(tmp_path), "--methods", "pbilc_paper,random",
                  "--resume"]) == 0
     with pytest.raises(SystemExit):
-        main(["--quick", "--out", str(tmp_path), "--methods", "cma_es"])  # no reference
+        main(["--quick", "--out", str(tmp_path), "--methods", "nope"])
 
 
 def test_hparam_study_quick(tmp_path):
@@ -79,6 +83,18 @@ def test_pareto_front_quick(tmp_path):
     assert {g["beta_f"] for g in doc["gaits"]} == {0.0, 1.0}
     for name in ("least_torque", "knee", "least_zmp"):
         assert (tmp_path / f"sticks_{name}.png").exists()
+
+
+def test_robust_preset_study_quick(tmp_path):
+    """One `--preset robust` run and its robustness check, through the command line as the
+    study runs them (subprocesses): a results row, the table and the front figure."""
+    main = _main("robust_preset_study")
+    assert main(["--quick", "--out", str(tmp_path), "--designs", "preset", "--seeds", "0"]) == 0
+    (row,) = _rows(tmp_path / "results.csv")
+    assert row["design"] == "preset" and 0 <= float(row["share"]) <= 1
+    assert float(row["lo"]) <= float(row["share"]) <= float(row["hi"])
+    assert "| preset | --preset robust | 1 |" in (tmp_path / "results.md").read_text()
+    assert (tmp_path / "front.png").stat().st_size > 5000
 
 
 def test_robustness_study_quick(tmp_path):
