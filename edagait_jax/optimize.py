@@ -375,6 +375,7 @@ class Progress:
       interval_s: least seconds between two plain lines.
       every: least generations between two plain lines (default ``ceil(total / 50)``).
       clock: seconds, monotonic (for tests).
+      desc: the label of the bar and of each line.
     """
 
     WINDOW = 10  # generations over which the bar's rate is measured
@@ -408,16 +409,24 @@ class Progress:
         dt, dg = now[0] - since[0], now[1] - since[1]
         return dg / dt if dt > 0 and dg > 0 else float("nan")
 
+    def summary(self, record: dict[str, Any]) -> tuple[dict[str, str], str]:
+        """What the bar's postfix and a plain line say of ``record`` besides the generation,
+        the rate and the time: ``({"best": ..., "sigma": ...}, "best 0.4561, sigma 0.0185")``.
+        A subclass reporting other fields overrides this (the sweep's programs)."""
+        best, sigma = record["best_so_far"], record["mean_sigma"]
+        return ({"best": f"{best:.4g}", "sigma": f"{sigma:.3g}"},
+                f"best {best:.4g}, sigma {sigma:.3g}")
+
     def update(self, record: dict[str, Any]) -> None:
-        """Reports one finished generation (its metrics record)."""
+        """Reports one finished generation (its metrics record: ``generation`` and what
+        :meth:`summary` reads)."""
         now = (self.clock(), int(record["generation"]))
         if self._first is None:
             self._first = now
         self._recent.append(now)
-        best, sigma = record["best_so_far"], record["mean_sigma"]
         if self._bar is not None:
             rate = self._rate(self._recent[0] if len(self._recent) > 1 else self._start, now)
-            self._bar.set_postfix(best=f"{best:.4g}", sigma=f"{sigma:.3g}",
+            self._bar.set_postfix(**self.summary(record)[0],
                                   evals_s=_rate_text(rate * self.population_size),
                                   refresh=False)
             self._bar.update(now[1] - self._bar.n)
@@ -429,9 +438,9 @@ class Progress:
         rate = self._rate(self._line, now)
         left = (self.total - now[1]) / rate if rate > 0 else float("nan")
         eta = "" if last else f", about {_duration(left)} left"
-        self.stream.write(f"{self.desc}: generation {now[1]}/{self.total}, best {best:.4g}, "
-                          f"sigma {sigma:.3g}, {_rate_text(rate * self.population_size)} "
-                          f"evals/s, "
+        self.stream.write(f"{self.desc}: generation {now[1]}/{self.total}, "
+                          f"{self.summary(record)[1]}, "
+                          f"{_rate_text(rate * self.population_size)} evals/s, "
                           f"{_duration(now[0] - self._start[0])}{eta}\n")
         self.stream.flush()
         self._line = now
