@@ -243,7 +243,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "runs/sweep-<timestamp>)")
     s.add_argument("--overwrite", action="store_true",
                    help="replace a sweep already in DIR (its sweep.csv, sweep.json and runs/)")
-    s.add_argument("--no-progress", action="store_true", help="no per-run progress lines")
+    s.add_argument("--no-progress", action="store_true",
+                   help="no progress on stderr while each program runs (a bar on a "
+                        "terminal, a line at most every 5 s elsewhere) and no lines per run "
+                        "and per program after it; the start line, the table and the last "
+                        "line stay")
 
     c = sub.add_parser(
         "compare", formatter_class=_Formatter,
@@ -818,7 +822,8 @@ def cmd_sweep(args: argparse.Namespace, argv: list[str]) -> int:
     try:
         rows = sweeps.run_sweep(base, populations, args.learning_rates, args.seeds, out,
                                 overwrite=args.overwrite, command=[PROG, *argv], log=_print,
-                                progress=log)
+                                progress=log,
+                                progress_stream=None if args.no_progress else sys.stderr)
     except sweeps.RunError as e:
         raise UsageError(str(e)) from None
     _print(sweeps.format_table(rows, sweeps.SWEEP_COLUMNS))

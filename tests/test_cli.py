@@ -7,6 +7,7 @@ functions are shared between runs of one process, so only the first run pays for
 from __future__ import annotations
 
 import csv
+import io
 import json
 import shutil
 from pathlib import Path
@@ -175,19 +176,82 @@ def test_evaluate_and_render(run3: Path, tmp_path: Path, capsys):
 
 
 def test_sweep(tmp_path: Path, capsys):
+    """A sweep; stderr (not a terminal under pytest) has the progress line of the program's
+    last generation."""
     out = tmp_path / "sweep"
     assert main(["sweep", "--seeds", "0", "--learning-rates", "0.01,0.1", "--populations", "8",
                  "--generations", "2", "--backend", "mujoco", "--out", str(out)]) == 0
     with (out / "sweep.csv").open(newline="") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 2 and {r["learning_rate"] for r in rows} == {"0.01", "0.1"}
-    assert "best_cost" in capsys.readouterr().out
+    captured = capsys.readouterr()
+    assert "best_cost" in captured.out
+    assert ("sweep P=8, 2 runs (program 1/1): generation 2/2, best so far: median "
+            in captured.err), captured.err
     # Every run's gait is checked on the same fresh robots (4 in the suite): its share and
     # interval in the table and in its best_gait.json.
     for r in rows:
         gait = json.loads((out / r["run_dir"] / "best_gait.json").read_text())["robustness"]
         assert gait["robots"] == 4 and float(r["robust_share"]) == gait["share"]
         assert float(r["robust_lo"]) <= gait["share"] <= float(r["robust_hi"])
+
+
+class _Log(io.StringIO):
+    """stderr redirected to a file: notes, with each line written, how many run directories
+    the sweep had written then (a sweep writes them when its program has ended)."""
+
+    def __init__(self, runs: Path):
+        super().__init__()
+        self.runs, self.dirs_then = runs, []
+
+    def write(self, text):
+        self.dirs_then.append(len(list(self.runs.iterdir())))
+        return super().write(text)
+
+
+def test_sweep_reports_while_its_program_runs(tmp_path: Path):
+    """With lines at most every 0 s, a 3-generation program of 2 vmapped runs writes one plain
+    line per generation, each before any run directory exists (while the program runs): the
+    generation, the median and the best of the runs' best-so-far costs (those of their
+    metrics.csv), the evaluations/s of the program, an ETA but on the last."""
+    from edagait_jax.config import preset
+    from edagait_jax.runs import sweeps
+
+    out = tmp_path / "sw"
+    base = preset("paper").with_overrides({"eda.generations": 3, "eda.backend": "mujoco",
+                                           "objective.check_robots": 0})
+    log = _Log(out / "runs")
+    rows = sweeps.run_sweep(base, [8], [0.01], [0, 1], out, progress_stream=log,
+                            progress_interval_s=0.0)
+    lines = log.getvalue().splitlines()
+    assert len(lines) == 3 and log.dirs_then == [0, 0, 0], (lines, log.dirs_then)
+    curves = [[float(m["best_so_far"]) for m in _metrics(out / r["run_dir"])] for r in rows]
+    for g, line in enumerate(lines, 1):
+        best = np.array([c[g - 1] for c in curves])
+        assert line.startswith(f"sweep P=8, 2 runs (program 1/1): generation {g}/3, best so "
+                               f"far: median {np.median(best):.4g}, best {best.min():.4g} of "
+                               f"2 runs, "), line
+        assert " evals/s, " in line and line.endswith(" left") == (g < 3), line
+
+
+def test_sweep_progress_bar_on_a_terminal():
+    """On a terminal the program's progress is a tqdm bar (no plain lines) with the median and
+    the best over the runs and the evaluations/s of all of them."""
+    from edagait_jax.runs.sweeps import SweepProgress
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    t, out = [0.0], Terminal()
+    bar = SweepProgress(5, 3, 10, stream=out, desc="sweep P=10", clock=lambda: t[0])
+    for g in range(1, 6):
+        t[0] = float(g)  # 1 generation/s of 3 runs x 10 gaits: 30 evaluations/s
+        bar.update({"generation": g, "best_so_far": np.array([3.0, 1.0, 2.0]) / g})
+    bar.close()
+    text = out.getvalue()
+    assert "\r" in text and "5/5" in text and bar.lines == 0
+    assert "best=0.2, evals_s=30, median=0.4]" in text, text[-300:]  # tqdm sorts them
 
 
 # ----------------------------------------------------------------------------------------------

@@ -253,6 +253,8 @@ def test_sweep_overwrite(sweep, tmp_path, capsys):
     assert "--overwrite" in line
     assert main([*SWEEP, "--seeds", "2", "--generations", "1", "--out", str(out),
                  "--overwrite"]) == 0
+    quiet = capsys.readouterr()  # --no-progress: nothing on stderr, no per-run lines
+    assert quiet.err == "" and "[1/1]" not in quiet.out and "best_cost" in quiet.out
     assert sorted(p.name for p in (out / "runs").iterdir()) == ["P8_alpha0.01_seed2"]
     with (out / "sweep.csv").open(newline="") as f:
         assert [r["seed"] for r in csv.DictReader(f)] == ["2"]

@@ -11,6 +11,11 @@ gait is scored again and replayed for the long replay. The sweep directory ``OUT
                          config.json, metrics.csv (one row per generation), best_gait.json,
                          model.xml (no checkpoints, no distribution.csv, no figures)
 
+Progress: while a program runs, :class:`SweepProgress` reports it on a stream (stderr in the
+CLI): a tqdm bar on a terminal, a plain line at most every 5 s and one for the last generation
+elsewhere, from the host loop of :func:`~edagait_jax.sweep.vmapped_runs` (its callback, with the
+best-so-far costs it already holds on the host: no extra device work).
+
 Wall time: the runs vmapped together are one program, so a run has no wall time of its own;
 ``program_wall_s`` is the wall time of the whole program (shared by its ``runs_in_program``
 runs), and each run's ``elapsed_s`` in metrics.csv and ``wall_time_s`` in config.json are that
@@ -25,11 +30,13 @@ import shutil
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any, TextIO
 
 import numpy as np
 
 import edagait_jax
 from edagait_jax.config import RunConfig
+from edagait_jax.optimize import Progress
 from edagait_jax.runs.build import (
     check_gaits,
     evaluate_gaits,
@@ -55,8 +62,8 @@ from edagait_jax.runs.files import (
 from edagait_jax.runs.gaitfile import gait_document, write_gait
 
 __all__ = ["SWEEP_COLUMNS", "SWEEP_DOC", "SWEEP_FILE", "SWEEP_FORMAT", "SWEEP_RUNS_DIR",
-           "RunError", "check_grid", "check_sweep_dir", "format_table", "is_sweep_dir",
-           "run_name", "run_sweep", "sweep_run_dirs"]
+           "RunError", "SweepProgress", "check_grid", "check_sweep_dir", "format_table",
+           "is_sweep_dir", "run_name", "run_sweep", "sweep_run_dirs"]
 
 SWEEP_FILE = "sweep.csv"
 SWEEP_DOC = "sweep.json"
@@ -71,6 +78,35 @@ SWEEP_COLUMNS = ("population", "selected", "learning_rate", "seed", "best_cost",
 WALL_NOTE = ("program_wall_s: wall time of the one program that ran runs_in_program runs "
              "together (vmapped), shared by them, not a per-run time; program_evals_per_s: "
              "that program's evaluations per second")
+
+
+class SweepProgress(Progress):
+    """Progress of one sweep program (its runs vmapped together), the cadence and wording of
+    :class:`~edagait_jax.optimize.Progress` but one line for all the program's runs: the
+    median and the best of their best-so-far costs, the program's evaluations per second (all
+    runs), the time of the program and its ETA::
+
+        sweep P=40, 4 runs (program 1/2): generation 37/200, best so far: median 0.4561, best
+        0.4402 of 4 runs, 1820 evals/s, 12 s, about 15 s left
+
+    (one line). :meth:`update` takes ``{"generation": g, "best_so_far": array [R]}``. Plain
+    lines come at most every ``interval_s`` seconds, whatever the generations (``every=1``:
+    a line is never held back by a count of generations, so a log sees one every
+    ``interval_s`` plus one generation), and one for the last generation.
+    """
+
+    def __init__(self, total: int, runs: int, population_size: int, *,
+                 stream: TextIO | None = None, interval_s: float = 5.0, desc: str = "sweep",
+                 clock: Callable[[], float] = time.monotonic):
+        super().__init__(total, 0, runs * population_size, stream=stream,
+                         interval_s=interval_s, every=1, clock=clock, desc=desc)
+
+    def summary(self, record: dict[str, Any]) -> tuple[dict[str, str], str]:
+        best = np.asarray(record["best_so_far"], np.float64).reshape(-1)
+        median, lowest = float(np.median(best)), float(np.min(best))
+        return ({"median": f"{median:.4g}", "best": f"{lowest:.4g}"},
+                f"best so far: median {median:.4g}, best {lowest:.4g} of {best.size} "
+                f"run{'s' * (best.size > 1)}")
 
 
 def run_name(population: int, learning_rate: float, seed: int) -> str:
@@ -150,12 +186,22 @@ def _prepare_sweep_dir(out: Path, overwrite: bool) -> None:
 def run_sweep(base: RunConfig, populations: Sequence[int], learning_rates: Sequence[float],
               seeds: Sequence[int], out: Path, *, overwrite: bool = False,
               command: list[str] | None = None, log: Callable[[str], None] | None = None,
-              progress: Callable[[str], None] | None = None) -> list[dict]:
+              progress: Callable[[str], None] | None = None,
+              progress_stream: TextIO | None = None,
+              progress_interval_s: float = 5.0) -> list[dict]:
     """Runs the grid ``populations x learning_rates x seeds`` of ``base`` into ``out``; writes
     and returns the table rows (``SWEEP_COLUMNS``).
 
     Everything is checked (the grid, ``out``, every run's config, the robot) before anything is
     written. Each run's directory (``out/runs/<name>``) is written when its program ends.
+
+    Args:
+      log: receives the start line.
+      progress: receives a line per run and per program after each program (and the
+        robustness check's line).
+      progress_stream: where :class:`SweepProgress` reports each program while it runs (a bar
+        on a terminal, plain lines elsewhere); None: nothing.
+      progress_interval_s: least seconds between two of its plain lines.
     """
     from edagait_jax.eda import STRATEGY_INFO
     from edagait_jax.sweep import vmapped_runs
@@ -189,18 +235,35 @@ def run_sweep(base: RunConfig, populations: Sequence[int], learning_rates: Seque
         log(f"edagait: sweep of {len(grid)} runs x {base.eda.generations} generations "
             f"(backend {prob.backend}) -> {out}")
     rows: list[dict] = []
-    for group, strategy in zip(groups.values(), strategies, strict=True):
+    for number, (group, strategy) in enumerate(zip(groups.values(), strategies, strict=True), 1):
         records: list[list[dict]] = [[] for _ in group]
 
         def keep(per_run, records=records):
             for mine, record in zip(records, per_run, strict=True):
                 mine.append(record)
 
+        meter = None
+        if progress_stream is not None:
+            meter = SweepProgress(
+                group[0].eda.generations, len(group), group[0].eda.population,
+                stream=progress_stream, interval_s=progress_interval_s,
+                desc=f"sweep P={group[0].eda.population}, {len(group)} "
+                     f"run{'s' * (len(group) > 1)} (program {number}/{len(groups)})")
+
+        def report(generation, best, meter=meter):
+            meter.update({"generation": generation, "best_so_far": best})
+
         t0 = time.perf_counter()
-        states, _ = vmapped_runs(host_objective(prob), strategy, [c.eda.seed for c in group],
-                                 [c.eda.learning_rate for c in group], nominal,
-                                 group[0].eda.sigma0, group[0].eda.generations,
-                                 on_records=keep)
+        try:
+            states, _ = vmapped_runs(host_objective(prob), strategy,
+                                     [c.eda.seed for c in group],
+                                     [c.eda.learning_rate for c in group], nominal,
+                                     group[0].eda.sigma0, group[0].eda.generations,
+                                     callback=report if meter is not None else None,
+                                     on_records=keep)
+        finally:
+            if meter is not None:
+                meter.close()
         wall = time.perf_counter() - t0
         best = np.asarray(states.best_solution)
         *scored, nominal_m = evaluate_gaits(prob, np.concatenate([best, nominal[None]]))
