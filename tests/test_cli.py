@@ -175,13 +175,14 @@ def test_evaluate_and_render(run3: Path, tmp_path: Path, capsys):
     assert png.is_file() and png.stat().st_size > 5000
 
 
-def test_sweep(tmp_path: Path, capsys):
-    """A sweep; stderr (not a terminal under pytest) has the progress line of the program's
+def test_sweep(tmp_path: Path, capsys, monkeypatch):
+    """A sweep with a relative --out: run_dir in sweep.csv is a path from the working
+    directory, and stderr (not a terminal under pytest) has the progress line of the program's
     last generation."""
-    out = tmp_path / "sweep"
+    monkeypatch.chdir(tmp_path)
     assert main(["sweep", "--seeds", "0", "--learning-rates", "0.01,0.1", "--populations", "8",
-                 "--generations", "2", "--backend", "mujoco", "--out", str(out)]) == 0
-    with (out / "sweep.csv").open(newline="") as f:
+                 "--generations", "2", "--backend", "mujoco", "--out", "sweep"]) == 0
+    with (tmp_path / "sweep" / "sweep.csv").open(newline="") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 2 and {r["learning_rate"] for r in rows} == {"0.01", "0.1"}
     captured = capsys.readouterr()
@@ -191,7 +192,9 @@ def test_sweep(tmp_path: Path, capsys):
     # Every run's gait is checked on the same fresh robots (4 in the suite): its share and
     # interval in the table and in its best_gait.json.
     for r in rows:
-        gait = json.loads((out / r["run_dir"] / "best_gait.json").read_text())["robustness"]
+        assert r["run_dir"] == f"sweep/runs/P8_alpha{r['learning_rate']}_seed0"
+        run_dir = Path(r["run_dir"])  # from the working directory
+        gait = json.loads((run_dir / "best_gait.json").read_text())["robustness"]
         assert gait["robots"] == 4 and float(r["robust_share"]) == gait["share"]
         assert float(r["robust_lo"]) <= gait["share"] <= float(r["robust_hi"])
 
@@ -225,7 +228,7 @@ def test_sweep_reports_while_its_program_runs(tmp_path: Path):
                             progress_interval_s=0.0)
     lines = log.getvalue().splitlines()
     assert len(lines) == 3 and log.dirs_then == [0, 0, 0], (lines, log.dirs_then)
-    curves = [[float(m["best_so_far"]) for m in _metrics(out / r["run_dir"])] for r in rows]
+    curves = [[float(m["best_so_far"]) for m in _metrics(Path(r["run_dir"]))] for r in rows]
     for g, line in enumerate(lines, 1):
         best = np.array([c[g - 1] for c in curves])
         assert line.startswith(f"sweep P=8, 2 runs (program 1/1): generation {g}/3, best so "

@@ -207,7 +207,8 @@ def test_x_axes(runs, tmp_path, capsys, axis):
 def test_sweep_runs_can_be_compared(sweep, runs, capsys):
     with (sweep / "sweep.csv").open(newline="") as f:
         table = list(csv.DictReader(f))
-    assert [r["run_dir"] for r in table] == ["runs/P8_alpha0.01_seed0", "runs/P8_alpha0.01_seed1"]
+    assert [r["run_dir"] for r in table] == [str(sweep / "runs" / f"P8_alpha0.01_seed{s}")
+                                            for s in (0, 1)]
     assert {r["runs_in_program"] for r in table} == {"2"}
     assert len({r["program_wall_s"] for r in table}) == 1  # one program: one shared time
     doc = _json(capsys, str(sweep), "--out", str(sweep / "c.png"))

@@ -287,7 +287,7 @@ def run_sweep(base: RunConfig, populations: Sequence[int], learning_rates: Seque
                        robust_hi=c["interval"][1], evaluations=evals, runs_in_program=len(group),
                        program_wall_s=round(wall, 3),
                        program_evals_per_s=round(evals * len(group) / wall, 1),
-                       run_dir=f"{SWEEP_RUNS_DIR}/{name}")
+                       run_dir=str(out / SWEEP_RUNS_DIR / name))
             rows.append(row)
             if progress is not None:
                 progress(f"  [{len(rows)}/{len(grid)}] P={row['population']} "
