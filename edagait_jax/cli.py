@@ -811,6 +811,7 @@ def cmd_sweep(args: argparse.Namespace, argv: list[str]) -> int:
         "eda.generations": args.generations, "objective.beta_f": args.beta_f,
         "eda.sigma0": args.sigma0, "eda.backend": args.backend,
         "objective.check_robots": args.check}, args.set)
+    apply_process_numerics(base)  # before the first JAX computation
     out = Path(args.out) if args.out else Path("runs") / time.strftime("sweep-%Y%m%d-%H%M%S")
     populations = [base.eda.population] if args.populations is None else args.populations
     try:

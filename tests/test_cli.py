@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -176,12 +177,15 @@ def test_evaluate_and_render(run3: Path, tmp_path: Path, capsys):
 
 
 def test_sweep(tmp_path: Path, capsys, monkeypatch):
-    """A sweep with a relative --out: run_dir in sweep.csv is a path from the working
-    directory, and stderr (not a terminal under pytest) has the progress line of the program's
-    last generation."""
+    """A sweep with a relative --out and eda.deterministic: run_dir in sweep.csv is a path
+    from the working directory, the deterministic flag is set (before JAX computes; here, on
+    the CPU, only recorded) and in each run's config.json, and stderr (not a terminal under
+    pytest) has the progress line of the program's last generation."""
     monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("XLA_FLAGS", os.environ.get("XLA_FLAGS", ""))  # restored afterwards
     assert main(["sweep", "--seeds", "0", "--learning-rates", "0.01,0.1", "--populations", "8",
-                 "--generations", "2", "--backend", "mujoco", "--out", "sweep"]) == 0
+                 "--generations", "2", "--backend", "mujoco", "--out", "sweep",
+                 "--set", "eda.deterministic=true"]) == 0
     with (tmp_path / "sweep" / "sweep.csv").open(newline="") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 2 and {r["learning_rate"] for r in rows} == {"0.01", "0.1"}
@@ -189,6 +193,7 @@ def test_sweep(tmp_path: Path, capsys, monkeypatch):
     assert "best_cost" in captured.out
     assert ("sweep P=8, 2 runs (program 1/1): generation 2/2, best so far: median "
             in captured.err), captured.err
+    assert "--xla_gpu_deterministic_ops=true" in os.environ["XLA_FLAGS"]
     # Every run's gait is checked on the same fresh robots (4 in the suite): its share and
     # interval in the table and in its best_gait.json.
     for r in rows:
@@ -197,6 +202,23 @@ def test_sweep(tmp_path: Path, capsys, monkeypatch):
         gait = json.loads((run_dir / "best_gait.json").read_text())["robustness"]
         assert gait["robots"] == 4 and float(r["robust_share"]) == gait["share"]
         assert float(r["robust_lo"]) <= gait["share"] <= float(r["robust_hi"])
+        doc = json.loads((run_dir / "config.json").read_text())
+        assert doc["config"]["eda"]["deterministic"] is True
+        assert doc["numerics"]["deterministic_ops"] is True
+
+
+def test_sweep_refuses_deterministic_once_a_gpu_backend_is_up(monkeypatch, tmp_path, capsys):
+    """eda.deterministic where a GPU backend already started without the flag (a sweep called
+    from a program): one line, exit status 2, nothing written."""
+    from edagait_jax import device
+
+    monkeypatch.delenv("XLA_FLAGS", raising=False)
+    monkeypatch.setattr(device, "initialized_platforms", lambda: ["cpu", "cuda"])
+    out = tmp_path / "sw"
+    assert main(["sweep", "--set", "eda.deterministic=true", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "deterministic mode must be chosen before JAX initializes" in err
+    assert len(err.strip().splitlines()) == 1 and not out.exists()
 
 
 class _Log(io.StringIO):
