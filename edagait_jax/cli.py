@@ -222,8 +222,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="base settings of every run")
     s.add_argument("--seeds", type=_list_of(int), default=[0, 1],
                    help="comma-separated PRNG seeds")
-    s.add_argument("--learning-rates", type=_list_of(float), default=[0.01, 0.05],
-                   help="comma-separated alphas")
+    s.add_argument("--learning-rates", type=_list_of(float), default=None,
+                   help="comma-separated alphas (default: 0.01,0.05; for a strategy without "
+                        "one, CMA-ES or the GA, the preset's single value, and more than one "
+                        "is refused)")
     s.add_argument("--populations", type=_list_of(int), default=None,
                    help="comma-separated P (default: the preset's)")
     s.add_argument("--generations", type=_positive_int, default=None,
@@ -804,7 +806,12 @@ def cmd_view(args: argparse.Namespace, argv: list[str]) -> int:
     return 0
 
 
+#: The learning rates of a sweep without --learning-rates, for a strategy that takes one.
+SWEEP_LEARNING_RATES = (0.01, 0.05)
+
+
 def cmd_sweep(args: argparse.Namespace, argv: list[str]) -> int:
+    from edagait_jax.eda import STRATEGY_INFO
     from edagait_jax.runs import sweeps
 
     base = config_with_overrides(args.preset, {
@@ -814,14 +821,19 @@ def cmd_sweep(args: argparse.Namespace, argv: list[str]) -> int:
     apply_process_numerics(base)  # before the first JAX computation
     out = Path(args.out) if args.out else Path("runs") / time.strftime("sweep-%Y%m%d-%H%M%S")
     populations = [base.eda.population] if args.populations is None else args.populations
+    learning_rates = args.learning_rates
+    if learning_rates is None:  # one rate for a strategy without one: no repeated runs
+        learning_rates = (list(SWEEP_LEARNING_RATES)
+                          if "learning_rate" in STRATEGY_INFO[base.eda.strategy].kwargs
+                          else [base.eda.learning_rate])
     try:
-        sweeps.check_grid(populations, args.learning_rates, args.seeds)
+        sweeps.check_grid(populations, learning_rates, args.seeds, strategy=base.eda.strategy)
         sweeps.check_sweep_dir(out, args.overwrite)
     except sweeps.RunError as e:
         raise UsageError(str(e)) from None
     log = None if args.no_progress else _print
     try:
-        rows = sweeps.run_sweep(base, populations, args.learning_rates, args.seeds, out,
+        rows = sweeps.run_sweep(base, populations, learning_rates, args.seeds, out,
                                 overwrite=args.overwrite, command=[PROG, *argv], log=_print,
                                 progress=log,
                                 progress_stream=None if args.no_progress else sys.stderr)

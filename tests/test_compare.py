@@ -236,6 +236,30 @@ def test_sweep_refuses_an_empty_grid(tmp_path, capsys):
     assert not out.exists()
 
 
+@pytest.mark.parametrize("strategy", ["cma_es", "ga"])
+def test_sweep_refuses_learning_rates_of_a_strategy_without_one(strategy, tmp_path, capsys):
+    out = tmp_path / "sw"
+    line = _error(capsys, [*SWEEP, "--seeds", "0", "--learning-rates", "0.01,0.1", "--set",
+                           f"eda.strategy={strategy}", "--out", str(out)])
+    assert f"--learning-rates 0.01,0.1: strategy {strategy} takes no learning rate" in line
+    assert not out.exists()
+
+
+def test_sweep_without_learning_rates_sweeps_one_for_a_strategy_without_one(monkeypatch,
+                                                                             tmp_path):
+    """No --learning-rates: 0.01 and 0.05 for PBILc, the preset's one rate for CMA-ES (the
+    robust preset's strategy), whose runs at two rates would repeat each other."""
+    from edagait_jax.runs import sweeps
+
+    seen = []
+    monkeypatch.setattr(sweeps, "run_sweep", lambda base, p, rates, *a, **k: seen.append(rates)
+                        or [])
+    for preset_name in ("paper", "robust"):
+        assert main(["sweep", "--preset", preset_name, "--seeds", "0",
+                     "--out", str(tmp_path / preset_name)]) == 0
+    assert seen == [[0.01, 0.05], [0.01]]
+
+
 def test_sweep_refuses_a_run_dir_as_out(runs, capsys):
     before = sorted(p.name for p in runs["a01"].iterdir())
     stamp = (runs["a01"] / "config.json").stat().st_mtime_ns

@@ -136,8 +136,13 @@ def sweep_run_dirs(path: Path) -> list[Path]:
 
 
 def check_grid(populations: Sequence[int], learning_rates: Sequence[float],
-               seeds: Sequence[int]) -> None:
-    """Raises RunError on an empty axis or a value listed twice (the options named)."""
+               seeds: Sequence[int], strategy: str | None = None) -> None:
+    """Raises RunError on an empty axis or a value listed twice (the options named), and on
+    more than one learning rate for a ``strategy`` that takes none (CMA-ES, the GA:
+    ``"learning_rate"`` not in its :data:`~edagait_jax.eda.STRATEGY_INFO` keywords), whose
+    runs at different rates would repeat each other."""
+    from edagait_jax.eda import STRATEGY_INFO
+
     for option, values in (("--populations", populations),
                            ("--learning-rates", learning_rates), ("--seeds", seeds)):
         if not values:
@@ -146,6 +151,13 @@ def check_grid(populations: Sequence[int], learning_rates: Sequence[float],
         if twice:
             raise RunError(f"{option} lists {', '.join(f'{v:g}' for v in twice)} more than "
                            "once")
+    if (strategy is not None and len(learning_rates) > 1
+            and "learning_rate" not in STRATEGY_INFO[strategy].kwargs):
+        takers = ", ".join(n for n, i in STRATEGY_INFO.items() if "learning_rate" in i.kwargs)
+        raise RunError(f"--learning-rates {','.join(f'{a:g}' for a in learning_rates)}: "
+                       f"strategy {strategy} takes no learning rate, so its runs at these "
+                       f"rates would repeat each other; give one rate (or leave "
+                       f"--learning-rates out), or sweep a strategy that takes one ({takers})")
 
 
 def check_sweep_dir(out: Path, overwrite: bool = False) -> None:
@@ -207,7 +219,7 @@ def run_sweep(base: RunConfig, populations: Sequence[int], learning_rates: Seque
     from edagait_jax.sweep import vmapped_runs
 
     out = Path(out)
-    check_grid(populations, learning_rates, seeds)
+    check_grid(populations, learning_rates, seeds, strategy=base.eda.strategy)
     check_sweep_dir(out, overwrite)
     grid = [base.with_overrides({"eda.population": p, "eda.selected": max(2, p // 2),
                                  "eda.learning_rate": a, "eda.seed": s})
