@@ -87,7 +87,7 @@ class SweepProgress(Progress):
     runs), the time of the program and its ETA::
 
         sweep P=40, 4 runs (program 1/2): generation 37/200, best so far: median 0.4561, best
-        0.4402 of 4 runs, 1820 evals/s, 12 s, about 15 s left
+        0.4402 of 4 runs, 1820 evals/s, 12 s, about 14 s left
 
     (one line). :meth:`update` takes ``{"generation": g, "best_so_far": array [R]}``. Plain
     lines come at most every ``interval_s`` seconds, whatever the generations (``every=1``:
