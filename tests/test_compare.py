@@ -207,7 +207,8 @@ def test_x_axes(runs, tmp_path, capsys, axis):
 def test_sweep_runs_can_be_compared(sweep, runs, capsys):
     with (sweep / "sweep.csv").open(newline="") as f:
         table = list(csv.DictReader(f))
-    assert [r["run_dir"] for r in table] == ["runs/P8_alpha0.01_seed0", "runs/P8_alpha0.01_seed1"]
+    assert [r["run_dir"] for r in table] == [str(sweep / "runs" / f"P8_alpha0.01_seed{s}")
+                                            for s in (0, 1)]
     assert {r["runs_in_program"] for r in table} == {"2"}
     assert len({r["program_wall_s"] for r in table}) == 1  # one program: one shared time
     doc = _json(capsys, str(sweep), "--out", str(sweep / "c.png"))
@@ -235,6 +236,30 @@ def test_sweep_refuses_an_empty_grid(tmp_path, capsys):
     assert not out.exists()
 
 
+@pytest.mark.parametrize("strategy", ["cma_es", "ga"])
+def test_sweep_refuses_learning_rates_of_a_strategy_without_one(strategy, tmp_path, capsys):
+    out = tmp_path / "sw"
+    line = _error(capsys, [*SWEEP, "--seeds", "0", "--learning-rates", "0.01,0.1", "--set",
+                           f"eda.strategy={strategy}", "--out", str(out)])
+    assert f"--learning-rates 0.01,0.1: strategy {strategy} takes no learning rate" in line
+    assert not out.exists()
+
+
+def test_sweep_without_learning_rates_sweeps_one_for_a_strategy_without_one(monkeypatch,
+                                                                             tmp_path):
+    """No --learning-rates: 0.01 and 0.05 for PBILc, the preset's one rate for CMA-ES (the
+    robust preset's strategy), whose runs at two rates would repeat each other."""
+    from edagait_jax.runs import sweeps
+
+    seen = []
+    monkeypatch.setattr(sweeps, "run_sweep", lambda base, p, rates, *a, **k: seen.append(rates)
+                        or [])
+    for preset_name in ("paper", "robust"):
+        assert main(["sweep", "--preset", preset_name, "--seeds", "0",
+                     "--out", str(tmp_path / preset_name)]) == 0
+    assert seen == [[0.01, 0.05], [0.01]]
+
+
 def test_sweep_refuses_a_run_dir_as_out(runs, capsys):
     before = sorted(p.name for p in runs["a01"].iterdir())
     stamp = (runs["a01"] / "config.json").stat().st_mtime_ns
@@ -253,6 +278,8 @@ def test_sweep_overwrite(sweep, tmp_path, capsys):
     assert "--overwrite" in line
     assert main([*SWEEP, "--seeds", "2", "--generations", "1", "--out", str(out),
                  "--overwrite"]) == 0
+    quiet = capsys.readouterr()  # --no-progress: nothing on stderr, no per-run lines
+    assert quiet.err == "" and "[1/1]" not in quiet.out and "best_cost" in quiet.out
     assert sorted(p.name for p in (out / "runs").iterdir()) == ["P8_alpha0.01_seed2"]
     with (out / "sweep.csv").open(newline="") as f:
         assert [r["seed"] for r in csv.DictReader(f)] == ["2"]
