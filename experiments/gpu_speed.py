@@ -1,7 +1,7 @@
 """GPU speed at faithful precision: profile, settings measured alone, segmented evaluation.
 
 One process, one device; every figure of a part is taken in this process, against a baseline
-of the same process. Run from the repository root (``experiments/gpu_speed.sh`` runs all parts,
+of the same process. Run from the repository root (``experiments/gpu/gpu_speed.sh`` runs all parts,
 the deterministic-ops ones in processes of their own, within one time budget):
 
     python experiments/gpu_speed.py --out OUT --parts profile native variants segmented
@@ -190,7 +190,7 @@ def part_determinism(args, out, x):
     flips = max(int(np.sum((a["violation"] <= 0) != (b["violation"] <= 0))) for b in repeats)
     same = all(np.array_equal(a[k], b[k]) for b in repeats for k in a)
     # A digest of the first evaluation's metrics: equal digests in two processes = the same
-    # bits across processes (experiments/gpu_checks.sh compares the saved arrays too).
+    # bits across processes (experiments/gpu/gpu_checks.sh compares the saved arrays too).
     digest = hashlib.sha256(b"".join(np.ascontiguousarray(a[k]).tobytes()
                                      for k in sorted(a))).hexdigest()
     np.savez(out / f"determinism_{args.tag}.npz", **a)

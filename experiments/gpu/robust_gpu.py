@@ -1,7 +1,7 @@
 """Robust evaluation on MJX with batched models (issue 14): throughput and agreement.
 
-    python experiments/robust_gpu.py --out runs/robust_gpu [--parts throughput agreement]
-    python experiments/robust_gpu.py --out /tmp/r --small          # CPU smoke test
+    python experiments/gpu/robust_gpu.py --out runs/robust_gpu [--parts throughput agreement]
+    python experiments/gpu/robust_gpu.py --out /tmp/r --small          # CPU smoke test
 
 * ``throughput``: B = P x K rollouts of 4-step gaits (P gaits from N(nominal, 0.02), K robots
   from ``robust.sample``) as the robust objective runs them (``RobustProblem.
@@ -28,9 +28,11 @@ from pathlib import Path
 import jax
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parents[1]))  # the repository root: edagait_jax
+sys.path.insert(0, str(HERE.parent))  # experiments/: gpu_speed.py
 
-import gpu_speed  # noqa: E402  (a script of this folder: its log and step count)
+import gpu_speed  # noqa: E402  (experiments/gpu_speed.py: its log and step count)
 
 from edagait_jax import BipedProblem, robust  # noqa: E402
 from edagait_jax.agreement import compare, sample_gaits  # noqa: E402

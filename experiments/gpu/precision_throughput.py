@@ -1,6 +1,6 @@
 """MJX throughput of the full evaluation at each precision, in one process.
 
-    python experiments/precision_throughput.py --population 32768 \
+    python experiments/gpu/precision_throughput.py --population 32768 \
         --precision highest default float64 --csv runs/throughput.csv
 
 Each precision gets its own BipedProblem (Newton 2/4, 4 walking steps) measured with

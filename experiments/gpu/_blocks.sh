@@ -1,5 +1,5 @@
-# Shared by experiments/gpu_speed.sh and gpu_followup.sh (sourced): timed blocks within one
-# call's budget. Needs TOTAL (seconds), START (date +%s) and LOG set by the caller.
+# Shared by gpu_speed.sh, gpu_followup.sh and gpu_checks.sh of this folder (sourced): timed
+# blocks within one call's budget. Needs TOTAL (seconds), START (date +%s) and LOG set by the caller.
 left() { echo $(( TOTAL - ($(date +%s) - START) )); }
 block() {  # block NAME BUDGET CMD...: run CMD for at most BUDGET s (less if the call's is spent)
     local name=$1 budget=$2 remain; shift 2

@@ -1,13 +1,13 @@
 #!/usr/bin/env bash
 # GPU calls of the robust-gait and GPU-speed follow-ups, at most ~9.5 minutes each:
 #
-#     OUT=/path/to/results bash experiments/gpu_checks.sh robust   # issue 14
-#     OUT=/path/to/results bash experiments/gpu_checks.sh speed    # issue 15
-#     OUT=/path/to/results bash experiments/gpu_checks.sh all      # the first parts of both
+#     OUT=/path/to/results bash experiments/gpu/gpu_checks.sh robust   # issue 14
+#     OUT=/path/to/results bash experiments/gpu/gpu_checks.sh speed    # issue 15
+#     OUT=/path/to/results bash experiments/gpu/gpu_checks.sh all      # the first parts of both
 #
 # robust: `edagait optimize --preset best --robust 8` on MJX, timed, and `edagait robustness`
 #         of its gait over the same 1,000 fresh robots as docs/results.md section 8 (seed
-#         12345); experiments/robust_gpu.py (batched-model throughput at P x K = 32,768 against
+#         12345); experiments/gpu/robust_gpu.py (batched-model throughput at P x K = 32,768 against
 #         the plain evaluation and native MuJoCo; agreement of the robust fitness with native);
 #         the same run and check on native MuJoCo (this host's threads).
 # speed:  the segmented evaluation on real generations at wider sigma0; tests/test_physics.py
@@ -40,7 +40,7 @@ if [ "$WHAT" = robust ]; then
         [ -f "$OUT/robust_best_$b/best_gait.json" ] && block "robustness_$b" 50 bash -c \
             "${ED[*]} robustness $OUT/robust_best_$b/best_gait.json --num $N --seed 12345 \
             --json > $OUT/robustness_$b.json && head -c 400 $OUT/robustness_$b.json"
-        [ $b = mjx ] && block robust_gpu 150 env XLA_FLAGS= $PY experiments/robust_gpu.py \
+        [ $b = mjx ] && block robust_gpu 150 env XLA_FLAGS= $PY experiments/gpu/robust_gpu.py \
             --out "$OUT" "${R[@]}"
     done
 fi
@@ -75,7 +75,7 @@ if [ "$WHAT" = all ]; then  # one call for both, when only one can be had (~9 mi
     [ -f "$OUT/robust_best_mjx/best_gait.json" ] && block robustness_mjx 40 bash -c \
         "${ED[*]} robustness $OUT/robust_best_mjx/best_gait.json --num $N --seed 12345 \
         --json > $OUT/robustness_mjx.json && head -c 400 $OUT/robustness_mjx.json"
-    block robust_gpu 120 env XLA_FLAGS= $PY experiments/robust_gpu.py --out "$OUT" "${R[@]}"
+    block robust_gpu 120 env XLA_FLAGS= $PY experiments/gpu/robust_gpu.py --out "$OUT" "${R[@]}"
     block segmented_wide 200 env XLA_FLAGS= $PY experiments/gpu_speed.py --out "$OUT" \
         "${S[@]}" --parts segmented --sigmas 0.1 0.2 --generations 4
     block physics_highest_no_limits 150 env XLA_FLAGS= EDAGAIT_TEST_PRECISION=highest \

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # All GPU speed measurements of experiments/gpu_speed.py in one call of at most ~9.5 minutes:
 #
-#     OUT=/path/to/results bash experiments/gpu_speed.sh      # SMALL=1: a CPU smoke test
+#     OUT=/path/to/results bash experiments/gpu/gpu_speed.sh      # SMALL=1: a CPU smoke test
 #
 # 1. one process, default XLA flags: profile, native MuJoCo, the variants, the segmented
 #    evaluation of a real optimization, the repeat check;

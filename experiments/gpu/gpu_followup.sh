@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The second GPU call of the speed and population studies, at most ~9 minutes:
 #
-#     OUT=/path/to/results bash experiments/gpu_followup.sh [speed|sweep|all]   # SMALL=1: CPU
+#     OUT=/path/to/results bash experiments/gpu/gpu_followup.sh [speed|sweep|all]   # SMALL=1: CPU
 #
 # (``speed`` runs 1 and 2, ``sweep`` runs 3: two calls of about 6 and 4.5 minutes.)
 # 1. profiles of the full evaluation at float64 (P = 32,768) with kernels attributed by name as

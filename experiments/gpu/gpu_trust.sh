@@ -3,7 +3,7 @@
 #
 # One call of at most ~9 minutes on one GPU, started from the repository root:
 #
-#     OUT=/path/to/results bash experiments/gpu_trust.sh
+#     OUT=/path/to/results bash experiments/gpu/gpu_trust.sh
 #
 # Blocks (each in its own process where the XLA flags differ, each with a time budget; a block
 # that would overrun the total budget is cut or skipped, and the summary says so):
@@ -86,9 +86,9 @@ block() {
 
 # 1. Throughput ------------------------------------------------------------------------------
 if want throughput; then
-block throughput 95 env XLA_FLAGS="$BASE_FLAGS" $PY experiments/precision_throughput.py \
+block throughput 95 env XLA_FLAGS="$BASE_FLAGS" $PY experiments/gpu/precision_throughput.py \
     --population $P --steps $STEPS --precision highest default float64 --csv "$OUT/throughput.csv"
-block throughput_det 40 env XLA_FLAGS="$BASE_FLAGS" $PY experiments/precision_throughput.py \
+block throughput_det 40 env XLA_FLAGS="$BASE_FLAGS" $PY experiments/gpu/precision_throughput.py \
     --population $P --steps $STEPS --precision highest --deterministic --csv "$OUT/throughput.csv"
 fi
 
