@@ -27,8 +27,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from edagait_jax.biped.gait import DECISION_NAMES  # noqa: E402
+from edagait_jax.columns import distribution_value  # noqa: E402
 from edagait_jax.objective.cost import INFEASIBLE  # noqa: E402
-from edagait_jax.runs.files import distribution_value  # noqa: E402
 
 FIGURE_FILES = {
     "fig4": "fig4_q1_distribution.png",
