@@ -130,6 +130,8 @@ example:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``edagait`` parser: the top level, one ``_add_<command>`` per subcommand, then
+    ``--no-compile-cache`` on the commands that use the persistent compilation cache."""
     p = _Parser(
         prog=PROG, formatter_class=_Formatter,
         description="Biped gait optimization with PBILc, an Estimation of Distribution "
@@ -143,7 +145,29 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser,
                            help="one of the commands below (`edagait COMMAND --help` for its "
                                 "options)")
+    _add_optimize(sub)
+    _add_resume(sub)
+    _add_evaluate(sub)
+    _add_sweep(sub)
+    _add_compare(sub)
+    _add_render(sub)
+    _add_view(sub)
+    _add_robustness(sub)
+    _add_benchmark(sub)
+    for name in CACHED_COMMANDS:
+        sub.choices[name].add_argument(
+            "--no-compile-cache", action="store_true",
+            help="compile every JAX program afresh: no persistent compilation cache (by "
+                 "default on, in $JAX_COMPILATION_CACHE_DIR or $XDG_CACHE_HOME/edagait_jax/jax; "
+                 "EDAGAIT_COMPILE_CACHE=0 turns it off too)")
+    return p
 
+
+# ----------------------------------------------------------------------------------------------
+# One parser per subcommand, in the order `edagait --help` lists them.
+
+
+def _add_optimize(sub) -> None:
     o = sub.add_parser(
         "optimize", formatter_class=_Formatter, epilog=OPT_EPILOG,
         help="optimize a gait into a run directory",
@@ -159,6 +183,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="replace an existing run in RUN_DIR")
     _output_options(o)
 
+
+def _add_resume(sub) -> None:
     r = sub.add_parser(
         "resume", formatter_class=_Formatter,
         help="continue a run from its newest checkpoint",
@@ -173,6 +199,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="total generations (default: the saved config's)")
     _output_options(r)
 
+
+def _add_evaluate(sub) -> None:
     e = sub.add_parser(
         "evaluate", formatter_class=_Formatter,
         help="simulate a gait file (or the nominal gait) and print its metrics",
@@ -201,6 +229,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="print JSON (metric names, values and units) instead of a table")
     _check_options(e)
 
+
+def _add_sweep(sub) -> None:
     s = sub.add_parser(
         "sweep", formatter_class=_Formatter,
         help="grid of seeds x learning rates x populations",
@@ -251,6 +281,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "and per program after it; the start line, the table and the last "
                         "line stay")
 
+
+def _add_compare(sub) -> None:
     c = sub.add_parser(
         "compare", formatter_class=_Formatter,
         help="convergence curves and results of several runs side by side",
@@ -280,6 +312,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="compare runs of different problems (robot, gait or objective) anyway, "
                         "with a warning")
 
+
+def _add_render(sub) -> None:
     d = sub.add_parser(
         "render", formatter_class=_Formatter,
         help="stick-figure strip or video of a gait file",
@@ -310,6 +344,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--size", type=_video_size, default=(640, 480), metavar="WxH",
                    help="with --video: width x height in pixels (default: 640x480)")
 
+
+def _add_view(sub) -> None:
     v = sub.add_parser(
         "view", formatter_class=_Formatter,
         help="play a gait file in the interactive MuJoCo viewer",
@@ -325,6 +361,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--steps", type=_positive_int, default=100,
                    help="steps played before it starts again")
 
+
+def _add_robustness(sub) -> None:
     q = sub.add_parser(
         "robustness", formatter_class=_Formatter,
         help="the success rate of gait files on freshly perturbed robots",
@@ -352,6 +390,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also draw the success rates and the steps walked")
     q.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
+
+def _add_benchmark(sub) -> None:
     b = sub.add_parser(
         "benchmark", formatter_class=_Formatter,
         help="throughput of MJX and native MuJoCo on this machine",
@@ -392,13 +432,6 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--chunk-size", type=_positive_int, default=32768,
                    help="MJX chunk for --million")
     b.add_argument("--out", metavar="DIR", default="runs/bench", help="output folder")
-    for name in CACHED_COMMANDS:
-        sub.choices[name].add_argument(
-            "--no-compile-cache", action="store_true",
-            help="compile every JAX program afresh: no persistent compilation cache (by "
-                 "default on, in $JAX_COMPILATION_CACHE_DIR or $XDG_CACHE_HOME/edagait_jax/jax; "
-                 "EDAGAIT_COMPILE_CACHE=0 turns it off too)")
-    return p
 
 
 #: Commands that use JAX's persistent compilation cache (benchmark does not: it measures
