@@ -5,11 +5,11 @@ Two drivers share one generation step (ask -> evaluate -> tell):
 * :func:`run_scan` runs a whole run as one ``lax.scan`` for a JAX objective; it is pure, so it
   can be vmapped over keys and learning rates.
 * :func:`optimize` is the eager driver: a Python loop over jitted steps, with progress on
-  stderr (a tqdm bar on a terminal, a plain line every few seconds in a log), a metrics
-  history, and periodic checkpoints of the complete state through the
-  :class:`~edagait_jax.checkpoint.CheckpointStore` of ``run_dir``. The objective is jitted
-  with ask and tell when it is a JAX function, and called between them on the host when it
-  is not (numpy ``[P, D]`` -> numpy ``[P]``, e.g. a native MuJoCo backend's
+  stderr (:class:`~edagait_jax.progress.Progress`: a tqdm bar on a terminal, a plain line
+  every few seconds in a log), a metrics history, and periodic checkpoints of the complete
+  state through the :class:`~edagait_jax.checkpoint.CheckpointStore` of ``run_dir``. The
+  objective is jitted with ask and tell when it is a JAX function, and called between them on
+  the host when it is not (numpy ``[P, D]`` -> numpy ``[P]``, e.g. a native MuJoCo backend's
   ``problem.evaluate``): ``jit_objective="auto"`` tells which. Ctrl-C stops it between
   generations with the last one checkpointed (:class:`Interrupted`). :func:`resume` continues
   a stopped run and ends bit for bit where the straight run ends.
@@ -27,15 +27,12 @@ An objective returns ``fitness [P]`` (a cost) or ``(fitness [P], aux)`` with ``a
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import functools
-import math
-import sys
 import time
 import warnings
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, TextIO
+from typing import TYPE_CHECKING, Any
 
 import jax
 import jax.numpy as jnp
@@ -55,6 +52,7 @@ from edagait_jax.checkpoint import (  # re-exported: older imports name them her
 )
 from edagait_jax.eda import Strategy
 from edagait_jax.objective.cost import INFEASIBLE
+from edagait_jax.progress import Progress  # re-exported: it used to live here
 
 if TYPE_CHECKING:  # annotations only: the loop itself touches no path
     from pathlib import Path
@@ -318,139 +316,6 @@ def _history_to_records(history: dict[str, np.ndarray]) -> list[dict[str, Any]]:
         return []
     n = len(next(iter(history.values())))
     return [{k: v[i].item() for k, v in history.items()} for i in range(n)]
-
-
-# ----------------------------------------------------------------------------------------------
-# Progress.
-
-
-def _shows_bar(stream: TextIO) -> bool:
-    """Whether ``stream`` shows a progress bar: a terminal, or a Jupyter kernel's stream (where
-    tqdm draws a widget); a file, a pipe or a CI log does not."""
-    try:
-        if stream.isatty():
-            return True
-    except (AttributeError, ValueError):  # no isatty, or a closed file
-        return False
-    return type(stream).__module__.startswith("ipykernel")
-
-
-def _duration(seconds: float) -> str:
-    """``"42 s"``, ``"3 min 05 s"``, ``"2 h 07 min"``."""
-    if not math.isfinite(seconds):
-        return "?"
-    s = round(seconds)
-    if s < 60:
-        return f"{s} s"
-    if s < 3600:
-        return f"{s // 60} min {s % 60:02d} s"
-    return f"{s // 3600} h {s % 3600 // 60:02d} min"
-
-
-def _rate_text(rate: float) -> str:
-    """``"455"``, ``"26900"``, ``"3.25"``: a rate without an exponent."""
-    if not math.isfinite(rate):
-        return "?"
-    return f"{rate:.0f}" if rate >= 100 else f"{rate:.3g}"
-
-
-class Progress:
-    """Progress of the eager loop on a stream (stderr by default).
-
-    On a terminal (or in a notebook) a tqdm bar; elsewhere (a file, a pipe, a CI log, ``nohup``)
-    one plain line at most every ``interval_s`` seconds and every ``every`` generations,
-    whichever is rarer, and one for the last generation::
-
-        EDA: generation 37/200, best 0.4561, sigma 0.0185, 455 evals/s, 12 s, about 15 s left
-
-    The rate shown is the recent one: over the last 10 generations on the bar, over the
-    generations since the previous line in a log; the first generation of the call, whose time
-    includes compilation, is left out as soon as a later one exists.
-
-    Args:
-      total: the planned number of generations.
-      initial: generations already done (a resume).
-      population_size: evaluations per generation.
-      stream: where to write (default ``sys.stderr`` at construction).
-      interval_s: least seconds between two plain lines.
-      every: least generations between two plain lines (default ``ceil(total / 50)``).
-      clock: seconds, monotonic (for tests).
-      desc: the label of the bar and of each line.
-    """
-
-    WINDOW = 10  # generations over which the bar's rate is measured
-
-    def __init__(self, total: int, initial: int, population_size: int, *,
-                 stream: TextIO | None = None, interval_s: float = 5.0, every: int | None = None,
-                 clock: Callable[[], float] = time.monotonic, desc: str = "EDA"):
-        self.total, self.initial, self.population_size = total, initial, population_size
-        self.stream = sys.stderr if stream is None else stream
-        self.interval_s = interval_s
-        self.every = max(1, math.ceil(total / 50)) if every is None else max(1, every)
-        self.clock, self.desc = clock, desc
-        self.lines = 0  # plain lines written
-        start = (clock(), initial)  # (time, generations done)
-        self._start = start
-        self._recent: collections.deque = collections.deque(maxlen=self.WINDOW + 1)
-        self._first: tuple[float, int] | None = None  # the end of the call's first generation
-        self._line = start  # the mark of the previous plain line
-        self._bar = None
-        if _shows_bar(self.stream):
-            from tqdm.auto import tqdm
-
-            self._bar = tqdm(total=total, initial=initial, desc=desc, unit="gen",
-                             file=self.stream)
-
-    def _rate(self, since: tuple[float, int], now: tuple[float, int]) -> float:
-        """Generations per second between two marks, leaving out the call's first generation
-        once a later one exists."""
-        if self._first is not None and since[1] < self._first[1] < now[1]:
-            since = self._first
-        dt, dg = now[0] - since[0], now[1] - since[1]
-        return dg / dt if dt > 0 and dg > 0 else float("nan")
-
-    def summary(self, record: dict[str, Any]) -> tuple[dict[str, str], str]:
-        """What the bar's postfix and a plain line say of ``record`` besides the generation,
-        the rate and the time: ``({"best": ..., "sigma": ...}, "best 0.4561, sigma 0.0185")``.
-        A subclass reporting other fields overrides this (the sweep's programs)."""
-        best, sigma = record["best_so_far"], record["mean_sigma"]
-        return ({"best": f"{best:.4g}", "sigma": f"{sigma:.3g}"},
-                f"best {best:.4g}, sigma {sigma:.3g}")
-
-    def update(self, record: dict[str, Any]) -> None:
-        """Reports one finished generation (its metrics record: ``generation`` and what
-        :meth:`summary` reads)."""
-        now = (self.clock(), int(record["generation"]))
-        if self._first is None:
-            self._first = now
-        self._recent.append(now)
-        if self._bar is not None:
-            rate = self._rate(self._recent[0] if len(self._recent) > 1 else self._start, now)
-            self._bar.set_postfix(**self.summary(record)[0],
-                                  evals_s=_rate_text(rate * self.population_size),
-                                  refresh=False)
-            self._bar.update(now[1] - self._bar.n)
-            return
-        last = now[1] >= self.total
-        if not last and (now[0] - self._line[0] < self.interval_s
-                         or now[1] - self._line[1] < self.every):
-            return
-        rate = self._rate(self._line, now)
-        left = (self.total - now[1]) / rate if rate > 0 else float("nan")
-        eta = "" if last else f", about {_duration(left)} left"
-        self.stream.write(f"{self.desc}: generation {now[1]}/{self.total}, "
-                          f"{self.summary(record)[1]}, "
-                          f"{_rate_text(rate * self.population_size)} evals/s, "
-                          f"{_duration(now[0] - self._start[0])}{eta}\n")
-        self.stream.flush()
-        self._line = now
-        self.lines += 1
-
-    def close(self) -> None:
-        """Closes the bar (its last state stays on screen, the cursor on a new line)."""
-        if self._bar is not None:
-            self._bar.close()
-            self._bar = None
 
 
 # ----------------------------------------------------------------------------------------------

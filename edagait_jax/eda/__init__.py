@@ -31,7 +31,8 @@ traced, whether runs vmap) and built by name with :func:`make_strategy`.
 Modules: ``_base`` (the shared surface and helpers), ``_pbilc``, ``_umda``, ``_emna``,
 ``_evosax``, ``_registry``. Import from :mod:`edagait_jax.eda` itself, not from them.
 
-No I/O happens here; the loop, progress bars and checkpoints live in :mod:`edagait_jax.optimize`.
+No I/O happens here; the loop lives in :mod:`edagait_jax.optimize`, its progress bars in
+:mod:`edagait_jax.progress` and its checkpoints in :mod:`edagait_jax.checkpoint`.
 """
 
 from edagait_jax.eda._base import (

@@ -36,7 +36,7 @@ import numpy as np
 
 import edagait_jax
 from edagait_jax.config import RunConfig
-from edagait_jax.optimize import Progress
+from edagait_jax.progress import Progress
 from edagait_jax.runs.build import (
     check_gaits,
     evaluate_gaits,
@@ -82,7 +82,7 @@ WALL_NOTE = ("program_wall_s: wall time of the one program that ran runs_in_prog
 
 class SweepProgress(Progress):
     """Progress of one sweep program (its runs vmapped together), the cadence and wording of
-    :class:`~edagait_jax.optimize.Progress` but one line for all the program's runs: the
+    :class:`~edagait_jax.progress.Progress` but one line for all the program's runs: the
     median and the best of their best-so-far costs, the program's evaluations per second (all
     runs), the time of the program and its ETA::
 
