@@ -400,6 +400,98 @@ def _auto_step(strategy: Strategy, objective: Objective) -> Callable:
     return step
 
 
+# ----------------------------------------------------------------------------------------------
+# The eager driver: its setup, its checkpoints and its result, then the loop itself.
+
+
+def _check_arguments(checkpoint_every: int, jit_objective: bool | str) -> None:
+    if checkpoint_every < 1:
+        raise ValueError(f"checkpoint_every must be >= 1, got {checkpoint_every}")
+    if jit_objective not in (True, False, "auto"):
+        raise ValueError(f"jit_objective must be True, False or 'auto', got {jit_objective!r}")
+
+
+def _state_template(strategy: Strategy, key_init: jax.Array, kwargs: dict[str, Any]) -> Any:
+    """The shapes and dtypes of the strategy's state: what a checkpoint is restored into."""
+    return jax.eval_shape(
+        lambda: strategy.init(key_init, jnp.zeros(strategy.num_dims),
+                              jnp.ones(strategy.num_dims), **kwargs)
+    )
+
+
+def _refuse_used_run_dir(store: CheckpointStore) -> None:
+    """Refuses (the store closed) a fresh run into a run directory that holds checkpoints."""
+    if existing := store.steps():
+        store.close()
+        raise ValueError(
+            f"{store.directory} already holds checkpoints (generations {existing}); pass "
+            f"resume=True to continue that run, or use a new run_dir"
+        )
+
+
+def _starting_point(restored: Any, strategy: Strategy, key_init: jax.Array, key: jax.Array,
+                    mean: Any, std: Any, kwargs: dict[str, Any]
+                    ) -> tuple[tuple[Any, jax.Array], int, list[dict[str, Any]], int | None]:
+    """``(carry, generations done, records, newest checkpoint)`` to start the loop from: those
+    of the ``restored`` checkpoint, or a fresh state of ``strategy.init`` with no checkpoint."""
+    if restored is not None:
+        state, key, start, history = restored
+        return (state, key), start, _history_to_records(history), start
+    state = strategy.init(key_init, mean, std, **kwargs)
+    return (state, key), 0, _history_to_records({}), None
+
+
+def _generation_step(strategy: Strategy, objective: Objective,
+                     jit_objective: bool | str) -> Callable:
+    """The generation step ``carry -> (carry, metrics)`` for ``objective``: the host step, the
+    jitted one, or (``"auto"``, traced) the jitted one falling back to the host."""
+    host = is_host_objective(objective) if jit_objective == "auto" else not jit_objective
+    if host:
+        return _host_step(strategy, objective)
+    problem = _problem_of(objective)
+    if problem is not None and getattr(problem, "reference", ()) is None:
+        # A problem normalizes by its nominal gait on first use, a concrete evaluation that
+        # cannot happen inside the trace: done here, as its first call would.
+        problem.ensure_reference(strategy.population_size)
+    if jit_objective == "auto":  # traced, unless tracing fails
+        return _auto_step(strategy, objective)
+    return _jitted_step(strategy, objective)
+
+
+def _record(metrics: dict[str, jax.Array], t0: float) -> dict[str, Any]:
+    """A generation's metrics as host scalars, with ``elapsed`` (seconds since ``t0``)."""
+    metrics = jax.device_get(metrics)
+    record = {k: np.asarray(v).item() for k, v in metrics.items()}
+    record["elapsed"] = time.perf_counter() - t0
+    return record
+
+
+def _save(store: CheckpointStore, generation: int, carry: tuple[Any, jax.Array],
+          records: list[dict[str, Any]]) -> None:
+    store.save(generation, carry[0], carry[1], _records_to_history(records))
+
+
+def _save_interrupted(store: CheckpointStore | None, carry: tuple[Any, jax.Array],
+                      records: list[dict[str, Any]], checkpoint: int | None) -> int | None:
+    """After a Ctrl-C: checkpoints the last complete generation unless it is already; returns
+    the generation of the run's newest checkpoint (None: none)."""
+    done = len(records)
+    if store is not None and done > 0 and checkpoint != done:
+        try:
+            _save(store, done, carry, records)
+        except KeyboardInterrupt:  # pressed again: noted during the save, raised after it
+            pass
+        checkpoint = done if done in store.steps() else checkpoint
+    return checkpoint
+
+
+def _result(carry: tuple[Any, jax.Array], records: list[dict[str, Any]], t0: float,
+            store: CheckpointStore | None) -> OptimizeResult:
+    return OptimizeResult(state=carry[0], key=carry[1], history=_records_to_history(records),
+                          records=records, wall_time=time.perf_counter() - t0,
+                          run_dir=store.run_dir if store is not None else None)
+
+
 def optimize(
     objective: Objective,
     strategy: Strategy,
@@ -454,10 +546,7 @@ def optimize(
         ``resume`` continues from it. A SIGINT that comes while a generation is being
         recorded or checkpointed waits until that is done.
     """
-    if checkpoint_every < 1:
-        raise ValueError(f"checkpoint_every must be >= 1, got {checkpoint_every}")
-    if jit_objective not in (True, False, "auto"):
-        raise ValueError(f"jit_objective must be True, False or 'auto', got {jit_objective!r}")
+    _check_arguments(checkpoint_every, jit_objective)
     t0 = time.perf_counter()
     key = _as_typed_key(key)
     key_init, key = jax.random.split(key)
@@ -465,61 +554,30 @@ def optimize(
     store = CheckpointStore(run_dir) if run_dir is not None else None
     restored = None
     if store is not None and resume:
-        template = jax.eval_shape(
-            lambda: strategy.init(key_init, jnp.zeros(strategy.num_dims),
-                                  jnp.ones(strategy.num_dims), **kwargs)
-        )
+        template = _state_template(strategy, key_init, kwargs)
         try:
-            restored = store.latest_valid(template, key)  # warns (stacklevel) at our caller
+            # Here, not in a helper: its CorruptCheckpointWarning (stacklevel) names our caller.
+            restored = store.latest_valid(template, key)
             store.remove_temporaries()  # saves a killed process left half-written
         except BaseException:
             store.close()
             raise
-    elif store is not None and (existing := store.steps()):
-        store.close()
-        raise ValueError(
-            f"{store.directory} already holds checkpoints (generations {existing}); pass "
-            f"resume=True to continue that run, or use a new run_dir"
-        )
-    if restored is not None:
-        state, key, start, history = restored
-    else:
-        state = strategy.init(key_init, mean, std, **kwargs)
-        start, history = 0, {}
-    records = _history_to_records(history)
-
-    host = is_host_objective(objective) if jit_objective == "auto" else not jit_objective
-    if host:
-        step = _host_step(strategy, objective)
-    else:
-        problem = _problem_of(objective)
-        if problem is not None and getattr(problem, "reference", ()) is None:
-            # A problem normalizes by its nominal gait on first use, a concrete evaluation that
-            # cannot happen inside the trace: done here, as its first call would.
-            problem.ensure_reference(strategy.population_size)
-        if jit_objective == "auto":  # traced, unless tracing fails
-            step = _auto_step(strategy, objective)
-        else:
-            step = _jitted_step(strategy, objective)
-
-    def result() -> OptimizeResult:
-        return OptimizeResult(state=carry[0], key=carry[1], history=_records_to_history(records),
-                              records=records, wall_time=time.perf_counter() - t0,
-                              run_dir=store.run_dir if store is not None else None)
+    elif store is not None:
+        _refuse_used_run_dir(store)
+    carry, start, records, checkpoint = _starting_point(restored, strategy, key_init, key, mean,
+                                                        std, kwargs)
+    step = _generation_step(strategy, objective, jit_objective)
 
     bar = Progress(num_generations, start, strategy.population_size) if progress else None
-    carry = (state, key)
-    checkpoint = start if restored is not None else None  # the run's newest checkpoint
     try:
         for g in range(start, num_generations):
             # A Ctrl-C inside the step drops this generation whole: carry and records are
             # only replaced below, where SIGINT waits until the generation is recorded and
-            # checkpointed.
+            # checkpointed. (The step is called here, not in a helper: a HostObjectiveWarning
+            # of jit_objective="auto" names our caller.)
             new_carry, metrics = step(carry)
             with sigint_deferred():
-                metrics = jax.device_get(metrics)
-                record = {k: np.asarray(v).item() for k, v in metrics.items()}
-                record["elapsed"] = time.perf_counter() - t0
+                record = _record(metrics, t0)
                 carry = new_carry
                 records.append(record)
                 if callback is not None:
@@ -529,23 +587,18 @@ def optimize(
                 generation = g + 1
                 if store is not None and (generation % checkpoint_every == 0
                                           or generation == num_generations):
-                    store.save(generation, carry[0], carry[1], _records_to_history(records))
+                    _save(store, generation, carry, records)
                     checkpoint = generation
     except KeyboardInterrupt:
-        done = len(records)
-        if store is not None and done > 0 and checkpoint != done:
-            try:
-                store.save(done, carry[0], carry[1], _records_to_history(records))
-            except KeyboardInterrupt:  # pressed again: noted during the save, raised after it
-                pass
-            checkpoint = done if done in store.steps() else checkpoint
-        raise Interrupted(done, num_generations, checkpoint, result()) from None
+        checkpoint = _save_interrupted(store, carry, records, checkpoint)
+        raise Interrupted(len(records), num_generations, checkpoint,
+                          _result(carry, records, t0, store)) from None
     finally:
         if bar is not None:
             bar.close()
         if store is not None:
             store.close()
-    return result()
+    return _result(carry, records, t0, store)
 
 
 def resume(
