@@ -356,3 +356,42 @@ def test_set_errors_name_the_key_typed(item, key, tmp_path, capsys):
     """A bad --set value: the error names the dotted key typed, never the class behind it."""
     line = _error(["optimize", "--set", item, "--out", str(tmp_path / "x")], capsys)
     assert key in line, line
+
+
+def _set_nan(doc: dict) -> None:
+    doc["targets"][3][2] = float("nan")
+
+
+@pytest.mark.parametrize("spoil, needle", [
+    (_set_nan, "targets must be finite numbers (1 of its"),
+    (lambda d: d["targets"][0].pop(), "targets must be a list of rows of 6 numbers"),
+    (lambda d: d.update(targets=[["a"] * 6]), "targets must be a list of rows of 6 numbers"),
+    (lambda d: d.update(targets=[]), "targets must be a list of rows of 6 numbers"),
+    (lambda d: d["targets"].pop(), "num_targets says"),
+    (lambda d: d["initial_qvel"].__setitem__(4, float("inf")), "initial_qvel must be finite"),
+    (lambda d: d.update(initial_qpos=d["initial_qpos"][:8]), "initial_qpos must be a list of 9"),
+])
+def test_gait_file_with_unplayable_targets_is_refused(recorded_run, tmp_path, capsys, spoil,
+                                                      needle):
+    """What the file's ``playback`` tells a plain-MuJoCo player to play is checked on load: a
+    NaN or infinite target or initial state, a row of the wrong width, no rows, or a row count
+    that disagrees with num_targets is one line naming the field, exit 2 (the commands simulate
+    the key poses, so such a file would otherwise pass unnoticed)."""
+    doc = json.loads((recorded_run[0] / "best_gait.json").read_text())
+    spoil(doc)
+    path = tmp_path / "spoiled.json"
+    path.write_text(json.dumps(doc))  # NaN and Infinity as Python's json writes them
+    line = _error(["evaluate", str(path), "--no-check"], capsys)
+    assert needle in line and str(path) in line, line
+
+
+def test_gait_file_without_targets_still_loads(recorded_run, tmp_path, capsys):
+    """A hand-written gait file may leave out the targets and the initial state (the commands
+    simulate its key poses)."""
+    doc = json.loads((recorded_run[0] / "best_gait.json").read_text())
+    for name in ("targets", "initial_qpos", "initial_qvel", "num_targets"):
+        doc.pop(name)
+    path = tmp_path / "key_poses_only.json"
+    path.write_text(json.dumps(doc))
+    capsys.readouterr()
+    assert main(["evaluate", str(path), "--no-check", "--json"]) == 0

@@ -155,6 +155,7 @@ def load_gait(path: Path) -> tuple[np.ndarray, RunConfig, tuple[float, float] | 
                        f"{list(decision.shape)}")
     if not np.all(np.isfinite(decision)):
         raise RunError(f"{path}: key poses must be finite numbers")
+    _check_playback(path, doc)
     try:
         cfg = RunConfig.from_dict(doc["config"]) if doc.get("config") is not None else RunConfig()
     except ConfigError as e:
@@ -168,6 +169,40 @@ def load_gait(path: Path) -> tuple[np.ndarray, RunConfig, tuple[float, float] | 
         if not (ref[0] > 0 and ref[1] > 0):
             raise RunError(f"{path}: reference must be positive, got {list(ref)}")
     return decision, cfg, ref, doc
+
+
+def _check_playback(path: Path, doc: dict[str, Any]) -> None:
+    """Raises RunError unless what plain MuJoCo plays from the file is sound: ``targets`` a
+    list of rows of one finite number per joint (as many rows as ``num_targets`` says, where it
+    says), ``initial_qpos`` and ``initial_qvel`` one finite number per entry of ``qpos_names``.
+
+    The commands simulate the key poses (``decision``), but the file's ``playback`` tells
+    other players to play these fields, so a NaN or a short row there is refused on load
+    rather than handed to them. A hand-written file may leave the fields out (absent or null).
+    """
+    widths = {"targets": len(JOINT_NAMES), "initial_qpos": 3 + len(JOINT_NAMES),
+              "initial_qvel": 3 + len(JOINT_NAMES)}
+    for name, width in widths.items():
+        value = doc.get(name)
+        if value is None:
+            continue
+        rows = name == "targets"
+        what = (f"a list of rows of {width} numbers (one per joint)" if rows
+                else f"a list of {width} numbers")
+        try:
+            a = np.asarray(value, np.float64)
+        except (TypeError, ValueError):
+            raise RunError(f"{path}: {name} must be {what}") from None
+        expected = (a.shape[0] if a.ndim == 2 else -1, width) if rows else (width,)
+        if a.shape != expected or a.size == 0:
+            raise RunError(f"{path}: {name} must be {what}, got shape {list(a.shape)}")
+        if not np.all(np.isfinite(a)):
+            bad = int(np.sum(~np.isfinite(a)))
+            raise RunError(f"{path}: {name} must be finite numbers ({bad} of its {a.size} "
+                           f"are NaN or infinite)")
+        if rows and "num_targets" in doc and doc["num_targets"] != a.shape[0]:
+            raise RunError(f"{path}: targets has {a.shape[0]} rows but num_targets says "
+                           f"{doc['num_targets']}")
 
 
 def _deg_qpos(q: list[float]) -> list[float]:
