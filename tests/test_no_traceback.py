@@ -324,7 +324,8 @@ def test_ctrl_c_during_the_work_is_one_line_after_the_results(command, run1, tmp
     if command in printed_first:
         assert printed_first[command] in out, out
     if command == "resume":
-        assert lines[0] == (f"edagait: interrupted at generation 1 of 2; continue with: "
+        assert lines[0] == (f"edagait: interrupted at generation 1 of 2; the best gait so far "
+                            f"is in {tmp_path / 'resume' / 'best_gait.json'}; continue with: "
                             f"edagait resume {tmp_path / 'resume'}")
 
 

@@ -256,6 +256,81 @@ def test_gait_file_of_an_unknown_format_is_refused(recorded_run, tmp_path, capsy
     assert "edagait-gait/99" in err and "format" in err
 
 
+class _StopAt(_Recording):
+    """The run's host objective, interrupted (a KeyboardInterrupt, as Ctrl-C raises) at its
+    ``at``-th call, i.e. in generation ``at``."""
+
+    def __init__(self, inner, at):
+        super().__init__(inner)
+        self.at, self.calls = at, 0
+
+    def __call__(self, x, best_so_far=None):
+        self.calls += 1
+        if self.calls == self.at:
+            raise KeyboardInterrupt
+        return super().__call__(x, best_so_far)
+
+
+def _interrupted_gait(run: Path) -> dict:
+    doc = json.loads((run / "best_gait.json").read_text())
+    assert doc["status"] == "interrupted", doc.get("status")
+    assert f"edagait resume {run}" in doc["note"] and "long replay" in doc["note"]
+    assert doc["long_replay"] is None and doc["robustness"] is None
+    assert np.isfinite(doc["metrics"]["cost"]) and doc["metrics"]["steps_walked"] >= 0
+    return doc
+
+
+def test_interrupted_run_leaves_its_best_gait(tmp_path, monkeypatch, capsys):
+    """Ctrl-C in generation 3 of 5: best_gait.json holds the best gait of the 2 complete
+    generations (the checkpoint's best_solution, what resume continues from), marked
+    ``status: "interrupted"`` with a note of what its metrics are and how to finish, and it
+    loads and plays like a finished run's; the last line names it and the resume command. A
+    resume finishes the run and rewrites the file as complete."""
+    from edagait_jax import runs
+    from edagait_jax.checkpoint import latest_valid
+
+    real = driver.host_objective
+    monkeypatch.setattr(driver, "host_objective", lambda prob: _StopAt(real(prob), 3))
+    run = tmp_path / "stopped"
+    capsys.readouterr()
+    assert main(["optimize", *TINY, "--generations", "5", "--out", str(run), "--no-figures",
+                 "--set", "gait.num_steps=1"]) == 130
+    err = capsys.readouterr().err.strip()
+    assert err == (f"edagait: interrupted at generation 2 of 5; the best gait so far is in "
+                   f"{run / 'best_gait.json'}; continue with: edagait resume {run}"), err
+    doc = _interrupted_gait(run)
+    assert "interrupted at generation 2 of 5" in doc["note"]
+    saved = latest_valid(run, quarantine=False)
+    assert saved.generation == 2
+    np.testing.assert_array_equal(np.asarray(doc["decision"]),
+                                  np.asarray(saved.state["best_solution"], np.float64))
+    decision, cfg, ref, _ = runs.load_gait(run / "best_gait.json")  # targets and state valid
+    assert ref == tuple(json.loads((run / "config.json").read_text())["reference"])
+    monkeypatch.setattr(driver, "host_objective", real)
+    assert main(["resume", str(run), "--no-progress", "--no-figures"]) == 0
+    done = json.loads((run / "best_gait.json").read_text())
+    assert done["status"] == "complete" and "note" not in done
+    assert done["long_replay"] is not None
+
+
+def test_interrupted_after_the_loop_leaves_its_best_gait(tmp_path, monkeypatch, capsys):
+    """Ctrl-C during the robustness check after the last generation, before best_gait.json is
+    written: the file holds the run's best gait as interrupted, and the line says to finish."""
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(driver, "check_gaits", interrupted)
+    run = tmp_path / "after"
+    capsys.readouterr()
+    assert main(["optimize", *TINY, "--generations", "2", "--out", str(run), "--no-figures",
+                 "--set", "gait.num_steps=1", "--check", "2"]) == 130
+    err = capsys.readouterr().err.strip()
+    assert err == (f"edagait: interrupted after generation 2 of 2, during the robustness "
+                   f"check; the best gait so far is in {run / 'best_gait.json'}; finish with: "
+                   f"edagait resume {run}"), err
+    assert "during the robustness check" in _interrupted_gait(run)["note"]
+
+
 # ----------------------------------------------------------------------------------------------
 # B. Help and errors that read well.
 

@@ -606,7 +606,8 @@ def test_cli_ctrl_c_then_resume(tmp_path, capsys):
     assert proc.returncode == 130, err
     assert "Traceback" not in err and "\r" not in err, err
     *progress, last = err.strip().splitlines()
-    m = re.fullmatch(rf"edagait: interrupted at generation (\d+) of {SIGINT_G}; continue with: "
+    m = re.fullmatch(rf"edagait: interrupted at generation (\d+) of {SIGINT_G}; the best gait "
+                     rf"so far is in {re.escape(str(run / 'best_gait.json'))}; continue with: "
                      rf"edagait resume {re.escape(str(run))}", last)
     assert m, last
     assert all(line.startswith("EDA: generation ") for line in progress), progress
@@ -617,6 +618,7 @@ def test_cli_ctrl_c_then_resume(tmp_path, capsys):
     assert doc["status"] == "interrupted" and doc["generations_done"] == done
     assert doc["generations_planned"] == SIGINT_G and doc["interrupted_during"] == "generations"
     assert [int(r["generation"]) for r in _metrics_rows(run)] == list(range(1, done + 1))
+    assert json.loads((run / "best_gait.json").read_text())["status"] == "interrupted"
     assert not any(c.exists() for c in caches)
 
     capsys.readouterr()
@@ -634,7 +636,8 @@ def test_cli_ctrl_c_then_resume(tmp_path, capsys):
     assert [int(r["generation"]) for r in _metrics_rows(run)] == list(range(1, SIGINT_G + 1))
     doc = json.loads((run / "config.json").read_text())
     assert doc["status"] == "done" and doc["generations_done"] == SIGINT_G
-    assert "interrupted_during" not in doc and (run / "best_gait.json").is_file()
+    assert "interrupted_during" not in doc
+    assert json.loads((run / "best_gait.json").read_text())["status"] == "complete"
 
 
 # ----------------------------------------------------------------------------------------------

@@ -50,7 +50,8 @@ from edagait_jax.runs.gaitfile import degrees_document, gait_document, write_gai
 
 class RunInterrupted(KeyboardInterrupt):
     """Ctrl-C stopped a run; its ``config.json`` says so (``status: "interrupted"``, the
-    generations done) and ``edagait resume RUN_DIR`` continues it.
+    generations done), its ``best_gait.json`` holds the best gait so far (``status:
+    "interrupted"``, with a note) and ``edagait resume RUN_DIR`` continues it.
 
     Attributes:
       run_dir: the run directory.
@@ -58,25 +59,30 @@ class RunInterrupted(KeyboardInterrupt):
       generations: the planned total.
       stage: what was under way: ``"setup"``, ``"generations"`` or an after-the-loop step
         (``"the long replay of the best gait"``, ``"the figures"``, ``"the video"``).
+      gait_file: the best gait so far written at the interruption, or None (none was written:
+        no generation done, or the run's complete ``best_gait.json`` already stood).
     """
 
-    def __init__(self, run_dir: Path, generations_done: int, generations: int, stage: str):
+    def __init__(self, run_dir: Path, generations_done: int, generations: int, stage: str,
+                 gait_file: Path | None = None):
         self.run_dir, self.stage = Path(run_dir), stage
         self.generations_done, self.generations = generations_done, generations
+        self.gait_file = gait_file
         super().__init__(self.line())
 
     def line(self, prog: str = "edagait") -> str:
         """The one line the command line prints."""
         resume = f"{prog} resume {shlex.quote(str(self.run_dir))}"
         done, total = self.generations_done, self.generations
+        gait = f"; the best gait so far is in {self.gait_file}" if self.gait_file else ""
         if self.stage not in ("setup", "generations"):
-            return (f"interrupted after generation {done} of {total}, during {self.stage}; "
-                    f"finish with: {resume}")
+            return (f"interrupted after generation {done} of {total}, during {self.stage}"
+                    f"{gait}; finish with: {resume}")
         if done == 0:
             again = " with --overwrite" if (self.run_dir / CONFIG_FILE).is_file() else ""
             return (f"interrupted before the first generation was done; nothing to resume in "
                     f"{self.run_dir} (start the run again{again})")
-        return f"interrupted at generation {done} of {total}; continue with: {resume}"
+        return f"interrupted at generation {done} of {total}{gait}; continue with: {resume}"
 
 
 def _say(progress: bool, text: str) -> None:
@@ -175,7 +181,7 @@ def run_optimization(cfg: RunConfig, run_dir: Path, *, prob=None, resume: bool =
     if resume and start is None and checkpoint_steps(run_dir):
         # Every checkpoint is corrupt: fail before the config and CSVs are touched.
         raise CheckpointError(f"no checkpoint under {run_dir / CHECKPOINTS_DIR} can be restored")
-    where = {"stage": "setup", "done": start or 0}
+    where = {"stage": "setup", "done": start or 0, "prob": prob, "best": None}
     try:
         return _run(cfg, run_dir, where, prob=prob, resume=resume, progress=progress,
                     degrees=degrees, figures=figures, video=video, command=command)
@@ -185,11 +191,24 @@ def run_optimization(cfg: RunConfig, run_dir: Path, *, prob=None, resume: bool =
 
         if isinstance(e, Interrupted):
             where["done"] = e.checkpoint or 0
+            if e.result.records:  # the best of the complete generations
+                state = e.result.state
+                where["best"] = (np.asarray(state.best_solution, np.float64),
+                                 float(np.asarray(state.best_fitness)))
+        gait_file = None
         with sigint_deferred():  # a second Ctrl-C waits for the record
             if (run_dir / CONFIG_FILE).is_file():
                 _record_interrupt(run_dir, where["done"], cfg.eda.generations, where["stage"])
-        raise RunInterrupted(run_dir, where["done"], cfg.eda.generations,
-                             where["stage"]) from None
+                if where["best"] is not None and where["prob"] is not None:
+                    try:
+                        gait_file = _write_interrupted_gait(
+                            cfg, run_dir, where["prob"], *where["best"], done=where["done"],
+                            stage=where["stage"], degrees=degrees)
+                    except Exception as err:  # noqa: BLE001 - the interruption is reported anyway
+                        print(f"edagait: {GAIT_FILE} of the best gait so far not written: "
+                              f"{' '.join(str(err).split())}", file=sys.stderr, flush=True)
+        raise RunInterrupted(run_dir, where["done"], cfg.eda.generations, where["stage"],
+                             gait_file) from None
 
 
 def _record_interrupt(run_dir: Path, done: int, total: int, stage: str) -> None:
@@ -200,6 +219,49 @@ def _record_interrupt(run_dir: Path, done: int, total: int, stage: str) -> None:
     update_config(run_dir, status="interrupted", generations_done=done,
                   generations_planned=total, interrupted_during=stage,
                   interrupted_at=time.strftime("%Y-%m-%dT%H:%M:%S"))
+
+
+def _write_interrupted_gait(cfg: RunConfig, run_dir: Path, prob, best: np.ndarray,
+                            best_fitness: float, *, done: int, stage: str,
+                            degrees: bool) -> Path:
+    """``best_gait.json`` of a run stopped before its end: the best gait of the ``done``
+    complete generations, ``status: "interrupted"`` and a note saying what its metrics are and
+    how to finish; returns its path.
+
+    Only what is quick runs here, inside the interrupt: one evaluation of the best and the
+    nominal gait (``gait.num_steps`` steps, at the batch size the run compiled), not the long
+    replay nor the robustness check of a finished run (``edagait resume`` does those and
+    rewrites the file). With the long-replay confirmation on, a best fitness below 750 is a
+    gait that walked the long replay when it became the best (:mod:`edagait_jax.confirm`).
+    """
+    nominal = prob.nominal()
+    best_m, nom_m = evaluate_gaits(prob, np.stack([best, nominal]), replay=False)
+    o = cfg.objective
+    if best_fitness >= 1000.0:
+        found = "; NO GAIT FOUND yet that meets every constraint"
+    elif o.replay_steps > 0 and best_fitness >= DEFERRED_COST:
+        found = f"; NO GAIT FOUND yet that walks the {o.replay_steps}-step long replay"
+    elif o.replay_steps > 0:
+        found = (f"; it walked the {o.replay_steps}-step long replay in native MuJoCo when it "
+                 f"became the best")
+    else:
+        found = ""
+    when = (f"generation {done} of {cfg.eda.generations}" if stage in ("setup", "generations")
+            else f"the last generation, during {stage}")
+    fitness = f"{best_fitness:.6g}" if np.isfinite(best_fitness) else "none finite"
+    note = (f"the run was interrupted at {when}: this is the best gait of its {done} "
+            f"complete generations (best fitness {fitness}, as the run ranks gaits{found}). "
+            f"metrics and nominal_metrics are one {cfg.gait.num_steps}-step evaluation, "
+            f"without the long replay and the robustness check of a finished run. Finish "
+            f"the run with `edagait resume {shlex.quote(str(run_dir))}`, which rewrites this "
+            f"file.")
+    doc = gait_document(cfg, best, metrics=best_m, nominal_metrics=nom_m,
+                        reference=prob.reference, source=str(run_dir), degrees=degrees,
+                        status="interrupted", note=note)
+    write_gait(run_dir / GAIT_FILE, doc)
+    if degrees:
+        write_gait(run_dir / GAIT_DEG_FILE, degrees_document(doc))
+    return run_dir / GAIT_FILE
 
 
 def _run(cfg: RunConfig, run_dir: Path, where: dict, *, prob, resume: bool, progress: bool,
@@ -213,6 +275,7 @@ def _run(cfg: RunConfig, run_dir: Path, where: dict, *, prob, resume: bool, prog
     check_robust(cfg)
     if prob is None:
         prob = make_problem(cfg)
+    where["prob"] = prob
     strategy = make_strategy(cfg, prob)
     nominal = prob.nominal()
     prob.ensure_reference(cfg.eda.population)
@@ -267,6 +330,8 @@ def _run(cfg: RunConfig, run_dir: Path, where: dict, *, prob, resume: bool, prog
     where["done"] = len(final_rows)
 
     best = np.asarray(result.state.best_solution, np.float64)
+    # Until best_gait.json is written below, an interruption writes this gait as the best so far.
+    where["best"] = (best, float(np.asarray(result.state.best_fitness)))
     where["stage"] = "the long replay of the best gait"
     steps = cfg.objective.replay_steps
     _say(progress, (f"replaying the best and the nominal gait for {steps} steps in plain MuJoCo"
@@ -287,6 +352,7 @@ def _run(cfg: RunConfig, run_dir: Path, where: dict, *, prob, resume: bool, prog
     write_gait(run_dir / GAIT_FILE, doc)
     if degrees:
         write_gait(run_dir / GAIT_DEG_FILE, degrees_document(doc))
+    where["best"] = None  # the complete best_gait.json stands
     figs: list[Path] = []
     if figures:
         from edagait_jax import plots

@@ -34,7 +34,15 @@ def one_cycle(cfg: RunConfig, decision: np.ndarray) -> dict[str, np.ndarray]:
 
 def gait_document(cfg: RunConfig, decision: np.ndarray, *, metrics: dict | None = None,
                   nominal_metrics: dict | None = None, reference=None, source: str = "",
-                  degrees: bool = False, robustness: dict | None = None) -> dict[str, Any]:
+                  degrees: bool = False, robustness: dict | None = None,
+                  status: str = "complete", note: str | None = None) -> dict[str, Any]:
+    """The ``best_gait.json`` document of ``decision [D]``: the targets of one cycle, the key
+    poses, the metrics, long replay and robustness check given, and the config.
+
+    ``status`` is ``"complete"`` for the gait a run hands over at its end, ``"interrupted"``
+    for the best gait so far of a run stopped early (:func:`edagait_jax.runs.driver.
+    run_optimization` writes it with a ``note`` saying what its metrics are and how to finish).
+    """
     decision = np.asarray(decision, np.float64)
     cyc = one_cycle(cfg, decision)
     spec, gait = cfg.spec, cfg.gait
@@ -43,6 +51,8 @@ def gait_document(cfg: RunConfig, decision: np.ndarray, *, metrics: dict | None 
         "format": GAIT_FORMAT,
         "edagait_version": edagait_jax.__version__,
         "source": source,
+        "status": status,
+        **({"note": note} if note is not None else {}),
         "units": "radians, seconds, metres",
         "joint_names": list(JOINT_NAMES),
         "dt": spec.timestep,
