@@ -4,6 +4,7 @@ progress, the choice of host or jitted objective, the printed result."""
 import io
 import os
 import warnings
+from pathlib import Path
 
 import chex
 import jax
@@ -309,6 +310,43 @@ def test_readme_python_api_on_the_native_backend():
     assert text.startswith("OptimizeResult: 2 generations, 16 evaluations, ")
     assert f"best fitness {float(result.state.best_fitness):.6g}" in text
     assert "array" not in text and "run_dir: none" in text
+
+
+def _readme_block(needle: str) -> str:
+    """The README's Python code block that contains ``needle``."""
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    blocks = [b.split("```", 1)[0] for b in text.split("```python\n")[1:]]
+    (block,) = [b for b in blocks if needle in b]
+    return block
+
+
+def test_readme_checkpointed_snippet_runs_twice_in_a_row(tmp_path, monkeypatch, capsys):
+    """The README's ``optimize(..., run_dir="runs/api", resume=True)`` snippet, exactly as
+    written (its ``problem`` and ``eda`` those of the snippet before it, at P = 8 and one
+    walking step), runs twice in a row in one folder: the first call runs the 50 generations,
+    the second finds them checkpointed and returns the same run at once, instead of refusing
+    the folder."""
+    from edagait_jax import BipedProblem, GaitConfig, pbilc
+
+    code = _readme_block('run_dir="runs/api"')
+    problem = BipedProblem(backend="mujoco", gait=GaitConfig(num_steps=1))
+    eda_ = pbilc(num_dims=problem.num_dims, population_size=8, num_selected=4,
+                 learning_rate=0.01, lower=problem.lower, upper=problem.upper)
+    monkeypatch.chdir(tmp_path)
+    results = []
+    for _ in range(2):
+        scope = {"jax": jax, "problem": problem, "eda": eda_}
+        exec(compile(code, "README.md", "exec"), scope)  # noqa: S102 - the README's own code
+        results.append(scope["result"])
+    first, second = results
+    assert checkpoint_steps(tmp_path / "runs" / "api")[-1] == 50
+    assert len(second.records) == 50 and second.wall_time < first.wall_time
+    _assert_same(first.state, second.state)
+    np.testing.assert_array_equal(first.history["best_so_far"], second.history["best_so_far"])
+    printed = capsys.readouterr().out.split("OptimizeResult: ")[1:]
+    assert len(printed) == 2 and all(p.startswith("50 generations, 400 evaluations, ")
+                                     for p in printed), printed
+    assert "run_dir: runs/api" in printed[1]
 
 
 @pytest.mark.skipif(os.environ.get("EDAGAIT_MJX_TESTS") != "1",
