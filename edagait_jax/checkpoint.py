@@ -203,7 +203,15 @@ def _deferring_sigint(method: Callable) -> Callable:
 
 
 def _one_line(e: BaseException, limit: int = 160) -> str:
-    text = " ".join(f"{type(e).__name__}: {e}".split())
+    """Why a checkpoint could not be restored, as plain words on one line: our own
+    CheckpointError's message, else ``orbax cannot restore it: <its message>`` (a KeyError's
+    message unquoted, not its repr; the exception's class only where it says nothing)."""
+    if isinstance(e, CheckpointError):
+        text = str(e)
+    else:
+        message = e.args[0] if isinstance(e, KeyError) and len(e.args) == 1 else e
+        text = f"orbax cannot restore it: {str(message).strip() or type(e).__name__}"
+    text = " ".join(text.split())
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
@@ -443,10 +451,11 @@ class CheckpointStore:
                                   f"({details})")
         if quarantine:
             for step, reason in corrupt:
+                moved = self.quarantine(step)
                 # stacklevel 3: the caller of optimize/resume when called from there
-                warnings.warn(f"checkpoint {step} is corrupt ({reason}); resuming from "
-                              f"{chosen.generation}", CorruptCheckpointWarning, stacklevel=3)
-                self.quarantine(step)
+                warnings.warn(f"checkpoint {step} is corrupt ({reason}), moved to {moved}; "
+                              f"resuming from {chosen.generation}", CorruptCheckpointWarning,
+                              stacklevel=3)
         return chosen
 
 

@@ -1051,7 +1051,7 @@ def _main(argv: list[str] | None) -> int:
             raise UsageError("stdout is closed, so nothing could be printed; redirect it to a "
                              "file or to /dev/null instead")
         apply_compile_cache(args)  # before the command's first compilation
-        with _interrupts_delivered():
+        with _interrupts_delivered(), _plain_warnings():
             return COMMANDS[args.command](args, argv)
     except SystemExit as e:  # --help, --version
         return e.code if isinstance(e.code, int) else 0
@@ -1073,6 +1073,29 @@ def _main(argv: list[str] | None) -> int:
             raise
         _error_line(f"error: {_os_error(e)}")
         return 2
+
+
+@contextlib.contextmanager
+def _plain_warnings():
+    """The package's own warnings (a corrupt checkpoint moved aside, an objective called on the
+    host) as one line ``edagait: warning: ...`` on stderr, as the command line's other warnings
+    read, instead of Python's ``FILE:LINE: Category: message`` and the source line under it.
+    Other libraries' warnings keep Python's format."""
+    import warnings
+
+    previous = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None) -> None:
+        if not category.__module__.startswith("edagait_jax"):
+            previous(message, category, filename, lineno, file, line)
+            return
+        _error_line(f"warning: {' '.join(str(message).split())}")
+
+    warnings.showwarning = show
+    try:
+        yield
+    finally:
+        warnings.showwarning = previous
 
 
 @contextlib.contextmanager

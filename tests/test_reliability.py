@@ -157,7 +157,7 @@ def test_corrupt_newest_checkpoint_falls_back(straight, tmp_path, mode):
     msgs = [str(w.message) for w in rec if issubclass(w.category, CorruptCheckpointWarning)]
     assert len(msgs) == 1 and "\n" not in msgs[0], msgs
     assert msgs[0].startswith("checkpoint 8 is corrupt (") and expect in msgs[0], msgs[0]
-    assert msgs[0].endswith("; resuming from 7")
+    assert msgs[0].endswith(f", moved to {work / 'checkpoints.corrupt' / '8'}; resuming from 7")
     _assert_same_run(ref, res)
     assert (work / "checkpoints.corrupt" / "8").is_dir()
     assert checkpoint_steps(work)[-1] == 8 and verify_checkpoint(work / "checkpoints/8") is None
@@ -181,6 +181,42 @@ def test_looking_at_the_choice_moves_and_reports_nothing(straight, tmp_path, mod
     with pytest.warns(CorruptCheckpointWarning):
         res = resume(work, sphere_aux, _strategy(), 7, progress=False)
     assert res.history["generation"][-1] == 7  # restored 7, nothing left to run
+
+
+@pytest.fixture(scope="module")
+def cli_run(tmp_path_factory):
+    """A 3-generation ``edagait optimize`` with a checkpoint every generation (1, 2, 3)."""
+    from edagait_jax.cli import main
+
+    run = tmp_path_factory.mktemp("cli_corrupt") / "run"
+    assert main(["optimize", "--generations", "3", "--population", "8", "--selected", "4",
+                 "--backend", "mujoco", "--checkpoint-every", "1", "--no-figures",
+                 "--no-progress", "--check", "0", "--set", "gait.num_steps=1", "--out",
+                 str(run)]) == 0
+    return run
+
+
+@pytest.mark.parametrize("mode", ["flip_bytes", "no_manifest_missing_item"])
+def test_cli_reports_a_corrupt_checkpoint_in_one_plain_line(cli_run, tmp_path, capsys, mode):
+    """``edagait resume`` over a corrupt newest checkpoint: one line ``edagait: warning:
+    checkpoint 3 is corrupt (...), moved to ...; resuming from 2`` on stderr, plain words (no
+    FILE:LINE, no warning class, no source line, no exception class or repr, also where orbax
+    itself cannot read it), and the run finishes."""
+    from edagait_jax.cli import main
+
+    work = _copy(cli_run, tmp_path / "run")
+    CORRUPTIONS[mode][0](work / "checkpoints" / "3")
+    capsys.readouterr()
+    assert main(["resume", str(work), "--generations", "4", "--no-figures",
+                 "--no-progress"]) == 0
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if "corrupt" in ln]
+    assert len(lines) == 1, lines
+    (line,) = lines
+    assert line.startswith("edagait: warning: checkpoint 3 is corrupt (") and line.endswith(
+        f"), moved to {work / 'checkpoints.corrupt' / '3'}; resuming from 2"), line
+    for bad in (".py:", "Warning", "Error", "\\'", "{", "<"):
+        assert bad not in line, (bad, line)
+    assert (work / "checkpoints.corrupt" / "3").is_dir() and checkpoint_steps(work)[-1] == 4
 
 
 def test_store_restores_what_it_saved(tmp_path):
