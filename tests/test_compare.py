@@ -118,6 +118,33 @@ def test_seeds_form_a_group_with_median_and_iqr(runs, tmp_path, capsys):
     assert [g["seeds"] for g in alone["groups"]] == [1, 1]
 
 
+def _copy_run(src: Path, dest: Path, **eda) -> Path:
+    """A copy of a run directory whose config.json's eda section is changed by ``eda``."""
+    shutil.copytree(src, dest)
+    doc = json.loads((dest / "config.json").read_text())
+    doc["config"]["eda"].update(eda)
+    (dest / "config.json").write_text(json.dumps(doc))
+    return dest
+
+
+def test_legend_names_runs_by_folder(runs, tmp_path):
+    """Each run alone is named in the legend by its folder: two native runs, one asked for
+    backend auto, are not told apart as "backend=auto" and "backend=mujoco" (auto ran as
+    mujoco); a setting in which the runs differ follows the name where the name does not show
+    it; two folders of one name are named by their paths."""
+    auto = _copy_run(runs["s1"], tmp_path / "native_auto", backend="auto")
+    labels = [g.label for g in C.compare([runs["s0"], auto], by_seed=False).groups]
+    assert labels == ["s0", "native_auto"], labels
+    labels = [g.label for g in C.compare([runs["s0"], runs["a01"]], by_seed=False).groups]
+    assert labels == ["s0 (learning_rate=0.01)", "a01 (learning_rate=0.1)"], labels
+    shown = _copy_run(runs["a01"], tmp_path / "alpha0.1")
+    labels = [g.label for g in C.compare([runs["s0"], shown], by_seed=False).groups]
+    assert labels == ["s0 (learning_rate=0.01)", "alpha0.1"], labels
+    twins = [_copy_run(runs["s0"], tmp_path / d / "run") for d in ("a", "b")]
+    labels = [g.label for g in C.compare(twins, by_seed=False).groups]
+    assert labels == [str(t) for t in twins], labels
+
+
 def test_group_curve_median_and_quartiles(runs):
     """Hand-made curves: the median and quartiles per generation, and the seconds grid."""
     base = C.load_run(runs["s0"])

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -240,32 +241,66 @@ def problem_differences(runs: Sequence[Run]) -> list[str]:
 # Groups and curves.
 
 
-def _group_key(run: Run) -> tuple:
+def _run_flat(run: Run) -> dict[str, Any]:
+    """The run's config as dotted keys, with ``eda.backend`` as the run resolved it (``auto``
+    ran as ``mujoco`` or ``mjx``: config.json's ``backend``)."""
     flat = _flat(run.cfg)
-    flat["eda.backend"] = run.doc.get("backend", flat["eda.backend"])  # auto as resolved
-    return tuple(sorted((k, str(v)) for k, v in flat.items() if k not in _NOT_RESULTS))
+    flat["eda.backend"] = run.doc.get("backend", flat["eda.backend"])
+    return flat
+
+
+def _group_key(run: Run) -> tuple:
+    return tuple(sorted((k, str(v)) for k, v in _run_flat(run).items()
+                        if k not in _NOT_RESULTS))
+
+
+def _shows(name: str, value: Any) -> bool:
+    """Whether a run's folder name already shows a setting's value (``P40_alpha0.01_seed0``
+    shows 40, 0.01 and 0): the value, not inside a longer number or word."""
+    text = str(value)
+    edge = "0-9." if re.fullmatch(r"[-+0-9.e]+", text) else "A-Za-z0-9"
+    return re.search(rf"(?<![{edge}]){re.escape(text)}(?![{edge}])", name) is not None
+
+
+def _run_names(runs: Sequence[Run]) -> list[str]:
+    """Each run's name in the legend: its folder as the table names it (:func:`_short`), or
+    its path as given where two runs' folders have one name."""
+    short = [_short(r.path) for r in runs]
+    return [name if short.count(name) == 1 else str(r.path)
+            for name, r in zip(short, runs, strict=True)]
 
 
 def group_runs(runs: Sequence[Run], by_seed: bool = True) -> list[Group]:
-    """Runs grouped by config less the seed (in the order first met), each labelled by the
-    settings in which the groups differ; ``by_seed=False``: one group per run."""
+    """Runs grouped by config less the seed (in the order first met); ``by_seed=False``: one
+    group per run.
+
+    A run alone is labelled by its folder (``runs/fast`` -> ``fast``), followed by the settings
+    in which the groups differ that the folder's name does not already show (``fast
+    (population=80)``; a sweep's ``P80_alpha0.01_seed0`` alone); a group of seeds by those
+    settings and its seeds (``learning_rate=0.01 (seeds 0,1)``). The backend counts as each run
+    resolved it, so an ``auto`` run on the native backend does not differ from a ``mujoco``
+    one.
+    """
     keyed: dict[Any, list[Run]] = {}
     for i, run in enumerate(runs):
         keyed.setdefault(_group_key(run) if by_seed else i, []).append(run)
     members = list(keyed.values())
-    flats = [_flat(g[0].cfg) for g in members]
+    flats = [_run_flat(g[0]) for g in members]
     differ = [k for k in flats[0] if k not in _NOT_RESULTS
               and len({str(f[k]) for f in flats}) > 1]
+    singles = [g[0] for g in members if len(g) == 1]
+    names = dict(zip(map(id, singles), _run_names(singles), strict=True))
     groups = []
     for g, flat in zip(members, flats, strict=True):
-        parts = [f"{k.split('.', 1)[1] if k.startswith('eda.') else k}={flat[k]}"
-                 for k in differ]
+        parts = {k: f"{k.split('.', 1)[1] if k.startswith('eda.') else k}={flat[k]}"
+                 for k in differ}
         if len(g) > 1:
             seeds = ",".join(str(r.cfg.eda.seed) for r in g)
-            label = f"{', '.join(parts) or _settings(g[0].cfg)} (seeds {seeds})"
+            label = f"{', '.join(parts.values()) or _settings(g[0].cfg)} (seeds {seeds})"
         else:
-            label = ", ".join(parts + [f"seed={g[0].cfg.eda.seed}"]) if parts else (
-                _short(g[0].path) if len(members) > 1 else _settings(g[0].cfg))
+            name = names[id(g[0])]
+            extra = [part for k, part in parts.items() if not _shows(name, flat[k])]
+            label = f"{name} ({', '.join(extra)})" if extra else name
         groups.append(Group(label=label, runs=tuple(g)))
     return groups
 
