@@ -145,9 +145,23 @@ def physics_check(spec: BipedSpec, backend: str, num_steps: int = 10) -> dict:
     problem = BipedProblem(spec=spec, gait=GaitConfig(num_steps=num_steps), backend=backend)
     m = jax.device_get(problem.raw_metrics(problem.nominal()[None]))
     return dict(backend=backend, solver=f"{spec.solver} {spec.iterations}/{spec.ls_iterations}",
+                steps=num_steps,
                 steps_walked=float(m["steps_walked"][0]), distance=float(m["distance"][0]),
                 fall=float(m["fall"][0]), zmp_cop_gap_mm=1e3 * float(m["zmp_cop_gap"][0]),
                 feasible=bool(m["violation"][0] == 0))
+
+
+def physics_line(check: dict) -> str:
+    """One line of a :func:`physics_check`, in words::
+
+        physics check, mjx Newton 2/4: the nominal gait walks 10 of 10 steps (0.505 m),
+        feasible; ZMP-CoP gap 0.12 mm, fallen 0 % of the rollout
+    """
+    c = check
+    return (f"physics check, {c['backend']} {c['solver']}: the nominal gait walks "
+            f"{c['steps_walked']:.0f} of {c['steps']} steps ({c['distance']:.3f} m), "
+            f"{'feasible' if c['feasible'] else 'INFEASIBLE'}; ZMP-CoP gap "
+            f"{c['zmp_cop_gap_mm']:.2f} mm, fallen {100 * c['fall']:.0f} % of the rollout")
 
 
 def solver_spec(name: str) -> BipedSpec:
@@ -228,7 +242,7 @@ def run(populations, backends=("mjx", "mujoco"), solvers=("Newton2/4",), out_dir
             for backend in backends:
                 c = physics_check(spec, backend)
                 checks.append(c)
-                log(f"physics {c}")
+                log(physics_line(c))
         for backend in backends:
             problem = BipedProblem(spec=spec, backend=backend, chunk_size=chunk_size)
             for p in populations:
@@ -299,11 +313,16 @@ def _write_csv(path, rows):
 
 
 def format_row(r: dict) -> str:
+    """One printed row of the table; the peak device memory last, and only where the device
+    reports it (a GPU's MJX rows; not a CPU, nor the native backend, whose memory is the
+    host's)."""
+    peak = r["peak_mem_mb"]
     return (f"{r['backend']:>6} {r['solver']:>9} P={r['population']:>7}  "
             f"{r['physics_steps_per_s'] / 1e6:8.3f} M steps/s  {r['evals_per_s']:10.1f} evals/s  "
             f"{r['s_per_generation']:8.4f} s/gen  eda {r['eda_ms']:7.2f} ms "
             f"({100 * r['eda_share']:.2f} %)  compile {r['compile_s']:6.1f} s  "
-            f"peak {r['peak_mem_mb']:8.0f} MB  {r['robot_s_per_wall_s']:10.0f} robot-s/s")
+            f"{r['robot_s_per_wall_s']:10.0f} robot-s/s"
+            + (f"  peak {peak:8.0f} MB" if np.isfinite(peak) else ""))
 
 
 def plot(rows, path):

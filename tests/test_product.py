@@ -364,6 +364,29 @@ def test_every_option_has_help_and_one_honest_default(capsys):
         "benchmark")
 
 
+def test_benchmark_prints_words_not_dicts_or_nan(tmp_path, capsys):
+    """A tiny native benchmark (P = 8, one timed call): its physics check is a sentence, not a
+    Python dict, and no row says "peak nan MB" where the device reports no memory (a CPU, the
+    native backend); a device that reports it gets its peak at the end of the row."""
+    from edagait_jax import benchmark
+
+    capsys.readouterr()
+    assert main(["benchmark", "--populations", "8", "--backends", "mujoco", "--reps", "1",
+                 "--out", str(tmp_path / "bench")]) == 0
+    out = capsys.readouterr().out
+    lines = out.splitlines()
+    (check,) = [ln for ln in lines if ln.startswith("physics")]
+    assert check.startswith("physics check, mujoco Newton 2/4: the nominal gait walks 10 of 10 "
+                            "steps (") and "feasible" in check, check
+    rows = [ln for ln in lines if "evals/s" in ln]
+    assert len(rows) == 2, out  # mujoco and raw
+    for bad in ("{", "}", "nan", "'"):
+        assert bad not in out, (bad, out)
+    row = dict(benchmark._row("mjx", "Newton2/4", 8, 400, 0.5, 1.0, 0.1, 2.0, peak=12.0),
+               solver="Newton2/4")
+    assert benchmark.format_row(row).endswith("peak       12 MB")
+
+
 def _help_of(command: str) -> str:
     return dict(_parsers())[command].format_help()
 
