@@ -215,9 +215,48 @@ def _keys_not_classes(message: str, section: str, cls: type) -> str:
     return message if message.startswith(f"{section}.") else f"{section}: {message}"
 
 
+def _field_likeness(typed: str, field: str) -> float:
+    """How much a typed field name looks like a field: difflib's ratio, raised where one is the
+    other's start (``sigma`` of ``sigma0``, ``generation`` of ``generations``) or they share a
+    word (``mass`` of ``total_mass``); 1 for the same words in another order."""
+    if typed == field:
+        return 2.0
+    a, b = typed.split("_"), field.split("_")
+    if sorted(a) == sorted(b):
+        return 1.0
+    score = difflib.SequenceMatcher(None, typed, field).ratio()
+    if field.startswith(typed) or typed.startswith(field):
+        score += 0.25
+    if set(a) & set(b):
+        score += 0.15
+    return score
+
+
 def unknown_key_message(key: str, valid: list[str]) -> str:
-    """One line for an unknown dotted key: the three closest valid keys, or how keys look."""
-    close = difflib.get_close_matches(key, valid, n=3)
+    """One line for an unknown dotted key: the closest valid keys (at most three, the closest
+    first), or how keys look.
+
+    Section and field are matched apart: a misspelt section (``objetive.beta_f``) is read as
+    the closest one, and the fields are ranked by :func:`_field_likeness` within it, those of
+    the other sections after (a field named without its section, ``beta_f``, or under another,
+    ``eda.beta_f``, finds its key); suggestions well behind the best one are left out, so
+    ``eda.populaton`` suggests ``eda.population`` alone, not whatever else looks a little alike.
+    """
+    section, dot, field = key.partition(".")
+    if not dot:
+        section, field = "", key
+    sections = list(dict.fromkeys(k.split(".", 1)[0] for k in valid))
+    if section and section not in sections:
+        near = difflib.get_close_matches(section, sections, n=1, cutoff=0.6)
+        section = near[0] if near else ""
+    scored = []
+    for order, k in enumerate(valid):
+        s, f = k.split(".", 1)
+        score = _field_likeness(field, f) - (0.0 if not section or s == section else 0.3)
+        scored.append((-score, order, k))
+    scored.sort()
+    best = -scored[0][0] if scored else 0.0
+    close = [k for neg, _, k in scored[:3] if -neg >= 0.6 and -neg >= best - 0.2]
     if close:
         return f"unknown config key {key!r}; did you mean {', '.join(close)}?"
     return (f"unknown config key {key!r}; keys are SECTION.FIELD with SECTION one of "

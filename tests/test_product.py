@@ -426,6 +426,28 @@ def test_unknown_set_key_suggests_the_closest_keys(tmp_path, capsys):
     assert "spec, gait, objective, eda" in line and len(line) < 160, line
 
 
+@pytest.mark.parametrize("key, suggested", [
+    ("eda.populaton", ["eda.population"]),
+    ("objective.beta", ["objective.beta_f", "objective.beta_g"]),
+    ("eda.generation", ["eda.generations"]),  # not spec.iterations of another section
+    ("eda.seeds", ["eda.seed"]),
+    ("spec.mass_total", ["spec.total_mass"]),
+    ("spec.hip", ["spec.hip_width", "spec.hip_range"]),
+    ("objetive.beta_f", ["objective.beta_f"]),  # a misspelt section
+    ("beta_f", ["objective.beta_f"]),  # no section
+    ("spec.num_steps", ["gait.num_steps"]),  # another section's field
+])
+def test_did_you_mean_puts_the_closest_keys_first(key, suggested):
+    """The suggestions for an unknown key are the closest ones, closest first, without the
+    keys that only look a little alike behind them."""
+    from edagait_jax.config import ConfigError, RunConfig
+
+    with pytest.raises(ConfigError) as e:
+        RunConfig().with_overrides({key: "1"})
+    assert str(e.value) == (f"unknown config key {key!r}; did you mean "
+                            f"{', '.join(suggested)}?"), str(e.value)
+
+
 @pytest.mark.parametrize("argv, option, key", [
     (["optimize", "--population", "1"], "--population", "eda.population"),
     (["optimize", "--selected", "50"], "--selected", "eda.selected"),
