@@ -197,6 +197,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "optimize takes it (repeatable)")
     e.add_argument("--backend", choices=BACKENDS, default="mujoco",
                    help="simulator (mujoco: native; mjx compiles for ~30 s on CPU)")
+    _precision_option(e, "default: the gait file's, as its run evaluated it; with --nominal, "
+                         "auto")
     e.add_argument("--json", action="store_true",
                    help="print JSON (metric names, values and units) instead of a table")
     _check_options(e)
@@ -439,10 +441,7 @@ def _search_options(o: argparse.ArgumentParser) -> None:
                    help="the EDA (paper: pbilc)")
     g.add_argument("--checkpoint-every", type=_positive_int, default=None,
                    help="checkpoint every N generations and at the last (paper: 10)")
-    g.add_argument("--precision", choices=PRECISIONS, default=None,
-                   help="MJX numerics: auto (default) = float64 on a GPU, highest on a CPU; "
-                        "highest = float32 without TF32; default = JAX's default matmul "
-                        "precision (TF32 on recent GPUs, fastest); float64")
+    _precision_option(g, "paper: auto")
     g.add_argument("--deterministic", action="store_const", const=True, default=None,
                    help="bit-reproducible GPU kernels (XLA_FLAGS --xla_gpu_deterministic_ops="
                         "true, set before JAX starts; slower on GPUs)")
@@ -454,6 +453,16 @@ def _search_options(o: argparse.ArgumentParser) -> None:
     _check_options(g)
     g.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="any config field by dotted key (repeatable)")
+
+
+def _precision_option(g, without: str) -> None:
+    """``--precision``: the MJX numerics (optimize, evaluate); ``without`` says what applies
+    without it, as the help shows it (``paper: auto``)."""
+    g.add_argument("--precision", choices=PRECISIONS, default=None,
+                   help=f"MJX numerics ({without}): auto = float64 on a GPU, highest on a "
+                        "CPU; highest = float32 without TF32; default = JAX's default matmul "
+                        "precision (TF32 on recent GPUs, fastest); float64. Native MuJoCo "
+                        "ignores it (float64)")
 
 
 def _check_options(g) -> None:
@@ -694,14 +703,18 @@ def cmd_evaluate(args: argparse.Namespace, argv: list[str]) -> int:
     if not args.nominal and (args.preset is not None or args.set):
         raise UsageError("--preset and --set apply to --nominal only (GAIT.json carries the "
                          "config of its robot)")
+    precision = {"eda.precision": args.precision}  # None: the file's, or the preset's
     if args.nominal:
-        cfg = config_with_overrides(args.preset or "paper", {}, args.set)
+        cfg = config_with_overrides(args.preset or "paper", precision, args.set)
         prob = runs.make_problem(cfg, backend=args.backend)  # reference: this nominal gait
         decision, name = prob.nominal(), "the nominal gait"
     else:
         decision, cfg, ref, _ = _load_gait(args.gait)
+        if args.precision is not None:
+            cfg = cfg.with_overrides(precision)
         prob = runs.make_problem(cfg, reference=ref, backend=args.backend)
         name = str(args.gait)
+    numerics = f", precision {prob.precision}" if prob.backend == "mjx" else ""
     (m,) = runs.evaluate_gaits(prob, decision[None])
     # The check's size is this command's (--check, else the default), the robot the gait's.
     n = default_check_robots() if args.check is None else args.check
@@ -716,12 +729,14 @@ def cmd_evaluate(args: argparse.Namespace, argv: list[str]) -> int:
         (check,) = runs.check_gaits(prob, decision[None], cfg.objective)
     if args.json:
         _print(json.dumps({"gait": "nominal" if args.nominal else str(args.gait),
-                           "backend": prob.backend, "reference": list(prob.reference),
+                           "backend": prob.backend,
+                           "precision": prob.precision if prob.backend == "mjx" else None,
+                           "reference": list(prob.reference),
                            "metrics": m, "units": {k: runs.METRIC_UNITS[k][0] for k in m},
                            "robustness": check}, indent=2))
         return 0
-    _print(f"{name} on the {prob.backend} backend ({cfg.gait.num_steps} steps simulated, "
-           f"{cfg.objective.replay_steps} in the long replay):")
+    _print(f"{name} on the {prob.backend} backend{numerics} ({cfg.gait.num_steps} steps "
+           f"simulated, {cfg.objective.replay_steps} in the long replay):")
     for k, v in m.items():
         unit, meaning = runs.METRIC_UNITS[k]
         _print(f"  {k:<19} {v:>12.6g} {'-' if unit == '1' else unit:<6} {meaning}")

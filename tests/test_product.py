@@ -11,6 +11,7 @@ import contextlib
 import csv
 import io
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -220,6 +221,44 @@ def test_evaluate_nominal_of_a_chosen_robot(capsys):
     heavy = json.loads(capsys.readouterr().out)["metrics"]
     assert heavy["cost"] == pytest.approx(1.0, abs=1e-6)
     assert heavy["torque"] > 1.5 * light["torque"]
+
+
+def test_evaluate_takes_precision_for_mjx(recorded_run, monkeypatch, capsys):
+    """evaluate --precision sets the MJX numerics of the problem it builds (eda.precision, as
+    optimize --precision does), for a gait file (over its run's) and for --nominal; without it
+    the file's own applies. (The problems are built on the native backend here: MJX compiles
+    for ~30 s on a CPU; the real MJX call is the EDAGAIT_MJX_TESTS test below.)"""
+    from edagait_jax import runs
+
+    real, asked = runs.make_problem, []
+
+    def make_problem(cfg, reference=None, backend=None):
+        asked.append((cfg.eda.precision, backend))
+        return real(cfg, reference=reference, backend="mujoco")
+
+    monkeypatch.setattr(runs, "make_problem", make_problem)
+    gait = str(recorded_run[0] / "best_gait.json")
+    capsys.readouterr()
+    for argv in ([gait], ["--nominal"]):
+        assert main(["evaluate", *argv, "--backend", "mjx", "--precision", "float64",
+                     "--no-check", "--json"]) == 0
+    assert main(["evaluate", gait, "--backend", "mjx", "--no-check", "--json"]) == 0
+    assert asked == [("float64", "mjx"), ("float64", "mjx"), ("auto", "mjx")], asked
+    line = _error(["evaluate", gait, "--precision", "double"], capsys)
+    assert "--precision" in line and "float64" in line, line
+
+
+@pytest.mark.skipif(os.environ.get("EDAGAIT_MJX_TESTS") != "1",
+                    reason="MJX compile is ~40 s on CPU; set EDAGAIT_MJX_TESTS=1")
+def test_evaluate_precision_on_mjx(capsys):
+    """evaluate --nominal --backend mjx --precision float64: the MJX problem runs in float64,
+    its JSON says so, and the nominal gait costs 1."""
+    capsys.readouterr()
+    assert main(["evaluate", "--nominal", "--backend", "mjx", "--precision", "float64",
+                 "--set", "gait.num_steps=1", "--no-check", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["backend"] == "mjx" and doc["precision"] == "float64"
+    assert doc["metrics"]["cost"] == pytest.approx(1.0, abs=1e-6)
 
 
 def test_fig5_says_the_best_so_far_gait_is_chosen_by_cost(monkeypatch, tmp_path):
