@@ -230,18 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "is refused)")
     s.add_argument("--populations", type=_list_of(int), default=None,
                    help="comma-separated P (default: the preset's)")
-    s.add_argument("--generations", type=_positive_int, default=None,
-                   help="generations of each run (default: the preset's)")
-    s.add_argument("--beta-f", type=_number, default=None,
-                   help="weight of the ZMP term of eq. 12; beta_g = 1 - beta_f (default: the "
-                        "preset's)")
-    s.add_argument("--sigma0", type=_number, default=None,
-                   help="initial std (rad) around the nominal gait (default: the preset's)")
-    s.add_argument("--backend", choices=BACKENDS, default=None,
-                   help="simulator (default: the preset's, auto)")
-    _check_options(s)
-    s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="any config field by dotted key (repeatable)")
+    _search_options(s, SWEEP_SEARCH, "search of each run (default: the preset's value)")
     s.add_argument("--out", metavar="DIR", default=None,
                    help="the sweep directory: sweep.csv, sweep.json, runs/<name>/ (default: "
                         "runs/sweep-<timestamp>)")
@@ -420,39 +409,51 @@ def _output_options(o: argparse.ArgumentParser) -> None:
                    help="skip figures/gait.mp4, the short MuJoCo-rendered video of the gait")
 
 
-def _search_options(o: argparse.ArgumentParser) -> None:
-    g = o.add_argument_group("search (default: the preset's value)")
-    g.add_argument("--generations", type=_positive_int, default=None,
-                   help="total generations (paper: 200)")
-    g.add_argument("--population", type=_integer, default=None,
-                   help="gaits sampled per generation; --selected follows as P/2 unless given "
-                        "(paper: 40)")
-    g.add_argument("--selected", type=_integer, default=None,
-                   help="best gaits kept for the sigma update, eq. 14 (paper: 20)")
-    g.add_argument("--learning-rate", type=_number, default=None, help="alpha (paper: 0.01)")
-    g.add_argument("--sigma0", type=_number, default=None,
-                   help="initial std (rad) around the nominal gait (paper: 0.02)")
-    g.add_argument("--beta-f", type=_number, default=None,
-                   help="weight of the ZMP term of eq. 12; beta_g = 1 - beta_f (paper: 0.5)")
-    g.add_argument("--seed", type=_integer, default=None, help="PRNG seed (paper: 0)")
-    g.add_argument("--backend", choices=BACKENDS, default=None,
-                   help="simulator: auto = native mujoco on CPU, mjx on GPU (paper: auto)")
-    g.add_argument("--strategy", choices=STRATEGY_NAMES, default=None,
-                   help="the EDA (paper: pbilc)")
-    g.add_argument("--checkpoint-every", type=_positive_int, default=None,
-                   help="checkpoint every N generations and at the last (paper: 10)")
-    _precision_option(g, "paper: auto")
-    g.add_argument("--deterministic", action="store_const", const=True, default=None,
-                   help="bit-reproducible GPU kernels (XLA_FLAGS --xla_gpu_deterministic_ops="
-                        "true, set before JAX starts; slower on GPUs)")
-    g.add_argument("--robust", type=_integer, default=None, metavar="K",
-                   help="rank gaits by eq. 12 over K perturbed robots (masses, friction, "
-                        "servos, slope; native MuJoCo, or MJX with batched models; "
-                        "objective.robust_risk picks mean, "
-                        "cvar or worst); 0: the exact model (paper: 0)")
-    _check_options(g)
-    g.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="any config field by dotted key (repeatable)")
+#: The search options of optimize that a sweep takes too (by dest): its grid's --seeds,
+#: --populations and --learning-rates stand for --seed, --population and --learning-rate.
+SWEEP_SEARCH = ("generations", "sigma0", "beta_f", "backend", "check", "set")
+
+
+def _search_options(o: argparse.ArgumentParser, only: tuple[str, ...] | None = None,
+                    title: str = "search (default: the preset's value)") -> None:
+    """The search options (:data:`FLAG_KEYS` and ``--set``), each declared here once: all of
+    them for optimize, those whose dest is in ``only`` for sweep, so the two commands' options
+    of one name take the same values and say the same."""
+    g = o.add_argument_group(title)
+
+    def add(*flags: str, **kw: Any) -> None:
+        if only is None or kw.get("dest", flags[0][2:].replace("-", "_")) in only:
+            g.add_argument(*flags, **kw)
+
+    add("--generations", type=_positive_int, default=None, help="total generations (paper: 200)")
+    add("--population", type=_integer, default=None,
+        help="gaits sampled per generation; --selected follows as P/2 unless given (paper: 40)")
+    add("--selected", type=_integer, default=None,
+        help="best gaits kept for the sigma update, eq. 14 (paper: 20)")
+    add("--learning-rate", type=_number, default=None, help="alpha (paper: 0.01)")
+    add("--sigma0", type=_number, default=None,
+        help="initial std (rad) around the nominal gait (paper: 0.02)")
+    add("--beta-f", type=_number, default=None,
+        help="weight of the ZMP term of eq. 12; beta_g = 1 - beta_f (paper: 0.5)")
+    add("--seed", type=_integer, default=None, help="PRNG seed (paper: 0)")
+    add("--backend", choices=BACKENDS, default=None,
+        help="simulator: auto = native mujoco on CPU, mjx on GPU (paper: auto)")
+    add("--strategy", choices=STRATEGY_NAMES, default=None, help="the EDA (paper: pbilc)")
+    add("--checkpoint-every", type=_positive_int, default=None,
+        help="checkpoint every N generations and at the last (paper: 10)")
+    if only is None or "precision" in only:
+        _precision_option(g, "paper: auto")
+    add("--deterministic", action="store_const", const=True, default=None,
+        help="bit-reproducible GPU kernels (XLA_FLAGS --xla_gpu_deterministic_ops=true, set "
+             "before JAX starts; slower on GPUs)")
+    add("--robust", type=_integer, default=None, metavar="K",
+        help="rank gaits by eq. 12 over K perturbed robots (masses, friction, servos, slope; "
+             "native MuJoCo, or MJX with batched models; objective.robust_risk picks mean, "
+             "cvar or worst); 0: the exact model (paper: 0)")
+    if only is None or "check" in only:
+        _check_options(g)
+    add("--set", action="append", default=[], metavar="KEY=VALUE",
+        help="any config field by dotted key (repeatable)")
 
 
 def _precision_option(g, without: str) -> None:
@@ -502,7 +503,8 @@ def _parse_sets(items: list[str]) -> dict[str, str]:
 
 
 def config_from_args(args: argparse.Namespace) -> RunConfig:
-    """The config of ``optimize``'s arguments: preset, then the named options, then ``--set``."""
+    """The config of ``optimize``'s (or ``sweep``'s) arguments: preset, then the named options
+    it has (a sweep: :data:`SWEEP_SEARCH`), then ``--set``."""
     flags = {key: getattr(args, name, None) for name, key in FLAG_KEYS.items()}
     return config_with_overrides(args.preset, flags, args.set)
 
@@ -829,10 +831,7 @@ def cmd_sweep(args: argparse.Namespace, argv: list[str]) -> int:
     from edagait_jax.eda import STRATEGY_INFO
     from edagait_jax.runs import sweeps
 
-    base = config_with_overrides(args.preset, {
-        "eda.generations": args.generations, "objective.beta_f": args.beta_f,
-        "eda.sigma0": args.sigma0, "eda.backend": args.backend,
-        "objective.check_robots": args.check}, args.set)
+    base = config_from_args(args)  # the search options it has (SWEEP_SEARCH), as optimize's
     apply_process_numerics(base)  # before the first JAX computation
     out = Path(args.out) if args.out else Path("runs") / time.strftime("sweep-%Y%m%d-%H%M%S")
     populations = [base.eda.population] if args.populations is None else args.populations

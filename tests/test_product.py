@@ -426,6 +426,39 @@ def test_benchmark_prints_words_not_dicts_or_nan(tmp_path, capsys):
     assert benchmark.format_row(row).endswith("peak       12 MB")
 
 
+def _options(parser) -> dict[str, argparse.Action]:
+    return {flag: a for a in parser._actions for flag in a.option_strings}
+
+
+def test_sweep_declares_each_search_option_once():
+    """The options sweep shares with optimize (--generations, --sigma0, --beta-f, --backend,
+    --check, --no-check, --set) come from optimize's one declaration: the same dest, type,
+    choices, default and help, so the two commands take and describe them alike (evaluate's
+    --check too, and its --precision but for what the help says applies without it); and
+    sweep turns them into its config as optimize does."""
+    from edagait_jax.cli import SWEEP_SEARCH, config_from_args
+
+    parsers = dict(_parsers())
+    optimize, sweep, evaluate = (_options(parsers[c]) for c in ("optimize", "sweep", "evaluate"))
+    shared = {f for f, a in sweep.items() if a.dest in SWEEP_SEARCH}
+    assert shared == {"--generations", "--sigma0", "--beta-f", "--backend", "--check",
+                      "--no-check", "--set"}, shared
+    fields = ("dest", "type", "choices", "default", "const", "help", "metavar")
+    for others, flags in ((sweep, shared), (evaluate, {"--check", "--no-check"})):
+        for flag in flags:
+            a, b = optimize[flag], others[flag]
+            assert [getattr(a, f) for f in fields] == [getattr(b, f) for f in fields], flag
+    a, b = optimize["--precision"], evaluate["--precision"]
+    assert [getattr(a, f) for f in fields[:5]] == [getattr(b, f) for f in fields[:5]]
+    assert a.help.split("): ", 1)[1] == b.help.split("): ", 1)[1]
+    args = build_parser().parse_args(["sweep", "--generations", "3", "--sigma0", "0.03",
+                                      "--beta-f", "0.7", "--backend", "mujoco", "--no-check",
+                                      "--set", "gait.num_steps=2"])
+    cfg = config_from_args(args)
+    assert (cfg.eda.generations, cfg.eda.sigma0, cfg.objective.beta_f, cfg.eda.backend,
+            cfg.objective.check_robots, cfg.gait.num_steps) == (3, 0.03, 0.7, "mujoco", 0, 2)
+
+
 def _help_of(command: str) -> str:
     return dict(_parsers())[command].format_help()
 
