@@ -628,7 +628,8 @@ def cmd_optimize(args: argparse.Namespace, argv: list[str]) -> int:
     runs.make_strategy(cfg, prob)
     out = runs.prepare_out_dir(out, args.overwrite)
     _print(f"edagait: optimizing into {out} ({search_settings(cfg)}, "
-           f"{cfg.eda.generations} generations, backend {prob.backend})")
+           f"{cfg.eda.generations} generation{'s' * (cfg.eda.generations != 1)}, backend "
+           f"{prob.backend})")
     summary = runs.run_optimization(cfg, out, prob=prob, progress=not args.no_progress,
                                     degrees=args.degrees, figures=not args.no_figures,
                                     video=not args.no_video, command=[PROG, *argv])
@@ -737,7 +738,8 @@ def cmd_evaluate(args: argparse.Namespace, argv: list[str]) -> int:
                            "metrics": m, "units": {k: runs.METRIC_UNITS[k][0] for k in m},
                            "robustness": check}, indent=2))
         return 0
-    _print(f"{name} on the {prob.backend} backend{numerics} ({cfg.gait.num_steps} steps "
+    steps = cfg.gait.num_steps
+    _print(f"{name} on the {prob.backend} backend{numerics} ({steps} step{'s' * (steps != 1)} "
            f"simulated, {cfg.objective.replay_steps} in the long replay):")
     for k, v in m.items():
         unit, meaning = runs.METRIC_UNITS[k]
@@ -812,7 +814,8 @@ def cmd_view(args: argparse.Namespace, argv: list[str]) -> int:
     decision, cfg, _, _ = _load_gait(args.gait)
 
     def started(viewer) -> None:
-        _print(f"edagait: playing {args.gait} in the MuJoCo viewer ({args.steps} steps, then "
+        _print(f"edagait: playing {args.gait} in the MuJoCo viewer ({args.steps} "
+               f"step{'s' * (args.steps != 1)}, then "
                f"again from the start); close the window to stop")
 
     try:

@@ -118,7 +118,8 @@ class OptimizeResult:
             where = ""
         sigma = _scalar(np.mean(np.asarray(getattr(self.state, "std", np.nan))))
         return "\n".join([
-            f"OptimizeResult: {generations} generations, {evaluations} evaluations, "
+            f"OptimizeResult: {generations} generation{'s' * (generations != 1)}, "
+            f"{evaluations} evaluations, "
             f"{self.wall_time:.1f} s in this call",
             f"  best fitness {best:.6g}{where}; mean sigma now {sigma:.3g}",
             f"  run_dir: {self.run_dir if self.run_dir is not None else 'none (no checkpoints)'}",

@@ -126,6 +126,28 @@ def test_summary_lists_only_what_exists(recorded_run):
     assert "best_gait_degrees.json" not in files  # written only with --degrees
 
 
+def test_counts_of_one_are_singular(tmp_path, capsys):
+    """A run of one generation of one step says "1 generation" and "1 step", not "1
+    generations" (the start line, the summary, evaluate's first line, the printed result of
+    the Python API)."""
+    import jax
+
+    from edagait_jax.eda import pbilc
+    from edagait_jax.optimize import optimize
+
+    run = tmp_path / "one"
+    capsys.readouterr()
+    assert main(["optimize", *TINY, "--generations", "1", "--out", str(run), "--no-figures",
+                 "--set", "gait.num_steps=1", "--check", "0"]) == 0
+    out = capsys.readouterr().out
+    assert ", 1 generation, backend mujoco)" in out and "Done: 1 generation (" in out, out
+    assert main(["evaluate", str(run / "best_gait.json"), "--no-check"]) == 0
+    assert "(1 step simulated, " in capsys.readouterr().out
+    result = optimize(lambda x: (x**2).sum(axis=1), pbilc(4, P, 4, learning_rate=0.1),
+                      jax.random.key(0), np.ones(4, np.float32), 0.1, 1, progress=False)
+    assert repr(result).startswith("OptimizeResult: 1 generation, 8 evaluations, ")
+
+
 def test_start_line_shows_the_settings_of_the_strategy(recorded_run, tmp_path, capsys):
     """PBILc's start line shows Q and alpha; a CMA-ES run's shows neither (it takes neither)."""
     _, _, printed = recorded_run

@@ -134,7 +134,8 @@ class RunSummary:
         check = (f" Robustness: the gait {check_line(self.robustness)}." if self.robustness
                  else "")
         return (
-            f"Done: {self.generations} generations ({self.evaluations} evaluations, "
+            f"Done: {self.generations} generation{'s' * (self.generations != 1)} "
+            f"({self.evaluations} evaluations, "
             f"{self.backend} backend) in {self.wall_time:.1f} s this call "
             f"({self.total_time:.1f} s in all). {verdict}{robust}; ZMP deviation "
             f"{b['zmp_dev']:.3g} m^2 "
@@ -250,7 +251,8 @@ def _write_interrupted_gait(cfg: RunConfig, run_dir: Path, prob, best: np.ndarra
             else f"the last generation, during {stage}")
     fitness = f"{best_fitness:.6g}" if np.isfinite(best_fitness) else "none finite"
     note = (f"the run was interrupted at {when}: this is the best gait of its {done} "
-            f"complete generations (best fitness {fitness}, as the run ranks gaits{found}). "
+            f"complete generation{'s' * (done != 1)} (best fitness {fitness}, as the run ranks "
+            f"gaits{found}). "
             f"metrics and nominal_metrics are one {cfg.gait.num_steps}-step evaluation, "
             f"without the long replay and the robustness check of a finished run. Finish "
             f"the run with `edagait resume {shlex.quote(str(run_dir))}`, which rewrites this "

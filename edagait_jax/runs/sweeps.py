@@ -244,7 +244,9 @@ def run_sweep(base: RunConfig, populations: Sequence[int], learning_rates: Seque
     _write_json(out / SWEEP_DOC, doc)
     nominal = np.asarray(prob.nominal(), np.float32)
     if log is not None:
-        log(f"edagait: sweep of {len(grid)} runs x {base.eda.generations} generations "
+        g = base.eda.generations
+        log(f"edagait: sweep of {len(grid)} run{'s' * (len(grid) != 1)} x {g} "
+            f"generation{'s' * (g != 1)} "
             f"(backend {prob.backend}) -> {out}")
     rows: list[dict] = []
     for number, (group, strategy) in enumerate(zip(groups.values(), strategies, strict=True), 1):
