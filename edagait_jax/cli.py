@@ -225,6 +225,8 @@ def _add_evaluate(sub) -> None:
                         "optimize takes it (repeatable)")
     e.add_argument("--backend", choices=BACKENDS, default="mujoco",
                    help="simulator (mujoco: native; mjx compiles for ~30 s on CPU)")
+    _precision_option(e, "default: the gait file's, as its run evaluated it; with --nominal, "
+                         "auto")
     e.add_argument("--json", action="store_true",
                    help="print JSON (metric names, values and units) instead of a table")
     _check_options(e)
@@ -258,18 +260,7 @@ def _add_sweep(sub) -> None:
                         "is refused)")
     s.add_argument("--populations", type=_list_of(int), default=None,
                    help="comma-separated P (default: the preset's)")
-    s.add_argument("--generations", type=_positive_int, default=None,
-                   help="generations of each run (default: the preset's)")
-    s.add_argument("--beta-f", type=_number, default=None,
-                   help="weight of the ZMP term of eq. 12; beta_g = 1 - beta_f (default: the "
-                        "preset's)")
-    s.add_argument("--sigma0", type=_number, default=None,
-                   help="initial std (rad) around the nominal gait (default: the preset's)")
-    s.add_argument("--backend", choices=BACKENDS, default=None,
-                   help="simulator (default: the preset's, auto)")
-    _check_options(s)
-    s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="any config field by dotted key (repeatable)")
+    _search_options(s, SWEEP_SEARCH, "search of each run (default: the preset's value)")
     s.add_argument("--out", metavar="DIR", default=None,
                    help="the sweep directory: sweep.csv, sweep.json, runs/<name>/ (default: "
                         "runs/sweep-<timestamp>)")
@@ -451,42 +442,61 @@ def _output_options(o: argparse.ArgumentParser) -> None:
                    help="skip figures/gait.mp4, the short MuJoCo-rendered video of the gait")
 
 
-def _search_options(o: argparse.ArgumentParser) -> None:
-    g = o.add_argument_group("search (default: the preset's value)")
-    g.add_argument("--generations", type=_positive_int, default=None,
-                   help="total generations (paper: 200)")
-    g.add_argument("--population", type=_integer, default=None,
-                   help="gaits sampled per generation; --selected follows as P/2 unless given "
-                        "(paper: 40)")
-    g.add_argument("--selected", type=_integer, default=None,
-                   help="best gaits kept for the sigma update, eq. 14 (paper: 20)")
-    g.add_argument("--learning-rate", type=_number, default=None, help="alpha (paper: 0.01)")
-    g.add_argument("--sigma0", type=_number, default=None,
-                   help="initial std (rad) around the nominal gait (paper: 0.02)")
-    g.add_argument("--beta-f", type=_number, default=None,
-                   help="weight of the ZMP term of eq. 12; beta_g = 1 - beta_f (paper: 0.5)")
-    g.add_argument("--seed", type=_integer, default=None, help="PRNG seed (paper: 0)")
-    g.add_argument("--backend", choices=BACKENDS, default=None,
-                   help="simulator: auto = native mujoco on CPU, mjx on GPU (paper: auto)")
-    g.add_argument("--strategy", choices=STRATEGY_NAMES, default=None,
-                   help="the EDA (paper: pbilc)")
-    g.add_argument("--checkpoint-every", type=_positive_int, default=None,
-                   help="checkpoint every N generations and at the last (paper: 10)")
+#: The search options of optimize that a sweep takes too (by dest): its grid's --seeds,
+#: --populations and --learning-rates stand for --seed, --population and --learning-rate.
+SWEEP_SEARCH = ("generations", "sigma0", "beta_f", "backend", "check", "set")
+
+
+def _search_options(o: argparse.ArgumentParser, only: tuple[str, ...] | None = None,
+                    title: str = "search (default: the preset's value)") -> None:
+    """The search options (:data:`FLAG_KEYS` and ``--set``), each declared here once: all of
+    them for optimize, those whose dest is in ``only`` for sweep, so the two commands' options
+    of one name take the same values and say the same."""
+    g = o.add_argument_group(title)
+
+    def add(*flags: str, **kw: Any) -> None:
+        if only is None or kw.get("dest", flags[0][2:].replace("-", "_")) in only:
+            g.add_argument(*flags, **kw)
+
+    add("--generations", type=_positive_int, default=None, help="total generations (paper: 200)")
+    add("--population", type=_integer, default=None,
+        help="gaits sampled per generation; --selected follows as P/2 unless given (paper: 40)")
+    add("--selected", type=_integer, default=None,
+        help="best gaits kept for the sigma update, eq. 14 (paper: 20)")
+    add("--learning-rate", type=_number, default=None, help="alpha (paper: 0.01)")
+    add("--sigma0", type=_number, default=None,
+        help="initial std (rad) around the nominal gait (paper: 0.02)")
+    add("--beta-f", type=_number, default=None,
+        help="weight of the ZMP term of eq. 12; beta_g = 1 - beta_f (paper: 0.5)")
+    add("--seed", type=_integer, default=None, help="PRNG seed (paper: 0)")
+    add("--backend", choices=BACKENDS, default=None,
+        help="simulator: auto = native mujoco on CPU, mjx on GPU (paper: auto)")
+    add("--strategy", choices=STRATEGY_NAMES, default=None, help="the EDA (paper: pbilc)")
+    add("--checkpoint-every", type=_positive_int, default=None,
+        help="checkpoint every N generations and at the last (paper: 10)")
+    if only is None or "precision" in only:
+        _precision_option(g, "paper: auto")
+    add("--deterministic", action="store_const", const=True, default=None,
+        help="bit-reproducible GPU kernels (XLA_FLAGS --xla_gpu_deterministic_ops=true, set "
+             "before JAX starts; slower on GPUs)")
+    add("--robust", type=_integer, default=None, metavar="K",
+        help="rank gaits by eq. 12 over K perturbed robots (masses, friction, servos, slope; "
+             "native MuJoCo, or MJX with batched models; objective.robust_risk picks mean, "
+             "cvar or worst); 0: the exact model (paper: 0)")
+    if only is None or "check" in only:
+        _check_options(g)
+    add("--set", action="append", default=[], metavar="KEY=VALUE",
+        help="any config field by dotted key (repeatable)")
+
+
+def _precision_option(g, without: str) -> None:
+    """``--precision``: the MJX numerics (optimize, evaluate); ``without`` says what applies
+    without it, as the help shows it (``paper: auto``)."""
     g.add_argument("--precision", choices=PRECISIONS, default=None,
-                   help="MJX numerics: auto (default) = float64 on a GPU, highest on a CPU; "
-                        "highest = float32 without TF32; default = JAX's default matmul "
-                        "precision (TF32 on recent GPUs, fastest); float64")
-    g.add_argument("--deterministic", action="store_const", const=True, default=None,
-                   help="bit-reproducible GPU kernels (XLA_FLAGS --xla_gpu_deterministic_ops="
-                        "true, set before JAX starts; slower on GPUs)")
-    g.add_argument("--robust", type=_integer, default=None, metavar="K",
-                   help="rank gaits by eq. 12 over K perturbed robots (masses, friction, "
-                        "servos, slope; native MuJoCo, or MJX with batched models; "
-                        "objective.robust_risk picks mean, "
-                        "cvar or worst); 0: the exact model (paper: 0)")
-    _check_options(g)
-    g.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="any config field by dotted key (repeatable)")
+                   help=f"MJX numerics ({without}): auto = float64 on a GPU, highest on a "
+                        "CPU; highest = float32 without TF32; default = JAX's default matmul "
+                        "precision (TF32 on recent GPUs, fastest); float64. Native MuJoCo "
+                        "ignores it (float64)")
 
 
 def _check_options(g) -> None:
@@ -526,7 +536,8 @@ def _parse_sets(items: list[str]) -> dict[str, str]:
 
 
 def config_from_args(args: argparse.Namespace) -> RunConfig:
-    """The config of ``optimize``'s arguments: preset, then the named options, then ``--set``."""
+    """The config of ``optimize``'s (or ``sweep``'s) arguments: preset, then the named options
+    it has (a sweep: :data:`SWEEP_SEARCH`), then ``--set``."""
     flags = {key: getattr(args, name, None) for name, key in FLAG_KEYS.items()}
     return config_with_overrides(args.preset, flags, args.set)
 
@@ -650,7 +661,8 @@ def cmd_optimize(args: argparse.Namespace, argv: list[str]) -> int:
     runs.make_strategy(cfg, prob)
     out = runs.prepare_out_dir(out, args.overwrite)
     _print(f"edagait: optimizing into {out} ({search_settings(cfg)}, "
-           f"{cfg.eda.generations} generations, backend {prob.backend})")
+           f"{cfg.eda.generations} generation{'s' * (cfg.eda.generations != 1)}, backend "
+           f"{prob.backend})")
     summary = runs.run_optimization(cfg, out, prob=prob, progress=not args.no_progress,
                                     degrees=args.degrees, figures=not args.no_figures,
                                     video=not args.no_video, command=[PROG, *argv])
@@ -727,14 +739,18 @@ def cmd_evaluate(args: argparse.Namespace, argv: list[str]) -> int:
     if not args.nominal and (args.preset is not None or args.set):
         raise UsageError("--preset and --set apply to --nominal only (GAIT.json carries the "
                          "config of its robot)")
+    precision = {"eda.precision": args.precision}  # None: the file's, or the preset's
     if args.nominal:
-        cfg = config_with_overrides(args.preset or "paper", {}, args.set)
+        cfg = config_with_overrides(args.preset or "paper", precision, args.set)
         prob = runs.make_problem(cfg, backend=args.backend)  # reference: this nominal gait
         decision, name = prob.nominal(), "the nominal gait"
     else:
         decision, cfg, ref, _ = _load_gait(args.gait)
+        if args.precision is not None:
+            cfg = cfg.with_overrides(precision)
         prob = runs.make_problem(cfg, reference=ref, backend=args.backend)
         name = str(args.gait)
+    numerics = f", precision {prob.precision}" if prob.backend == "mjx" else ""
     (m,) = runs.evaluate_gaits(prob, decision[None])
     # The check's size is this command's (--check, else the default), the robot the gait's.
     n = default_check_robots() if args.check is None else args.check
@@ -749,12 +765,15 @@ def cmd_evaluate(args: argparse.Namespace, argv: list[str]) -> int:
         (check,) = runs.check_gaits(prob, decision[None], cfg.objective)
     if args.json:
         _print(json.dumps({"gait": "nominal" if args.nominal else str(args.gait),
-                           "backend": prob.backend, "reference": list(prob.reference),
+                           "backend": prob.backend,
+                           "precision": prob.precision if prob.backend == "mjx" else None,
+                           "reference": list(prob.reference),
                            "metrics": m, "units": {k: runs.METRIC_UNITS[k][0] for k in m},
                            "robustness": check}, indent=2))
         return 0
-    _print(f"{name} on the {prob.backend} backend ({cfg.gait.num_steps} steps simulated, "
-           f"{cfg.objective.replay_steps} in the long replay):")
+    steps = cfg.gait.num_steps
+    _print(f"{name} on the {prob.backend} backend{numerics} ({steps} step{'s' * (steps != 1)} "
+           f"simulated, {cfg.objective.replay_steps} in the long replay):")
     for k, v in m.items():
         unit, meaning = runs.METRIC_UNITS[k]
         _print(f"  {k:<19} {v:>12.6g} {'-' if unit == '1' else unit:<6} {meaning}")
@@ -828,7 +847,8 @@ def cmd_view(args: argparse.Namespace, argv: list[str]) -> int:
     decision, cfg, _, _ = _load_gait(args.gait)
 
     def started(viewer) -> None:
-        _print(f"edagait: playing {args.gait} in the MuJoCo viewer ({args.steps} steps, then "
+        _print(f"edagait: playing {args.gait} in the MuJoCo viewer ({args.steps} "
+               f"step{'s' * (args.steps != 1)}, then "
                f"again from the start); close the window to stop")
 
     try:
@@ -847,10 +867,7 @@ def cmd_sweep(args: argparse.Namespace, argv: list[str]) -> int:
     from edagait_jax.eda import STRATEGY_INFO
     from edagait_jax.runs import sweeps
 
-    base = config_with_overrides(args.preset, {
-        "eda.generations": args.generations, "objective.beta_f": args.beta_f,
-        "eda.sigma0": args.sigma0, "eda.backend": args.backend,
-        "objective.check_robots": args.check}, args.set)
+    base = config_from_args(args)  # the search options it has (SWEEP_SEARCH), as optimize's
     apply_process_numerics(base)  # before the first JAX computation
     out = Path(args.out) if args.out else Path("runs") / time.strftime("sweep-%Y%m%d-%H%M%S")
     populations = [base.eda.population] if args.populations is None else args.populations
@@ -1084,7 +1101,7 @@ def _main(argv: list[str] | None) -> int:
             raise UsageError("stdout is closed, so nothing could be printed; redirect it to a "
                              "file or to /dev/null instead")
         apply_compile_cache(args)  # before the command's first compilation
-        with _interrupts_delivered():
+        with _interrupts_delivered(), _plain_warnings():
             return COMMANDS[args.command](args, argv)
     except SystemExit as e:  # --help, --version
         return e.code if isinstance(e.code, int) else 0
@@ -1106,6 +1123,29 @@ def _main(argv: list[str] | None) -> int:
             raise
         _error_line(f"error: {_os_error(e)}")
         return 2
+
+
+@contextlib.contextmanager
+def _plain_warnings():
+    """The package's own warnings (a corrupt checkpoint moved aside, an objective called on the
+    host) as one line ``edagait: warning: ...`` on stderr, as the command line's other warnings
+    read, instead of Python's ``FILE:LINE: Category: message`` and the source line under it.
+    Other libraries' warnings keep Python's format."""
+    import warnings
+
+    previous = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None) -> None:
+        if not category.__module__.startswith("edagait_jax"):
+            previous(message, category, filename, lineno, file, line)
+            return
+        _error_line(f"warning: {' '.join(str(message).split())}")
+
+    warnings.showwarning = show
+    try:
+        yield
+    finally:
+        warnings.showwarning = previous
 
 
 @contextlib.contextmanager

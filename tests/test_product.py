@@ -11,6 +11,7 @@ import contextlib
 import csv
 import io
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -125,6 +126,28 @@ def test_summary_lists_only_what_exists(recorded_run):
     assert "best_gait_degrees.json" not in files  # written only with --degrees
 
 
+def test_counts_of_one_are_singular(tmp_path, capsys):
+    """A run of one generation of one step says "1 generation" and "1 step", not "1
+    generations" (the start line, the summary, evaluate's first line, the printed result of
+    the Python API)."""
+    import jax
+
+    from edagait_jax.eda import pbilc
+    from edagait_jax.optimize import optimize
+
+    run = tmp_path / "one"
+    capsys.readouterr()
+    assert main(["optimize", *TINY, "--generations", "1", "--out", str(run), "--no-figures",
+                 "--set", "gait.num_steps=1", "--check", "0"]) == 0
+    out = capsys.readouterr().out
+    assert ", 1 generation, backend mujoco)" in out and "Done: 1 generation (" in out, out
+    assert main(["evaluate", str(run / "best_gait.json"), "--no-check"]) == 0
+    assert "(1 step simulated, " in capsys.readouterr().out
+    result = optimize(lambda x: (x**2).sum(axis=1), pbilc(4, P, 4, learning_rate=0.1),
+                      jax.random.key(0), np.ones(4, np.float32), 0.1, 1, progress=False)
+    assert repr(result).startswith("OptimizeResult: 1 generation, 8 evaluations, ")
+
+
 def test_start_line_shows_the_settings_of_the_strategy(recorded_run, tmp_path, capsys):
     """PBILc's start line shows Q and alpha; a CMA-ES run's shows neither (it takes neither)."""
     _, _, printed = recorded_run
@@ -222,6 +245,44 @@ def test_evaluate_nominal_of_a_chosen_robot(capsys):
     assert heavy["torque"] > 1.5 * light["torque"]
 
 
+def test_evaluate_takes_precision_for_mjx(recorded_run, monkeypatch, capsys):
+    """evaluate --precision sets the MJX numerics of the problem it builds (eda.precision, as
+    optimize --precision does), for a gait file (over its run's) and for --nominal; without it
+    the file's own applies. (The problems are built on the native backend here: MJX compiles
+    for ~30 s on a CPU; the real MJX call is the EDAGAIT_MJX_TESTS test below.)"""
+    from edagait_jax import runs
+
+    real, asked = runs.make_problem, []
+
+    def make_problem(cfg, reference=None, backend=None):
+        asked.append((cfg.eda.precision, backend))
+        return real(cfg, reference=reference, backend="mujoco")
+
+    monkeypatch.setattr(runs, "make_problem", make_problem)
+    gait = str(recorded_run[0] / "best_gait.json")
+    capsys.readouterr()
+    for argv in ([gait], ["--nominal"]):
+        assert main(["evaluate", *argv, "--backend", "mjx", "--precision", "float64",
+                     "--no-check", "--json"]) == 0
+    assert main(["evaluate", gait, "--backend", "mjx", "--no-check", "--json"]) == 0
+    assert asked == [("float64", "mjx"), ("float64", "mjx"), ("auto", "mjx")], asked
+    line = _error(["evaluate", gait, "--precision", "double"], capsys)
+    assert "--precision" in line and "float64" in line, line
+
+
+@pytest.mark.skipif(os.environ.get("EDAGAIT_MJX_TESTS") != "1",
+                    reason="MJX compile is ~40 s on CPU; set EDAGAIT_MJX_TESTS=1")
+def test_evaluate_precision_on_mjx(capsys):
+    """evaluate --nominal --backend mjx --precision float64: the MJX problem runs in float64,
+    its JSON says so, and the nominal gait costs 1."""
+    capsys.readouterr()
+    assert main(["evaluate", "--nominal", "--backend", "mjx", "--precision", "float64",
+                 "--set", "gait.num_steps=1", "--no-check", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["backend"] == "mjx" and doc["precision"] == "float64"
+    assert doc["metrics"]["cost"] == pytest.approx(1.0, abs=1e-6)
+
+
 def test_fig5_says_the_best_so_far_gait_is_chosen_by_cost(monkeypatch, tmp_path):
     """Fig. 5 labels the best-so-far torque as that of the gait chosen by eq. 12 cost, draws
     that gait's cost beside it and prints why its torque can rise while the cost falls."""
@@ -256,6 +317,81 @@ def test_gait_file_of_an_unknown_format_is_refused(recorded_run, tmp_path, capsy
     assert "edagait-gait/99" in err and "format" in err
 
 
+class _StopAt(_Recording):
+    """The run's host objective, interrupted (a KeyboardInterrupt, as Ctrl-C raises) at its
+    ``at``-th call, i.e. in generation ``at``."""
+
+    def __init__(self, inner, at):
+        super().__init__(inner)
+        self.at, self.calls = at, 0
+
+    def __call__(self, x, best_so_far=None):
+        self.calls += 1
+        if self.calls == self.at:
+            raise KeyboardInterrupt
+        return super().__call__(x, best_so_far)
+
+
+def _interrupted_gait(run: Path) -> dict:
+    doc = json.loads((run / "best_gait.json").read_text())
+    assert doc["status"] == "interrupted", doc.get("status")
+    assert f"edagait resume {run}" in doc["note"] and "long replay" in doc["note"]
+    assert doc["long_replay"] is None and doc["robustness"] is None
+    assert np.isfinite(doc["metrics"]["cost"]) and doc["metrics"]["steps_walked"] >= 0
+    return doc
+
+
+def test_interrupted_run_leaves_its_best_gait(tmp_path, monkeypatch, capsys):
+    """Ctrl-C in generation 3 of 5: best_gait.json holds the best gait of the 2 complete
+    generations (the checkpoint's best_solution, what resume continues from), marked
+    ``status: "interrupted"`` with a note of what its metrics are and how to finish, and it
+    loads and plays like a finished run's; the last line names it and the resume command. A
+    resume finishes the run and rewrites the file as complete."""
+    from edagait_jax import runs
+    from edagait_jax.checkpoint import latest_valid
+
+    real = driver.host_objective
+    monkeypatch.setattr(driver, "host_objective", lambda prob: _StopAt(real(prob), 3))
+    run = tmp_path / "stopped"
+    capsys.readouterr()
+    assert main(["optimize", *TINY, "--generations", "5", "--out", str(run), "--no-figures",
+                 "--set", "gait.num_steps=1"]) == 130
+    err = capsys.readouterr().err.strip()
+    assert err == (f"edagait: interrupted at generation 2 of 5; the best gait so far is in "
+                   f"{run / 'best_gait.json'}; continue with: edagait resume {run}"), err
+    doc = _interrupted_gait(run)
+    assert "interrupted at generation 2 of 5" in doc["note"]
+    saved = latest_valid(run, quarantine=False)
+    assert saved.generation == 2
+    np.testing.assert_array_equal(np.asarray(doc["decision"]),
+                                  np.asarray(saved.state["best_solution"], np.float64))
+    decision, cfg, ref, _ = runs.load_gait(run / "best_gait.json")  # targets and state valid
+    assert ref == tuple(json.loads((run / "config.json").read_text())["reference"])
+    monkeypatch.setattr(driver, "host_objective", real)
+    assert main(["resume", str(run), "--no-progress", "--no-figures"]) == 0
+    done = json.loads((run / "best_gait.json").read_text())
+    assert done["status"] == "complete" and "note" not in done
+    assert done["long_replay"] is not None
+
+
+def test_interrupted_after_the_loop_leaves_its_best_gait(tmp_path, monkeypatch, capsys):
+    """Ctrl-C during the robustness check after the last generation, before best_gait.json is
+    written: the file holds the run's best gait as interrupted, and the line says to finish."""
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(driver, "check_gaits", interrupted)
+    run = tmp_path / "after"
+    capsys.readouterr()
+    assert main(["optimize", *TINY, "--generations", "2", "--out", str(run), "--no-figures",
+                 "--set", "gait.num_steps=1", "--check", "2"]) == 130
+    err = capsys.readouterr().err.strip()
+    assert err == (f"edagait: interrupted after generation 2 of 2, during the robustness "
+                   f"check; the best gait so far is in {run / 'best_gait.json'}; finish with: "
+                   f"edagait resume {run}"), err
+    assert "during the robustness check" in _interrupted_gait(run)["note"]
+
+
 # ----------------------------------------------------------------------------------------------
 # B. Help and errors that read well.
 
@@ -287,6 +423,62 @@ def test_every_option_has_help_and_one_honest_default(capsys):
             assert bad not in out, (name, bad)
     assert "(default: 3)" in _help_of("benchmark") and "(default: no limit)" in _help_of(
         "benchmark")
+
+
+def test_benchmark_prints_words_not_dicts_or_nan(tmp_path, capsys):
+    """A tiny native benchmark (P = 8, one timed call): its physics check is a sentence, not a
+    Python dict, and no row says "peak nan MB" where the device reports no memory (a CPU, the
+    native backend); a device that reports it gets its peak at the end of the row."""
+    from edagait_jax import benchmark
+
+    capsys.readouterr()
+    assert main(["benchmark", "--populations", "8", "--backends", "mujoco", "--reps", "1",
+                 "--out", str(tmp_path / "bench")]) == 0
+    out = capsys.readouterr().out
+    lines = out.splitlines()
+    (check,) = [ln for ln in lines if ln.startswith("physics")]
+    assert check.startswith("physics check, mujoco Newton 2/4: the nominal gait walks 10 of 10 "
+                            "steps (") and "feasible" in check, check
+    rows = [ln for ln in lines if "evals/s" in ln]
+    assert len(rows) == 2, out  # mujoco and raw
+    for bad in ("{", "}", "nan", "'"):
+        assert bad not in out, (bad, out)
+    row = dict(benchmark._row("mjx", "Newton2/4", 8, 400, 0.5, 1.0, 0.1, 2.0, peak=12.0),
+               solver="Newton2/4")
+    assert benchmark.format_row(row).endswith("peak       12 MB")
+
+
+def _options(parser) -> dict[str, argparse.Action]:
+    return {flag: a for a in parser._actions for flag in a.option_strings}
+
+
+def test_sweep_declares_each_search_option_once():
+    """The options sweep shares with optimize (--generations, --sigma0, --beta-f, --backend,
+    --check, --no-check, --set) come from optimize's one declaration: the same dest, type,
+    choices, default and help, so the two commands take and describe them alike (evaluate's
+    --check too, and its --precision but for what the help says applies without it); and
+    sweep turns them into its config as optimize does."""
+    from edagait_jax.cli import SWEEP_SEARCH, config_from_args
+
+    parsers = dict(_parsers())
+    optimize, sweep, evaluate = (_options(parsers[c]) for c in ("optimize", "sweep", "evaluate"))
+    shared = {f for f, a in sweep.items() if a.dest in SWEEP_SEARCH}
+    assert shared == {"--generations", "--sigma0", "--beta-f", "--backend", "--check",
+                      "--no-check", "--set"}, shared
+    fields = ("dest", "type", "choices", "default", "const", "help", "metavar")
+    for others, flags in ((sweep, shared), (evaluate, {"--check", "--no-check"})):
+        for flag in flags:
+            a, b = optimize[flag], others[flag]
+            assert [getattr(a, f) for f in fields] == [getattr(b, f) for f in fields], flag
+    a, b = optimize["--precision"], evaluate["--precision"]
+    assert [getattr(a, f) for f in fields[:5]] == [getattr(b, f) for f in fields[:5]]
+    assert a.help.split("): ", 1)[1] == b.help.split("): ", 1)[1]
+    args = build_parser().parse_args(["sweep", "--generations", "3", "--sigma0", "0.03",
+                                      "--beta-f", "0.7", "--backend", "mujoco", "--no-check",
+                                      "--set", "gait.num_steps=2"])
+    cfg = config_from_args(args)
+    assert (cfg.eda.generations, cfg.eda.sigma0, cfg.objective.beta_f, cfg.eda.backend,
+            cfg.objective.check_robots, cfg.gait.num_steps) == (3, 0.03, 0.7, "mujoco", 0, 2)
 
 
 def _help_of(command: str) -> str:
@@ -328,6 +520,28 @@ def test_unknown_set_key_suggests_the_closest_keys(tmp_path, capsys):
     assert "spec, gait, objective, eda" in line and len(line) < 160, line
 
 
+@pytest.mark.parametrize("key, suggested", [
+    ("eda.populaton", ["eda.population"]),
+    ("objective.beta", ["objective.beta_f", "objective.beta_g"]),
+    ("eda.generation", ["eda.generations"]),  # not spec.iterations of another section
+    ("eda.seeds", ["eda.seed"]),
+    ("spec.mass_total", ["spec.total_mass"]),
+    ("spec.hip", ["spec.hip_width", "spec.hip_range"]),
+    ("objetive.beta_f", ["objective.beta_f"]),  # a misspelt section
+    ("beta_f", ["objective.beta_f"]),  # no section
+    ("spec.num_steps", ["gait.num_steps"]),  # another section's field
+])
+def test_did_you_mean_puts_the_closest_keys_first(key, suggested):
+    """The suggestions for an unknown key are the closest ones, closest first, without the
+    keys that only look a little alike behind them."""
+    from edagait_jax.config import ConfigError, RunConfig
+
+    with pytest.raises(ConfigError) as e:
+        RunConfig().with_overrides({key: "1"})
+    assert str(e.value) == (f"unknown config key {key!r}; did you mean "
+                            f"{', '.join(suggested)}?"), str(e.value)
+
+
 @pytest.mark.parametrize("argv, option, key", [
     (["optimize", "--population", "1"], "--population", "eda.population"),
     (["optimize", "--selected", "50"], "--selected", "eda.selected"),
@@ -356,3 +570,42 @@ def test_set_errors_name_the_key_typed(item, key, tmp_path, capsys):
     """A bad --set value: the error names the dotted key typed, never the class behind it."""
     line = _error(["optimize", "--set", item, "--out", str(tmp_path / "x")], capsys)
     assert key in line, line
+
+
+def _set_nan(doc: dict) -> None:
+    doc["targets"][3][2] = float("nan")
+
+
+@pytest.mark.parametrize("spoil, needle", [
+    (_set_nan, "targets must be finite numbers (1 of its"),
+    (lambda d: d["targets"][0].pop(), "targets must be a list of rows of 6 numbers"),
+    (lambda d: d.update(targets=[["a"] * 6]), "targets must be a list of rows of 6 numbers"),
+    (lambda d: d.update(targets=[]), "targets must be a list of rows of 6 numbers"),
+    (lambda d: d["targets"].pop(), "num_targets says"),
+    (lambda d: d["initial_qvel"].__setitem__(4, float("inf")), "initial_qvel must be finite"),
+    (lambda d: d.update(initial_qpos=d["initial_qpos"][:8]), "initial_qpos must be a list of 9"),
+])
+def test_gait_file_with_unplayable_targets_is_refused(recorded_run, tmp_path, capsys, spoil,
+                                                      needle):
+    """What the file's ``playback`` tells a plain-MuJoCo player to play is checked on load: a
+    NaN or infinite target or initial state, a row of the wrong width, no rows, or a row count
+    that disagrees with num_targets is one line naming the field, exit 2 (the commands simulate
+    the key poses, so such a file would otherwise pass unnoticed)."""
+    doc = json.loads((recorded_run[0] / "best_gait.json").read_text())
+    spoil(doc)
+    path = tmp_path / "spoiled.json"
+    path.write_text(json.dumps(doc))  # NaN and Infinity as Python's json writes them
+    line = _error(["evaluate", str(path), "--no-check"], capsys)
+    assert needle in line and str(path) in line, line
+
+
+def test_gait_file_without_targets_still_loads(recorded_run, tmp_path, capsys):
+    """A hand-written gait file may leave out the targets and the initial state (the commands
+    simulate its key poses)."""
+    doc = json.loads((recorded_run[0] / "best_gait.json").read_text())
+    for name in ("targets", "initial_qpos", "initial_qvel", "num_targets"):
+        doc.pop(name)
+    path = tmp_path / "key_poses_only.json"
+    path.write_text(json.dumps(doc))
+    capsys.readouterr()
+    assert main(["evaluate", str(path), "--no-check", "--json"]) == 0
