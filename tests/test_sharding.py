@@ -140,8 +140,10 @@ def test_sharded_eda_run_matches_unsharded(result):
         np.testing.assert_array_equal(np.argsort(b["fitness"][g], kind="stable"),
                                       np.argsort(a["fitness"][g], kind="stable"))
         np.testing.assert_allclose(b["fitness"][g], a["fitness"][g], rtol=1e-5)
-    for k in ("mean", "std", "best"):
+    for k in ("mean", "std"):
         np.testing.assert_allclose(b[k], a[k], rtol=1e-6, err_msg=k)
+    # The best so far is one of the fitnesses above: the same float32 rounding tolerance.
+    np.testing.assert_allclose(b["best"], a["best"], rtol=1e-5, err_msg="best")
 
 
 if __name__ == "__main__" and "--child" in sys.argv:
