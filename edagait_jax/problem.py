@@ -134,7 +134,7 @@ class BipedProblem:
     segments: int = 1
 
     def __post_init__(self):
-        self.precision = resolve_precision(check_precision(self.precision))
+        self.precision = resolve_precision(check_precision(self.precision), self.spec.mjx_impl)
         if self.chunk_size is not None and not (
             isinstance(self.chunk_size, int) and self.chunk_size >= 1
         ):

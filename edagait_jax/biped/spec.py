@@ -33,6 +33,8 @@ import math
 
 ROBOT_WEIGHT = 4.6  # kg: Robo-Erectus as reported in section VI.
 SERVO_TORQUE = 30.0 * 9.80665 / 100.0  # 30 kg*cm -> 2.942 N*m
+# Implementations of the MJX API (BipedSpec.mjx_impl).
+MJX_IMPLS = ("jax", "warp")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,6 +107,12 @@ class BipedSpec:
     # deterministic already, and there MJX's own keeps a split rollout bit-identical to the
     # whole one (tests/test_segmented.py). True / False force it on / off.
     mjx_fixed_order_sums: bool | None = None
+    # MJX only: which implementation runs the physics behind the MJX API. "jax" (default): MJX's
+    # own JAX code (any precision). "warp": MuJoCo Warp (mujoco-mjx's impl="warp"; the optional
+    # extra ``edagait_jax[warp]``, warp-lang): one kernel per pipeline stage over all rollouts of
+    # a batch, on a CUDA GPU or Warp's CPU backend; float32 only (precision "auto" means
+    # "highest" there; "float64" is refused). Native MuJoCo ignores it.
+    mjx_impl: str = "jax"
 
     def __post_init__(self):
         positive = (
@@ -138,6 +146,9 @@ class BipedSpec:
             raise ValueError(f"BipedSpec.solver must be 'Newton' or 'CG', got {self.solver!r}")
         if self.iterations < 1 or self.ls_iterations < 1:
             raise ValueError("BipedSpec.iterations and ls_iterations must be >= 1")
+        if self.mjx_impl not in MJX_IMPLS:
+            raise ValueError(f"BipedSpec.mjx_impl must be one of {MJX_IMPLS}, got "
+                             f"{self.mjx_impl!r}")
         if self.mjx_fixed_order_sums is not None and not isinstance(self.mjx_fixed_order_sums,
                                                                      bool):
             raise ValueError("BipedSpec.mjx_fixed_order_sums must be None, True or False, got "

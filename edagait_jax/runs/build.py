@@ -58,7 +58,7 @@ def _build_problem(cls, cfg: RunConfig, backend: str | None):
         _ = prob.mjcf
         # The reference of eq. 12: refuses (one line) when the nominal gait is infeasible.
         prob.ensure_reference(cfg.eda.population)
-    except ValueError as e:
+    except (ValueError, ModuleNotFoundError) as e:  # ModuleNotFoundError: spec.mjx_impl=warp
         raise ConfigError(str(e)) from None
     return prob
 

@@ -30,9 +30,10 @@ from edagait_jax.sim.base import Simulator, pad_rows
 from edagait_jax.sim.controls import control_times, make_controls_fn
 from edagait_jax.sim.trajectory import Samples, make_trajectory_fn
 
-__all__ = ["MODEL_FIELDS", "PUSH_FIELDS", "SERVO_FIELDS", "MjxParts", "MjxSimulator",
-           "control_times", "make_controls_fn", "make_mjx_model_rollout", "make_mjx_parts",
-           "make_mjx_rollout", "samples_from_records", "servo_filter", "with_fields"]
+__all__ = ["DEFAULT_WARP_WORLDS", "MODEL_FIELDS", "PUSH_FIELDS", "SERVO_FIELDS", "MjxParts",
+           "MjxSimulator", "control_times", "make_controls_fn", "make_mjx_model_rollout",
+           "make_mjx_parts", "make_mjx_rollout", "samples_from_records", "servo_filter",
+           "warp_capacity", "with_fields"]
 
 # The mjx.Model fields a batched-model evaluation may vary per rollout (edagait_jax.robust's
 # perturbations), plus "gravity" (``opt.gravity``). Each is a traced array in ``mjx.Model``, so
@@ -153,14 +154,91 @@ def fixed_order_sums(enabled: bool = True):
         jax.ops.segment_sum = saved
 
 
-def make_mjx_parts(spec: BipedSpec, gait: GaitConfig, precision: str = "highest") -> MjxParts:
-    """The start and advance functions of an MJX rollout (see :func:`make_mjx_rollout`)."""
+# MuJoCo Warp's overflow warnings left on (BipedSpec.mjx_impl = "warp"): the capacity ones
+# (contacts, constraint rows, ...), which mean lost physics. Off: the solver's and line search's
+# iteration limits, reached on every step at the biped's 2 and 4 iterations as in native MuJoCo
+# (which does not warn), and a non-finite acceleration, which the objective reports itself
+# (Samples.unstable).
+def _warp_warnings() -> int:
+    from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType as O
+    return int(O.ALL & ~(O.ITERATIONS | O.LS_ITERATIONS | O.BADQACC))
+
+
+# Contacts one geom pair can make at most, by MuJoCo's collision function of its types (sorted
+# type ids; mjtGeom: plane 0, sphere 2, capsule 3, ellipsoid 4, cylinder 5, box 6); any other
+# pair: mjMAXCONPAIR (50).
+_PAIR_CONTACTS = {(0, 2): 1, (0, 3): 2, (0, 4): 1, (0, 5): 4, (0, 6): 4, (2, 2): 1, (2, 3): 1,
+                  (2, 6): 1, (3, 3): 2, (3, 6): 2, (6, 6): 8}
+DEFAULT_WARP_WORLDS = 32768  # rollouts in one batch the Warp buffers hold (chunk_size's default)
+
+
+def warp_capacity(mjm) -> tuple[int, int]:
+    """``(contacts, rows)``: the most contacts and constraint rows one rollout of ``mjm`` can
+    have at once, the sizes of MuJoCo Warp's buffers per rollout (``naconmax`` is the first
+    times the rollouts of a batch, ``njmax`` the second). An upper bound from the model: every
+    geom pair of different bodies that the contype/conaffinity filter lets collide, at its
+    types' most contacts; a contact's rows by its cone (pyramidal ``2 (condim - 1)``, elliptic
+    ``condim``, ``1`` when frictionless); one row per limited joint or tendon, per DOF with
+    friction loss, and an equality's rows."""
+    import mujoco
+
+    contacts = rows = 0
+    elliptic = mjm.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
+    for i in range(mjm.ngeom):
+        for j in range(i + 1, mjm.ngeom):
+            if mjm.geom_bodyid[i] == mjm.geom_bodyid[j]:
+                continue
+            if not ((mjm.geom_contype[i] & mjm.geom_conaffinity[j])
+                    or (mjm.geom_contype[j] & mjm.geom_conaffinity[i])):
+                continue
+            key = tuple(sorted((int(mjm.geom_type[i]), int(mjm.geom_type[j]))))
+            n = _PAIR_CONTACTS.get(key, 50)
+            condim = int(max(mjm.geom_condim[i], mjm.geom_condim[j]))
+            per = 1 if condim == 1 else (condim if elliptic else 2 * (condim - 1))
+            contacts += n
+            rows += n * per
+    rows += int(np.sum(mjm.jnt_limited)) + int(np.sum(mjm.tendon_limited))
+    rows += int(np.sum(mjm.dof_frictionloss > 0))
+    eq_rows = {int(mujoco.mjtEq.mjEQ_CONNECT): 3, int(mujoco.mjtEq.mjEQ_WELD): 6}
+    rows += sum(eq_rows.get(int(t), 1) for t in mjm.eq_type)
+    return max(contacts, 1), max(rows, 1)
+
+
+def _put_warp(mjm, device, worlds: int):
+    """The ``mjx.Model`` and initial ``mjx.Data`` of MuJoCo Warp for batches of at most
+    ``worlds`` rollouts (:func:`warp_capacity`), with :func:`_warp_warnings`."""
+    from mujoco.mjx._src import io as mjx_io  # only to say why warp-lang is missing
+
+    if not getattr(mjx_io.mjxw, "WARP_INSTALLED", False):
+        raise ModuleNotFoundError(
+            "spec.mjx_impl='warp' needs warp-lang (MuJoCo Warp's kernels): pip install "
+            "'edagait_jax[warp]' (or mujoco-mjx[warp]); spec.mjx_impl='jax' needs nothing more")
+    contacts, rows = warp_capacity(mjm)
+    m = mjx.put_model(mjm, device=device, impl="warp")
+    m = m.replace(opt=m.opt.replace(_impl=m.opt._impl.replace(warn_overflow=_warp_warnings())))
+    d0 = mjx.make_data(mjm, device=device, impl="warp", naconmax=worlds * contacts, njmax=rows)
+    return m, d0
+
+
+def make_mjx_parts(spec: BipedSpec, gait: GaitConfig, precision: str = "highest",
+                   worlds: int | None = None) -> MjxParts:
+    """The start and advance functions of an MJX rollout (see :func:`make_mjx_rollout`).
+
+    ``worlds``: with ``spec.mjx_impl = "warp"``, the most rollouts one vmapped batch may hold
+    (MuJoCo Warp's contact buffer is shared by a batch's rollouts and sized for this many;
+    default :data:`DEFAULT_WARP_WORLDS`); ignored by the JAX implementation."""
     P.check_precision(precision)
+    warp = spec.mjx_impl == "warp"
+    if warp:
+        P.resolve_precision(precision, "warp")  # float64 refused
     mjm = load_model(spec)
     device = jax.local_devices()[0]  # this process's device (multi-host: not jax.devices()[0])
-    with P.x64_scope(precision):  # float64: model and data arrays in double precision
-        m = mjx.put_model(mjm, device=device)
-        d0 = mjx.make_data(m, device=device)
+    if warp:
+        m, d0 = _put_warp(mjm, device, worlds or DEFAULT_WARP_WORLDS)
+    else:
+        with P.x64_scope(precision):  # float64: model and data arrays in double precision
+            m = mjx.put_model(mjm, device=device)
+            d0 = mjx.make_data(m, device=device)
     dt = spec.timestep
     stride = gait.sample_stride(dt)
     controls = make_controls_fn(spec, gait)
@@ -169,7 +247,7 @@ def make_mjx_parts(spec: BipedSpec, gait: GaitConfig, precision: str = "highest"
 
     fixed = spec.mjx_fixed_order_sums
     if fixed is None:  # default: on a GPU only (BipedSpec.mjx_fixed_order_sums)
-        fixed = device.platform == "gpu"
+        fixed = device.platform == "gpu" and not warp  # Warp: no JAX segment sums to fix
 
     torso = mjm.body("torso").id
 
@@ -266,7 +344,8 @@ def samples_from_records(records) -> Samples:
     return Samples(time=time, qpos=qp, qvel=qv, qacc=qa, sensordata=sd, unstable=~finite)
 
 
-def make_mjx_rollout(spec: BipedSpec, gait: GaitConfig, precision: str = "highest"):
+def make_mjx_rollout(spec: BipedSpec, gait: GaitConfig, precision: str = "highest",
+                     worlds: int | None = None):
     """Return ``rollout(decision [D]) -> Samples`` (jit/vmap-able) simulated by MJX.
 
     The decision is clipped into the joint limits and drives the servos as
@@ -277,8 +356,10 @@ def make_mjx_rollout(spec: BipedSpec, gait: GaitConfig, precision: str = "highes
       precision: one of :data:`~edagait_jax.sim.precision.PRECISIONS`. The rollout's ops are
         traced under its matmul precision; with ``"float64"`` the model and data are float64 and
         the rollout must be traced and called under ``jax.enable_x64(True)``.
+      worlds: with ``spec.mjx_impl = "warp"``, the most rollouts of one vmapped batch
+        (:func:`make_mjx_parts`).
     """
-    parts = make_mjx_parts(spec, gait, precision)
+    parts = make_mjx_parts(spec, gait, precision, worlds)
 
     def rollout(decision) -> Samples:
         P.require_x64(precision)
@@ -290,14 +371,15 @@ def make_mjx_rollout(spec: BipedSpec, gait: GaitConfig, precision: str = "highes
     return rollout
 
 
-def make_mjx_model_rollout(spec: BipedSpec, gait: GaitConfig, precision: str = "highest"):
+def make_mjx_model_rollout(spec: BipedSpec, gait: GaitConfig, precision: str = "highest",
+                           worlds: int | None = None):
     """Return ``rollout(decision [D], fields) -> Samples`` (jit/vmap-able) on a robot of its
     own: ``fields`` a dict of :data:`MODEL_FIELDS` (replacing the spec's model's, see
     :func:`with_fields`), optionally :data:`SERVO_FIELDS` (:func:`servo_filter`) and
     optionally :data:`PUSH_FIELDS` (a push on the torso, :attr:`MjxParts.advance`). Vmapped
     over decisions and fields together, every lane simulates a different robot (a batched
     model). Otherwise as :func:`make_mjx_rollout`."""
-    parts = make_mjx_parts(spec, gait, precision)
+    parts = make_mjx_parts(spec, gait, precision, worlds)
 
     def rollout(decision, fields) -> Samples:
         P.require_x64(precision)
@@ -330,6 +412,9 @@ class MjxSimulator(Simulator):
         chunk over all of them (a 1-D ``Mesh`` named ``"pop"``; decisions and results sharded,
         the model replicated). Under several processes the results are gathered onto every host.
 
+    MuJoCo Warp (``spec.mjx_impl = "warp"``): its buffers are sized for ``chunk_size`` rollouts
+    a batch (which must therefore be an int) and it runs on one device (``shard`` is ignored).
+
     Padding: P gaits are padded (copies of the last gait, results dropped) to a whole number of
     chunks, each chunk a multiple of the device count and at least as large as the largest chunk
     compiled so far (capped at ``chunk_size``): a smaller population reuses the compiled shape.
@@ -340,13 +425,21 @@ class MjxSimulator(Simulator):
         if chunk_size is not None and not (isinstance(chunk_size, int) and chunk_size >= 1):
             raise ValueError(f"chunk_size must be None or an int >= 1, got {chunk_size!r}")
         self.spec, self.gait = spec, gait
-        self.precision = P.resolve_precision(P.check_precision(precision))
+        self.precision = P.resolve_precision(P.check_precision(precision), spec.mjx_impl)
         self.chunk_size = chunk_size
+        self.worlds = None  # Warp: the most rollouts of one batch its buffers hold
+        if spec.mjx_impl == "warp":
+            if chunk_size is None:
+                raise ValueError("spec.mjx_impl='warp' needs an int chunk_size (the most "
+                                 "rollouts of one batch: it sizes MuJoCo Warp's contact "
+                                 "buffer), got None")
+            self.worlds, shard = chunk_size, False
         # All devices of all processes (jax.distributed): the same list as local_devices() on
         # one host.
         devices = jax.devices() if shard else jax.local_devices()
         self.devices = devices if (shard and len(devices) > 1) else devices[:1]
-        self.rollout = make_mjx_rollout(spec, gait, self.precision)  # decision [D] -> Samples
+        # decision [D] -> Samples
+        self.rollout = make_mjx_rollout(spec, gait, self.precision, self.worlds)
         self._to_traj = make_trajectory_fn(spec, load_model(spec))
         self.trajectory = lambda d: self._to_traj(self.rollout(d))  # decision [D] -> Trajectory
         self._model_rollout = None  # make_mjx_model_rollout, built on first use
@@ -375,7 +468,8 @@ class MjxSimulator(Simulator):
         recompile; a new set of field names does."""
         names = tuple(sorted(fields))
         if self._model_rollout is None:
-            self._model_rollout = make_mjx_model_rollout(self.spec, self.gait, self.precision)
+            self._model_rollout = make_mjx_model_rollout(self.spec, self.gait, self.precision,
+                                                         self.worlds)
         rollout = self._model_rollout
 
         def make():

@@ -32,11 +32,22 @@ import jax
 PRECISIONS = ("auto", "highest", "default", "float64")
 
 
-def resolve_precision(precision: str) -> str:
+def resolve_precision(precision: str, impl: str = "jax") -> str:
     """``"auto"`` -> ``"float64"`` on a GPU (or any non-CPU default device), ``"highest"`` on a
     CPU: on each, the setting measured to rank gaits like native MuJoCo (docs/gpu.md). Other
-    values are returned unchanged."""
+    values are returned unchanged.
+
+    ``impl="warp"`` (``BipedSpec.mjx_impl``): MuJoCo Warp simulates in float32 only, so
+    ``"auto"`` is ``"highest"`` (the matmul precision of the JAX code around the physics) and
+    ``"float64"`` raises :class:`PrecisionError`."""
     check_precision(precision)
+    if impl == "warp":
+        if precision == "float64":
+            raise PrecisionError(
+                "precision='float64' is not available with spec.mjx_impl='warp': MuJoCo Warp "
+                "simulates in float32 (use precision 'auto', 'highest' or 'default', or "
+                "spec.mjx_impl='jax' for float64)")
+        return "highest" if precision == "auto" else precision
     if precision != "auto":
         return precision
     return "highest" if jax.default_backend() == "cpu" else "float64"

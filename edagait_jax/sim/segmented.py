@@ -94,8 +94,14 @@ class SegmentedMjxSimulator(Simulator):
             raise ValueError(f"buckets must start with 1.0 and lie in (0, 1], got {buckets!r}")
         if chunk_size is not None and not (isinstance(chunk_size, int) and chunk_size >= 1):
             raise ValueError(f"chunk_size must be None or an int >= 1, got {chunk_size!r}")
+        if spec.mjx_impl != "jax":
+            raise ValueError(
+                f"the segmented evaluation (segments > 1) runs on MJX's JAX implementation only, "
+                f"got spec.mjx_impl={spec.mjx_impl!r}: use segments=1 with Warp (it carries "
+                "the rollouts' state between programs, and Warp's contact buffers are shared "
+                "by all rollouts of a batch)")
         self.spec, self.gait = spec, gait
-        self.precision = P.resolve_precision(P.check_precision(precision))
+        self.precision = P.resolve_precision(P.check_precision(precision), spec.mjx_impl)
         self.parts = make_mjx_parts(spec, gait, self.precision)
         self.bounds = segment_bounds(self.parts.n_samples, segments or gait.num_steps)
         self.buckets = tuple(sorted(set(buckets), reverse=True))
