@@ -1,0 +1,82 @@
+#!/usr/bin/env bash
+# GPU calls of issue 23 (the GPU where the work is), at most ~9.5 minutes each:
+#
+#     OUT=/path/to/results bash experiments/gpu/gpu_round23.sh robust_a   # first call
+#     OUT=/path/to/results bash experiments/gpu/gpu_round23.sh robust_b   # second call
+#     OUT=/path/to/results bash experiments/gpu/gpu_round23.sh table      # third call (Warp)
+#
+# robust_a: the robust fitness on MJX against native MuJoCo (400 gaits x 16 robots, the GPU
+#           default precision: experiments/gpu/robust_gpu.py --parts agreement); then
+#           `edagait optimize --preset robust` on MJX, seed 0 alone (its wall time), then
+#           seeds 1-4 as four processes side by side on the one card (their gaits; wall times
+#           shared, not reported as a run's).
+# robust_b: the same preset on native MuJoCo on this host's threads, seed 0 alone (the
+#           16-thread wall time), then MJX seeds 5-9 side by side.
+# table:    experiments/gpu/impl_table.py for MJX-Warp, MJX-JAX as shipped (with native MuJoCo
+#           in the same process) and MJX-JAX tuned (XLA command buffers around loops, float64;
+#           then float32 `highest` with them), one process each.
+# Every run folder is packed into $OUT/runs_<part>.tgz (a call brings back 8 files at most).
+# SMALL=1: tiny sizes, a smoke test on a CPU.
+set -u -o pipefail
+OUT=${OUT:-runs/gpu_round23}
+mkdir -p "$OUT"
+PY=${PYTHON:-python3}
+TOTAL=${TOTAL_BUDGET:-555}
+START=$(date +%s)
+LOG="$OUT/log.txt"
+WHAT=${1:-table}
+SMALL=${SMALL:-0}
+. "$(dirname "$0")/_blocks.sh"
+{ nvidia-smi --query-gpu=name,driver_version --format=csv,noheader 2>/dev/null
+  echo "CPU threads: $(nproc)"; $PY -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"; } 2>&1 | tee -a "$LOG"
+ED="$PY -m edagait_jax.cli"
+R="$OUT/runs"
+mkdir -p "$R"
+if [ "$SMALL" = 1 ]; then
+    G="--generations 2 --population 8 --set objective.confirm_robots=2 --set objective.robust_models=2"
+    A="--small"; T="--small"
+else
+    G=""; A="--robots 16 --gaits 400"; T=""
+fi
+opt() {  # opt BACKEND SEED: one robust-preset run, its wall time in OUT/runs/<b>_s<seed>/wall_s
+    local d="$R/$1_s$2"
+    local t0; t0=$(date +%s.%N)
+    $ED optimize --preset robust --backend "$1" --seed "$2" $G --no-check --no-figures \
+        --no-progress --out "$d" > "$d.log" 2>&1
+    local rc=$?
+    awk -v t0="$t0" -v t1="$(date +%s.%N)" 'BEGIN{printf "%.1f\n", t1 - t0}' > "$d.wall_s"
+    echo "$1 seed $2: rc=$rc wall $(cat "$d.wall_s") s; $(tail -n 2 "$d.log" | tr '\n' ' ')"
+}
+export -f opt
+export ED G R
+side_by_side() {  # side_by_side BACKEND SEED...: one process per seed, all at once
+    local b=$1; shift
+    for s in "$@"; do opt "$b" "$s" & done
+    wait
+}
+export -f side_by_side
+pack() { tar czf "$OUT/runs_$1.tgz" -C "$R" . 2>/dev/null; }
+if [ "$WHAT" = robust_a ]; then
+    block agreement_16 130 $PY experiments/gpu/robust_gpu.py --out "$OUT" --parts agreement $A
+    block mjx_seed0 170 bash -c "opt mjx 0"
+    block mjx_seeds1to4 220 bash -c "side_by_side mjx 1 2 3 4"
+    pack robust_a
+fi
+if [ "$WHAT" = robust_b ]; then
+    block native16_seed0 200 bash -c "opt mujoco 0"
+    block mjx_seeds5to9 300 bash -c "side_by_side mjx 5 6 7 8 9"
+    pack robust_b
+fi
+if [ "$WHAT" = table ]; then
+    block warp 190 $PY experiments/gpu/impl_table.py --out "$OUT" --impl warp --tag warp \
+        --budget 150 $T
+    block jax_shipped 190 $PY experiments/gpu/impl_table.py --out "$OUT" --impl jax \
+        --tag shipped --native --budget 150 $T
+    block jax_cmdbuf 100 env XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL \
+        $PY experiments/gpu/impl_table.py --out "$OUT" --impl jax --tag cmdbuf_float64 \
+        --robots 0 --budget 80 $T
+    block jax_cmdbuf_highest 90 env XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL \
+        $PY experiments/gpu/impl_table.py --out "$OUT" --impl jax --precision highest \
+        --tag cmdbuf_highest --robots 0 --budget 70 $T
+fi
+echo "## done in $(( $(date +%s) - START )) s" | tee -a "$LOG"
