@@ -7,11 +7,10 @@
 #
 # robust_a: the robust fitness on MJX against native MuJoCo (400 gaits x 16 robots, the GPU
 #           default precision: experiments/gpu/robust_gpu.py --parts agreement); then
-#           `edagait optimize --preset robust` on MJX, seed 0 alone (its wall time), then
-#           seeds 1-4 as four processes side by side on the one card (their gaits; wall times
-#           shared, not reported as a run's).
+#           `edagait optimize --preset robust` on MJX, seed 0 alone (its wall time).
 # robust_b: the same preset on native MuJoCo on this host's threads, seed 0 alone (the
-#           16-thread wall time), then MJX seeds 5-9 side by side.
+#           16-thread wall time), then MJX seeds 1-4 as four processes side by side on the one
+#           card (their gaits; wall times shared, not reported as a run's).
 # table:    experiments/gpu/impl_table.py for MJX-Warp, MJX-JAX as shipped (with native MuJoCo
 #           in the same process) and MJX-JAX tuned (XLA command buffers around loops, float64;
 #           then float32 `highest` with them), one process each.
@@ -57,14 +56,13 @@ side_by_side() {  # side_by_side BACKEND SEED...: one process per seed, all at o
 export -f side_by_side
 pack() { tar czf "$OUT/runs_$1.tgz" -C "$R" . 2>/dev/null; }
 if [ "$WHAT" = robust_a ]; then
-    block agreement_16 130 $PY experiments/gpu/robust_gpu.py --out "$OUT" --parts agreement $A
+    block agreement_16 120 $PY experiments/gpu/robust_gpu.py --out "$OUT" --parts agreement $A
     block mjx_seed0 170 bash -c "opt mjx 0"
-    block mjx_seeds1to4 220 bash -c "side_by_side mjx 1 2 3 4"
     pack robust_a
 fi
 if [ "$WHAT" = robust_b ]; then
-    block native16_seed0 200 bash -c "opt mujoco 0"
-    block mjx_seeds5to9 300 bash -c "side_by_side mjx 5 6 7 8 9"
+    block native16_seed0 150 bash -c "opt mujoco 0"
+    block mjx_seeds1to4 180 bash -c "side_by_side mjx 1 2 3 4"
     pack robust_b
 fi
 if [ "$WHAT" = table ]; then
