@@ -6,8 +6,8 @@
 #     OUT=/path/to/results bash experiments/gpu/gpu_round23.sh table      # third call (Warp)
 #
 # robust_a: the robust fitness on MJX against native MuJoCo (400 gaits x 16 robots, the GPU
-#           default precision: experiments/gpu/robust_gpu.py --parts agreement); then
-#           `edagait optimize --preset robust` on MJX, seed 0 alone (its wall time).
+#           default precision: experiments/gpu/robust_gpu.py --parts agreement).
+# robust_run: `edagait optimize --preset robust` on MJX, seed 0 alone (its wall time).
 # robust_b: the same preset on native MuJoCo on this host's threads, seed 0 alone (the
 #           16-thread wall time), then MJX seeds 1-4 as four processes side by side on the one
 #           card (their gaits; wall times shared, not reported as a run's).
@@ -57,8 +57,10 @@ export -f side_by_side
 pack() { tar czf "$OUT/runs_$1.tgz" -C "$R" . 2>/dev/null; }
 if [ "$WHAT" = robust_a ]; then
     block agreement_16 120 $PY experiments/gpu/robust_gpu.py --out "$OUT" --parts agreement $A
+fi
+if [ "$WHAT" = robust_run ]; then
     block mjx_seed0 170 bash -c "opt mjx 0"
-    pack robust_a
+    pack robust_run
 fi
 if [ "$WHAT" = robust_b ]; then
     block native16_seed0 150 bash -c "opt mujoco 0"
