@@ -14,6 +14,7 @@
 # table:    experiments/gpu/impl_table.py for MJX-Warp, MJX-JAX as shipped (with native MuJoCo
 #           in the same process) and MJX-JAX tuned (XLA command buffers around loops, float64;
 #           then float32 `highest` with them), one process each.
+# single:   robust_a and table without Warp, in one call (when three calls do not fit).
 # Every run folder is packed into $OUT/runs_<part>.tgz (a call brings back 8 files at most).
 # SMALL=1: tiny sizes, a smoke test on a CPU.
 set -u -o pipefail
@@ -67,9 +68,12 @@ if [ "$WHAT" = robust_b ]; then
     block mjx_seeds1to4 180 bash -c "side_by_side mjx 1 2 3 4"
     pack robust_b
 fi
-if [ "$WHAT" = table ]; then
-    block warp 190 $PY experiments/gpu/impl_table.py --out "$OUT" --impl warp --tag warp \
-        --budget 150 $T
+if [ "$WHAT" = single ]; then  # one call without Warp: the robust agreement, then the JAX rows
+    block agreement_16 110 $PY experiments/gpu/robust_gpu.py --out "$OUT" --parts agreement $A
+fi
+if [ "$WHAT" = table ] || [ "$WHAT" = single ]; then
+    [ "$WHAT" = table ] && block warp 190 $PY experiments/gpu/impl_table.py --out "$OUT" \
+        --impl warp --tag warp --budget 150 $T
     block jax_shipped 190 $PY experiments/gpu/impl_table.py --out "$OUT" --impl jax \
         --tag shipped --native --budget 150 $T
     block jax_cmdbuf 100 env XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL \
