@@ -71,6 +71,16 @@ fi
 if [ "$WHAT" = single ]; then  # one call without Warp: the robust agreement, then the JAX rows
     block agreement_16 110 $PY experiments/gpu/robust_gpu.py --out "$OUT" --parts agreement $A
 fi
+if [ "$WHAT" = table ] && ! $PY -c "import warp" 2>/dev/null; then
+    # warp-lang from the three parts the calls before this one left in /tmp/wparts (or ./.wa,
+    # ./.wb, ./.wc), into the first folder of PYTHONPATH
+    mkdir -p /tmp/wparts; cp .wa/* .wb/* .wc/* /tmp/wparts/ 2>/dev/null
+    W=/tmp/warp_lang-1.19.0-py3-none-manylinux_2_28_x86_64.whl
+    cat /tmp/wparts/part0 /tmp/wparts/part1 /tmp/wparts/part2 > "$W" 2>/dev/null &&
+        $PY -m pip install -q --no-index --no-deps --no-compile --no-cache-dir \
+            --target "${PYTHONPATH%%:*}" "$W" 2>&1 | tee -a "$LOG"
+    $PY -c "import warp; print('warp-lang', warp.__version__)" 2>&1 | tee -a "$LOG"
+fi
 if [ "$WHAT" = table ] || [ "$WHAT" = single ]; then
     [ "$WHAT" = table ] && block warp 190 $PY experiments/gpu/impl_table.py --out "$OUT" \
         --impl warp --tag warp --budget 150 $T
