@@ -380,12 +380,17 @@ PRESETS: dict[str, RunConfig] = {
     "paper-4.6kg": RunConfig(spec=BipedSpec(total_mass=ROBOT_WEIGHT)),
     # A smoke test: 16 samples, keep 8, 20 generations.
     "quick": _quick(),
-    # What the studies found best per wall-second (docs/results.md sections 4 and 5): evosax
-    # CMA-ES, 40 samples a generation from the nominal at sigma0 0.02 rad, 100 generations
-    # (4,000 evaluations, half the paper preset's), native MuJoCo on the host's threads even on
-    # a GPU machine (one run of 40 gaits a generation is latency on a GPU; measured: the host's
-    # 16 threads match an H100 up to P = 1,024). 30 seeds: median cost 0.291 against 0.453 for
-    # the paper's PBILc at the same budget (0.430 at its own 8,000).
+    # The best of the studies' curves (docs/results.md sections 4 and 5): evosax CMA-ES, 40
+    # samples a generation from the nominal at sigma0 0.02 rad, 100 generations (4,000
+    # evaluations, half the paper preset's), native MuJoCo on the host's threads even on a GPU
+    # machine (one run of 40 gaits a generation is latency on a GPU; measured: the host's 16
+    # threads match an H100 up to P = 1,024). 30 seeds: median cost 0.291 against 0.453 for the
+    # paper's PBILc at the same budget (0.430 at its own 8,000). Re-chosen from the curves to
+    # 32,000 evaluations (10 seeds a method, robustness on 200 fresh robots at each budget):
+    # 4,000 is CMA-ES's knee, where its gaits are both the cheapest any PBILc reaches at any
+    # budget and as sure-footed as the nominal gait (median 79 % of robots); by 8,000 the cost
+    # halves (0.151) and robustness halves with it (41 %), by 16,000 it has converged (0.126,
+    # 12 %). A longer budget is `--generations`; for a real robot, "robust".
     "best": RunConfig(eda=EDAConfig(strategy="cma_es", generations=100, backend="mujoco")),
     # For a real robot (docs/results.md section 9, experiments/robust_preset_study.py): the
     # best preset's CMA-ES for 200 generations (8,000 evaluations), ranked by eq. 12 averaged
