@@ -34,32 +34,17 @@ import sys
 import time
 from pathlib import Path
 
-import jax
-import numpy as np
-
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parents[1]))  # the repository root: edagait_jax
 sys.path.insert(0, str(HERE.parent))  # experiments/: gpu_speed.py
 
 import gpu_speed  # noqa: E402  (experiments/gpu_speed.py: its log and step count)
+from robust_gpu import timed  # noqa: E402  (this folder: first call and median of repeats)
 
 from edagait_jax import BipedProblem, robust  # noqa: E402
 from edagait_jax.agreement import backend_agreement, sample_gaits  # noqa: E402
 from edagait_jax.biped.gait import GaitConfig  # noqa: E402
 from edagait_jax.biped.spec import BipedSpec  # noqa: E402
-
-
-def timed(fn, reps: int) -> tuple[float, float]:
-    """(first call's seconds, compile included; median of ``reps`` further calls)."""
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn())
-    first = time.perf_counter() - t0
-    times = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn())
-        times.append(time.perf_counter() - t0)
-    return first, float(np.median(times)) if times else first
 
 
 def main(argv=None):
