@@ -26,6 +26,78 @@ from edagait_jax.eda import STRATEGY_INFO, Strategy
 from edagait_jax.optimize import generation_metrics
 
 
+class RunGroup:
+    """The R runs of one strategy, vmapped: ``ask`` gives their ``[R * P, D]`` populations as one
+    numpy batch, ``tell`` takes its ``[R * P]`` fitness. :func:`vmapped_runs` drives one group,
+    :func:`vmapped_groups` several (different strategies) with one objective call a generation.
+
+    Args are those of :func:`vmapped_runs`. Raises ValueError as it does.
+    """
+
+    def __init__(self, strategy: Strategy, seeds: Sequence[int], learning_rates: Sequence[float],
+                 mean: Any, std: Any, stds: Sequence[float] | None = None):
+        if len(seeds) != len(learning_rates) or not seeds:
+            raise ValueError("seeds and learning_rates must be non-empty and of equal length")
+        info = STRATEGY_INFO.get(strategy.name)
+        if info is None or not info.vmappable:
+            vmappable = sorted(n for n, i in STRATEGY_INFO.items() if i.vmappable)
+            raise ValueError(f"strategy {strategy.name!r} does not vmap; use one of {vmappable}")
+        self.strategy = strategy
+        self.runs, self.population = len(seeds), strategy.population_size
+        self.num_dims = strategy.num_dims
+        keys = jnp.stack([jax.random.key(int(s)) for s in seeds])
+        self._split = jax.jit(jax.vmap(jax.random.split))
+        both = self._split(keys)
+        key_init, self._keys = both[:, 0], both[:, 1]
+        alphas = jnp.asarray(learning_rates, jnp.float32)
+        if stds is not None:
+            if len(stds) != len(seeds):
+                raise ValueError("stds must have one entry per run")
+            run_std = jnp.asarray(stds, jnp.float32)
+        else:
+            run_std = jnp.broadcast_to(jnp.asarray(std, jnp.float32),
+                                       (len(seeds),) + jnp.shape(std))
+        if info.traced_alpha:
+            self.states = jax.vmap(lambda k, a, s: strategy.init(k, mean, s, learning_rate=a))(
+                key_init, alphas, run_std)
+        else:
+            self.states = jax.vmap(lambda k, s: strategy.init(k, mean, s))(key_init, run_std)
+        self._ask = jax.jit(jax.vmap(strategy.ask))
+        self._tell = jax.jit(jax.vmap(strategy.tell))
+        self.population_batch = None  # the last ``ask``'s ``[R, P, D]`` (a jax array)
+
+    @property
+    def best_fitness(self) -> np.ndarray:
+        """Every run's best-so-far fitness ``[R]``."""
+        return np.asarray(self.states.best_fitness)
+
+    @property
+    def best_solution(self) -> np.ndarray:
+        """Every run's best-so-far gait ``[R, D]``."""
+        return np.asarray(self.states.best_solution)
+
+    def ask(self) -> np.ndarray:
+        both = self._split(self._keys)
+        self._keys, key_ask = both[:, 0], both[:, 1]
+        self.population_batch, self.states = self._ask(key_ask, self.states)
+        return np.asarray(self.population_batch).reshape(self.runs * self.population,
+                                                          self.num_dims)
+
+    def tell(self, fitness: np.ndarray) -> jax.Array:
+        """Hand the fitness ``[R * P]`` of the last ``ask``; returns it as ``[R, P]``."""
+        f = jnp.asarray(np.asarray(fitness, np.float32).reshape(self.runs, self.population))
+        self.states = self._tell(self.states, self.population_batch, f)
+        return f
+
+
+def _evaluate(objective, x, best_so_far):
+    if getattr(objective, "takes_best_so_far", False):  # long-replay confirmation per run
+        out = objective(x, best_so_far=best_so_far)
+    else:
+        out = objective(x)
+    return (out[0], dict(out[1])) if isinstance(out, tuple) else (out, {})
+
+
 def vmapped_runs(
     objective: Callable[[np.ndarray], Any],
     strategy: Strategy,
@@ -66,55 +138,67 @@ def vmapped_runs(
       ValueError: on unequal or empty ``seeds`` / ``learning_rates``, or a strategy that is not
         registered as vmappable.
     """
-    if len(seeds) != len(learning_rates) or not seeds:
-        raise ValueError("seeds and learning_rates must be non-empty and of equal length")
-    info = STRATEGY_INFO.get(strategy.name)
-    if info is None or not info.vmappable:
-        vmappable = sorted(n for n, i in STRATEGY_INFO.items() if i.vmappable)
-        raise ValueError(f"strategy {strategy.name!r} does not vmap; use one of {vmappable}")
     t0 = time.perf_counter()
-    r, p, d = len(seeds), strategy.population_size, strategy.num_dims
-    keys = jnp.stack([jax.random.key(int(s)) for s in seeds])
-    split = jax.jit(jax.vmap(jax.random.split))
-    both = split(keys)
-    key_init, keys = both[:, 0], both[:, 1]
-    alphas = jnp.asarray(learning_rates, jnp.float32)
-    if stds is not None:
-        if len(stds) != len(seeds):
-            raise ValueError("stds must have one entry per run")
-        run_std = jnp.asarray(stds, jnp.float32)
-    else:
-        run_std = jnp.broadcast_to(jnp.asarray(std, jnp.float32),
-                                   (len(seeds),) + jnp.shape(std))
-    if info.traced_alpha:
-        states = jax.vmap(lambda k, a, s: strategy.init(k, mean, s, learning_rate=a))(
-            key_init, alphas, run_std)
-    else:
-        states = jax.vmap(lambda k, s: strategy.init(k, mean, s))(key_init, run_std)
-    ask = jax.jit(jax.vmap(strategy.ask))
-    tell = jax.jit(jax.vmap(strategy.tell))
+    group = RunGroup(strategy, seeds, learning_rates, mean, std, stds)
+    r, p = group.runs, group.population
     metrics_fn = jax.jit(jax.vmap(generation_metrics))
     history = []
     for g in range(num_generations):
-        both = split(keys)
-        keys, key_ask = both[:, 0], both[:, 1]
-        population, states = ask(key_ask, states)
-        x = np.asarray(population).reshape(r * p, d)
-        if getattr(objective, "takes_best_so_far", False):  # long-replay confirmation per run
-            out = objective(x, best_so_far=np.asarray(states.best_fitness))
-        else:
-            out = objective(x)
-        fitness, aux = (out[0], dict(out[1])) if isinstance(out, tuple) else (out, {})
-        fitness = jnp.asarray(np.asarray(fitness, np.float32).reshape(r, p))
-        states = tell(states, population, fitness)
-        best = np.asarray(states.best_fitness)
+        x = group.ask()
+        fitness, aux = _evaluate(objective, x, group.best_fitness)
+        fitness = group.tell(fitness)
+        best = group.best_fitness
         history.append(best)
         if callback is not None:
             callback(g + 1, best)
         if on_records is not None:
             aux = {k: jnp.asarray(np.asarray(v).reshape(r, p)) for k, v in aux.items()}
-            metrics = jax.device_get(metrics_fn(states, population, fitness, aux))
+            metrics = jax.device_get(metrics_fn(group.states, group.population_batch, fitness,
+                                                aux))
             elapsed = time.perf_counter() - t0
             on_records([{**{k: np.asarray(v)[i].item() for k, v in metrics.items()},
                          "elapsed": elapsed} for i in range(r)])
-    return states, np.asarray(history)
+    return group.states, np.asarray(history)
+
+
+def vmapped_groups(
+    objective: Callable[..., Any],
+    groups: Sequence[Any],
+    num_generations: int,
+    callback: Callable[[int, list[np.ndarray]], Any] | None = None,
+) -> list[np.ndarray]:
+    """Run several groups of runs (e.g. one :class:`RunGroup` per strategy) side by side: each
+    generation every group asks, the populations of all runs of all groups are evaluated as one
+    batch (one objective call: one MJX program, or one threaded native batch), and each group is
+    told its share. A group needs ``runs``, ``population``, ``best_fitness`` ``[runs]``, ``ask()
+    -> [runs * population, D]`` and ``tell(fitness [runs * population])`` (a :class:`RunGroup`,
+    or a host-side method such as a random search with the same four).
+
+    Every group must have the same population P (the objective's long-replay confirmation splits
+    the batch into runs of P rows). A group's runs sample and are told exactly as they would be
+    in their own :func:`vmapped_runs`; only the batch their gaits are evaluated in differs.
+
+    Returns:
+      Every group's best-so-far history ``[G, R_group]``, in the order of ``groups``.
+
+    Raises:
+      ValueError: on no groups or unequal populations.
+    """
+    if not groups:
+        raise ValueError("vmapped_groups needs at least one group")
+    pops = {int(grp.population) for grp in groups}
+    if len(pops) != 1:
+        raise ValueError(f"every group must have the same population; got {sorted(pops)}")
+    sizes = [grp.runs * grp.population for grp in groups]
+    cuts = np.cumsum(sizes)[:-1]
+    histories: list[list[np.ndarray]] = [[] for _ in groups]
+    for g in range(num_generations):
+        x = np.concatenate([grp.ask() for grp in groups])
+        best = np.concatenate([np.asarray(grp.best_fitness, np.float64) for grp in groups])
+        fitness, _ = _evaluate(objective, x, best)
+        for grp, f, h in zip(groups, np.split(np.asarray(fitness), cuts), histories, strict=True):
+            grp.tell(f)
+            h.append(np.asarray(grp.best_fitness))
+        if callback is not None:
+            callback(g + 1, [h[-1] for h in histories])
+    return [np.asarray(h) for h in histories]

@@ -48,7 +48,7 @@ sys.path.insert(0, str(ROOT))
 from edagait_jax import robust, runs  # noqa: E402
 from edagait_jax.config import preset  # noqa: E402
 from edagait_jax.objective.cost import INFEASIBLE  # noqa: E402
-from edagait_jax.sweep import vmapped_runs  # noqa: E402
+from edagait_jax.sweep import RunGroup, vmapped_groups  # noqa: E402
 
 # slug -> (label, strategy name or None for random search, config overrides)
 METHODS = {
@@ -63,25 +63,34 @@ METHODS = {
 REFERENCE = "pbilc_paper"
 
 
-def random_search(objective, prob, seeds, nominal, sigma0, p, generations):
-    """Best-so-far ``[G, R]`` and best gaits ``[R, D]`` of sampling N(nominal, sigma0^2)."""
-    r, d = len(seeds), nominal.shape[0]
-    rngs = [np.random.default_rng(s) for s in seeds]
-    lower, upper = np.asarray(prob.lower), np.asarray(prob.upper)
-    best = np.full(r, np.inf)
-    best_x = np.tile(nominal, (r, 1))
-    history = []
-    for _ in range(generations):
-        x = np.concatenate([nominal + sigma0 * g.standard_normal((p, d)) for g in rngs])
-        x = np.clip(x, lower, upper).astype(np.float32)
-        fitness, _ = objective(x, best_so_far=best)
+class RandomSearch:
+    """Random search as a group of runs (:func:`edagait_jax.sweep.vmapped_groups`): every
+    generation each run draws N(nominal, sigma0^2) clipped to the joint bounds, and keeps the
+    best gait it was told of (the lowest fitness: a confirmed one, as for every strategy)."""
+
+    def __init__(self, prob, seeds, nominal, sigma0, p):
+        self.runs, self.population, self.sigma0 = len(seeds), p, sigma0
+        self.rngs = [np.random.default_rng(s) for s in seeds]
+        self.nominal = nominal
+        self.lower, self.upper = np.asarray(prob.lower), np.asarray(prob.upper)
+        self.best_fitness = np.full(self.runs, np.inf)
+        self.best_solution = np.tile(nominal, (self.runs, 1))
+        self._x = None
+
+    def ask(self):
+        d = self.nominal.shape[0]
+        x = np.concatenate([self.nominal + self.sigma0 * g.standard_normal((self.population, d))
+                            for g in self.rngs])
+        self._x = np.clip(x, self.lower, self.upper).astype(np.float32)
+        return self._x
+
+    def tell(self, fitness):
+        r, p = self.runs, self.population
         f = np.asarray(fitness, np.float64).reshape(r, p)
         i = np.argmin(f, axis=1)
-        better = f[np.arange(r), i] < best
-        best = np.where(better, f[np.arange(r), i], best)
-        best_x[better] = x.reshape(r, p, d)[np.arange(r), i][better]
-        history.append(best.copy())
-    return np.asarray(history), best_x
+        better = f[np.arange(r), i] < self.best_fitness
+        self.best_fitness = np.where(better, f[np.arange(r), i], self.best_fitness)
+        self.best_solution[better] = self._x.reshape(r, p, -1)[np.arange(r), i][better]
 
 
 class Tracked:
@@ -120,27 +129,78 @@ class Tracked:
         return fitness, aux
 
 
-def run_method(slug, base, seeds, milestones=()):
-    label, strategy_name, overrides = METHODS[slug]
+def _group(slug, base, prob, seeds):
+    """The run group of one method (its seeds vmapped), from the shared problem."""
+    _, strategy_name, overrides = METHODS[slug]
     cfg = base.with_overrides({**overrides, **({"eda.strategy": strategy_name}
                                                if strategy_name else {})})
-    prob = runs.make_problem(cfg)
-    prob.ensure_reference()
     nominal = np.asarray(prob.nominal(), np.float32)
     e = cfg.eda
-    objective = Tracked(runs.host_objective(prob), len(seeds), e.population, milestones)
     if strategy_name is None:
-        hist, best_x = random_search(objective, prob, seeds, nominal, e.sigma0, e.population,
-                                     e.generations)
-    else:
-        strategy = runs.make_strategy(cfg, prob)
-        lr = [e.learning_rate] * len(seeds)
-        states, hist = vmapped_runs(objective, strategy, seeds, lr, nominal,
-                                    np.float32(e.sigma0), e.generations)
-        best_x = np.asarray(states.best_solution)
-    objective.snapshots[e.generations] = np.asarray(best_x)
-    return (label, prob, np.asarray(hist, np.float64), np.asarray(best_x, np.float32),
-            objective.snapshots)
+        return RandomSearch(prob, seeds, nominal, e.sigma0, e.population)
+    return RunGroup(runs.make_strategy(cfg, prob), seeds, [e.learning_rate] * len(seeds),
+                    nominal, np.float32(e.sigma0))
+
+
+def run_methods(slugs, base, seeds, milestones=()):
+    """Run the methods ``slugs`` over ``seeds``, all in one program: each generation the gaits of
+    every method's runs are one batch (one objective call). ``[slugs]`` of one method is that
+    method alone. The eda overrides of a method do not change the problem, so all share one.
+
+    Returns ``{slug: (label, hist [G, R], best_x [R, D], snapshots {generation: [R, D]})}`` and
+    the problem.
+    """
+    prob = runs.make_problem(base)
+    prob.ensure_reference()
+    groups = [_group(slug, base, prob, seeds) for slug in slugs]
+    r = len(seeds)
+    objective = Tracked(runs.host_objective(prob), r * len(slugs), base.eda.population,
+                        milestones)
+    hists = vmapped_groups(objective, groups, base.eda.generations)
+    objective.snapshots[base.eda.generations] = objective.best_x.copy()
+    out = {}
+    for k, (slug, grp, hist) in enumerate(zip(slugs, groups, hists, strict=True)):
+        best_x = np.asarray(grp.best_solution, np.float32)
+        snaps = {gen: x[k * r:(k + 1) * r] for gen, x in objective.snapshots.items()}
+        snaps[base.eda.generations] = best_x
+        out[slug] = (METHODS[slug][0], np.asarray(hist, np.float64), best_x, snaps)
+    return out, prob
+
+
+def _finish(slug, ran, prob, wall, batched, milestones, args, out, results):  # noqa: PLR0913
+    """Check one method's gaits (fresh eq. 12 and 100-step replay; robustness at each budget),
+    save ``OUT/curves/<slug>.npz`` and put it in ``results``."""
+    label, hist, best_x, snaps = ran
+    n_seeds, g, p = best_x.shape[0], hist.shape[0], args.population_used
+    path = out / "curves" / f"{slug}.npz"
+    check = runs.evaluate_gaits(prob, best_x)  # fresh eq. 12 and 100-step replay
+    walks = np.array([c.get("replay_walks", 0.0) for c in check]) > 0.5
+    feasible = np.array([c["cost"] for c in check]) < INFEASIBLE
+    # The robustness of every run's gait at every budget: the same fresh robots for all.
+    t1 = time.perf_counter()
+    share = np.full((len(milestones), n_seeds), np.nan)
+    if args.check_num > 0:
+        for k, gen in enumerate(milestones):
+            for r, c in enumerate(robust.check(prob.spec, prob.gait, snaps[gen],
+                                               args.check_num)):
+                share[k, r] = c["share"]
+    res = dict(history=hist, best_x=best_x, walks=walks, feasible=feasible,
+               cost=np.array([c["cost"] for c in check]),
+               zmp_dev=np.array([c["zmp_dev"] for c in check]),
+               torque=np.array([c["torque"] for c in check]), wall_s=np.float64(wall),
+               batched=np.bool_(batched),
+               check_generations=np.asarray(milestones), check_share=share,
+               check_s=np.float64(time.perf_counter() - t1),
+               check_cost=np.array([hist[gen - 1] for gen in milestones]))
+    np.savez(path, **res)
+    results[slug] = res
+    print(f"{label:>28}: median best {np.median(hist[-1]):.4f}, walks "
+          f"{walks.sum()}/{len(walks)}, "
+          + (f"{wall:.0f} s for all methods" if batched
+             else f"{wall:.0f} s ({p * g * n_seeds / wall:.0f} evals/s)")
+          +
+          f"; robustness median {np.nanmedian(share[-1]):.1%} ({res['check_s']:.0f} s)",
+          flush=True)
 
 
 def main(argv=None):
@@ -155,6 +215,10 @@ def main(argv=None):
                     help=f"comma-separated subset of {','.join(METHODS)}")
     ap.add_argument("--backend", default="mujoco", choices=("auto", "mujoco", "mjx"))
     ap.add_argument("--resume", action="store_true", help="skip methods already in OUT/curves")
+    ap.add_argument("--batch", action="store_true",
+                    help="all methods in one program: each generation evaluates the gaits of "
+                         "every method's seeds as one batch (what fills a GPU); the wall time is "
+                         "then the whole program's, shared by the methods")
     ap.add_argument("--budgets", default="4000,8000,16000,32000",
                     help="evaluations at which each run's gait is checked for robustness (those "
                          "within the run; the last generation always)")
@@ -179,11 +243,13 @@ def main(argv=None):
     base = preset("paper").with_overrides(over)
     seeds = list(range(n_seeds))
     p, g = base.eda.population, base.eda.generations
+    args.population_used = p
     milestones = sorted({int(b) // p for b in args.budgets.split(",") if b.strip()
                          if 0 < int(b) // p <= g} | {g})
     out = Path(args.out)
     (out / "curves").mkdir(parents=True, exist_ok=True)
     results = {}
+    todo = []
     for slug in methods:
         path = out / "curves" / f"{slug}.npz"
         if args.resume and path.exists():
@@ -192,33 +258,19 @@ def main(argv=None):
                 results[slug] = dict(z)
                 print(f"{slug}: loaded from {path}", flush=True)
                 continue
+        todo.append(slug)
+    # --batch: one program for all methods (their wall time is the whole program's, shared);
+    # otherwise one program per method, run as its turn comes.
+    plan = [todo] if args.batch and todo else [[slug] for slug in todo]
+    for chunk in plan:
         t0 = time.perf_counter()
-        label, prob, hist, best_x, snaps = run_method(slug, base, seeds, milestones)
+        ran, prob = run_methods(chunk, base, seeds, milestones)
         wall = time.perf_counter() - t0
-        check = runs.evaluate_gaits(prob, best_x)  # fresh eq. 12 and 100-step replay
-        walks = np.array([c.get("replay_walks", 0.0) for c in check]) > 0.5
-        feasible = np.array([c["cost"] for c in check]) < INFEASIBLE
-        # The robustness of every run's gait at every budget: the same fresh robots for all.
-        t1 = time.perf_counter()
-        share = np.full((len(milestones), n_seeds), np.nan)
-        if args.check_num > 0:
-            for k, gen in enumerate(milestones):
-                for r, c in enumerate(robust.check(prob.spec, prob.gait, snaps[gen],
-                                                   args.check_num)):
-                    share[k, r] = c["share"]
-        res = dict(history=hist, best_x=best_x, walks=walks, feasible=feasible,
-                   cost=np.array([c["cost"] for c in check]),
-                   zmp_dev=np.array([c["zmp_dev"] for c in check]),
-                   torque=np.array([c["torque"] for c in check]), wall_s=np.float64(wall),
-                   check_generations=np.asarray(milestones), check_share=share,
-                   check_s=np.float64(time.perf_counter() - t1),
-                   check_cost=np.array([hist[gen - 1] for gen in milestones]))
-        np.savez(path, **res)
-        results[slug] = res
-        print(f"{label:>28}: median best {np.median(hist[-1]):.4f}, walks "
-              f"{walks.sum()}/{len(walks)}, {wall:.0f} s ({p * g * n_seeds / wall:.0f} evals/s)"
-              f"; robustness median {np.nanmedian(share[-1]):.1%} ({res['check_s']:.0f} s)",
-              flush=True)
+        if len(chunk) > 1:
+            print(f"{len(chunk)} methods x {n_seeds} seeds in one program: {wall:.1f} s "
+                  f"({p * g * n_seeds * len(chunk) / wall:.0f} evals/s)", flush=True)
+        for slug in chunk:
+            _finish(slug, ran[slug], prob, wall, len(chunk) > 1, milestones, args, out, results)
     # The paper's PBILc is the reference of the p-values (NaN where it was not run).
     ref = results[REFERENCE]["history"][-1] if REFERENCE in results else None
     rows = []
@@ -240,6 +292,7 @@ def main(argv=None):
             median_evals_to_threshold=float(np.median(evals)) if ok.any() else float("nan"),
             mannwhitney_p_vs_paper=pval, median_zmp_dev=float(np.median(res["zmp_dev"])),
             median_torque=float(np.median(res["torque"])), wall_s=float(res["wall_s"]),
+            batched=bool(res.get("batched", False)),
             median_robustness=float(np.nanmedian(res["check_share"][-1])),
             robustness_q25=float(np.nanquantile(res["check_share"][-1], 0.25)),
             robustness_q75=float(np.nanquantile(res["check_share"][-1], 0.75))))
@@ -262,7 +315,7 @@ def main(argv=None):
             f"{r['walks_share']:.0%} | {r['reached_share']:.0%} | "
             f"{'-' if np.isnan(ev) else f'{ev:,.0f}'} | {r['median_zmp_dev']:.3g} | "
             f"{r['median_torque']:.3f} | {'-' if np.isnan(pv) else f'{pv:.2g}'} | "
-            f"{r['wall_s']:.0f} |")
+            f"{r['wall_s']:.0f}{' (all methods, one program)' if r['batched'] else ''} |")
     lines += ["", f"Cost and robustness by budget (robustness: share of the same {args.check_num} "
               "fresh perturbed robots, robust.check seed 12345, on which the run's gait at that "
               "budget walks 100 steps; medians over seeds, IQR in brackets):", "",

@@ -55,6 +55,18 @@ def test_baselines_gait_quick(tmp_path):
                  "--resume"]) == 0
     with pytest.raises(SystemExit):
         main(["--quick", "--out", str(tmp_path), "--methods", "nope"])
+    # --batch: the methods in one program (one batch a generation) give the runs made method by
+    # method: same samples, so the same best-so-far up to the float32 rounding of evaluating a
+    # gait in another batch (measured: at most 1 ulp)
+    b = tmp_path / "batch"
+    assert main(["--quick", "--batch", "--out", str(b), "--methods", "pbilc_paper,cma_es,random",
+                 "--check-num", "0"]) == 0
+    for slug in ("pbilc_paper", "cma_es", "random"):
+        one = np.load(tmp_path / "curves" / f"{slug}.npz")
+        all_ = np.load(b / "curves" / f"{slug}.npz")
+        np.testing.assert_allclose(all_["history"], one["history"], rtol=1e-6)
+        assert bool(all_["batched"]) and not bool(one["batched"])
+    assert all(r["batched"] == "True" for r in _rows(b / "baselines_gait.csv"))
 
 
 def test_hparam_study_quick(tmp_path):

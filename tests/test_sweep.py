@@ -8,7 +8,7 @@ from edagait_jax.biped.gait import GaitConfig
 from edagait_jax.eda import make_strategy, pbilc
 from edagait_jax.optimize import optimize
 from edagait_jax.problem import BipedProblem
-from edagait_jax.sweep import vmapped_runs
+from edagait_jax.sweep import RunGroup, vmapped_groups, vmapped_runs
 
 
 def test_vmapped_runs_equal_lone_runs():
@@ -70,3 +70,46 @@ def test_vmapped_runs_with_per_run_stds_equal_lone_runs():
     assert not np.allclose(np.asarray(states.std)[0], np.asarray(states.std)[1])
     with pytest.raises(ValueError, match="one entry per run"):
         vmapped_runs(_sphere, eda, [0, 1], [0.2, 0.2], np.ones(3), 0.5, 1, stds=[0.1])
+
+
+class _CountingSphere:
+    """The sphere objective, recording the batch size of every call and the ``best_so_far`` it
+    was handed (the confirmation's per-run split needs one entry per run of every group)."""
+
+    takes_best_so_far = True
+
+    def __init__(self):
+        self.calls = []
+
+    def __call__(self, x, best_so_far=None):
+        self.calls.append((len(x), np.asarray(best_so_far).shape))
+        return _sphere(x), {}
+
+
+def test_vmapped_groups_equal_each_group_run_alone():
+    """Two strategies' runs in one program: one objective call a generation over every run of
+    both groups, and each group's runs sample and update exactly as in their own vmapped_runs
+    (the sphere is evaluated row by row, so the batch cannot change a fitness)."""
+    pb = pbilc(3, 6, 3, learning_rate=0.3)
+    es = make_strategy("cma_es", num_dims=3, population_size=6)
+    groups = [RunGroup(pb, [0, 1], [0.3, 0.3], np.ones(3), 0.5),
+              RunGroup(es, [2, 3, 4], [0.0] * 3, np.ones(3), 0.5)]
+    objective = _CountingSphere()
+    hists = vmapped_groups(objective, groups, 5)
+    assert objective.calls == [(5 * 6, (5,))] * 5  # (2 + 3) runs x P = 6, one call a generation
+    for grp, hist, (strategy, seeds) in zip(groups, hists, [(pb, [0, 1]), (es, [2, 3, 4])],
+                                            strict=True):
+        states, alone = vmapped_runs(_sphere, strategy, seeds, [0.3] * len(seeds), np.ones(3),
+                                     0.5, 5)
+        np.testing.assert_array_equal(hist, alone)
+        np.testing.assert_array_equal(grp.best_solution, np.asarray(states.best_solution))
+        assert np.all(np.diff(hist, axis=0) <= 0)  # best-so-far never gets worse
+
+
+def test_vmapped_groups_refuses_unequal_populations():
+    groups = [RunGroup(pbilc(3, 6, 3), [0], [0.1], np.ones(3), 0.5),
+              RunGroup(pbilc(3, 8, 4), [0], [0.1], np.ones(3), 0.5)]
+    with pytest.raises(ValueError, match="same population"):
+        vmapped_groups(_sphere, groups, 1)
+    with pytest.raises(ValueError, match="at least one group"):
+        vmapped_groups(_sphere, [], 1)
