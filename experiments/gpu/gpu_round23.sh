@@ -15,6 +15,10 @@
 #           in the same process) and MJX-JAX tuned (XLA command buffers around loops, float64;
 #           then float32 `highest` with them), one process each.
 # single:   robust_a and table without Warp, in one call (when three calls do not fit).
+# robust_warp: after `single` on the same machine: Warp's table row, then robust_run and the
+#           16-thread native run of seed 0 (robust_b without the side-by-side seeds).
+# Warp comes in two parts (.wa/xa with `single`, .wb/xb with robust_warp: a tar of the wheel's
+# files without warp-clang.so, warp.so xz-compressed) or in three (the wheel, split).
 # Every run folder is packed into $OUT/runs_<part>.tgz (a call brings back 8 files at most).
 # SMALL=1: tiny sizes, a smoke test on a CPU.
 set -u -o pipefail
@@ -71,19 +75,35 @@ fi
 if [ "$WHAT" = single ]; then  # one call without Warp: the robust agreement, then the JAX rows
     block agreement_16 110 $PY experiments/gpu/robust_gpu.py --out "$OUT" --parts agreement $A
 fi
-if [ "$WHAT" = table ] && ! $PY -c "import warp" 2>/dev/null; then
-    # warp-lang from the three parts the calls before this one left in /tmp/wparts (or ./.wa,
-    # ./.wb, ./.wc), into the first folder of PYTHONPATH
+ensure_warp() {  # warp-lang into the first folder of PYTHONPATH, from what the calls carried
+    $PY -c "import warp" 2>/dev/null && return 0
     mkdir -p /tmp/wparts; cp .wa/* .wb/* .wc/* /tmp/wparts/ 2>/dev/null
-    W=/tmp/warp_lang-1.19.0-py3-none-manylinux_2_28_x86_64.whl
-    cat /tmp/wparts/part0 /tmp/wparts/part1 /tmp/wparts/part2 > "$W" 2>/dev/null &&
-        $PY -m pip install -q --no-index --no-deps --no-compile --no-cache-dir \
-            --target "${PYTHONPATH%%:*}" "$W" 2>&1 | tee -a "$LOG"
+    if [ -f /tmp/wparts/xa ] && [ -f /tmp/wparts/xb ]; then
+        # two parts of a tar of warp.so.xz and rest.tar.xz: the wheel's files without
+        # warp-clang.so (Warp's CPU compiler; CUDA kernels compile through NVRTC in warp.so)
+        local site=${PYTHONPATH%%:*} w=/tmp/wgpu
+        mkdir -p "$w" && cat /tmp/wparts/xa /tmp/wparts/xb | tar xf - -C "$w" &&
+            tar xJf "$w/rest.tar.xz" -C "$site" &&
+            xz -dc -T4 "$w/warp.so.xz" > "$site/warp/bin/warp.so" 2>&1 | tee -a "$LOG"
+    else  # the whole wheel in three parts
+        local W=/tmp/warp_lang-1.19.0-py3-none-manylinux_2_28_x86_64.whl
+        cat /tmp/wparts/part0 /tmp/wparts/part1 /tmp/wparts/part2 > "$W" 2>/dev/null &&
+            $PY -m pip install -q --no-index --no-deps --no-compile --no-cache-dir \
+                --target "${PYTHONPATH%%:*}" "$W" 2>&1 | tee -a "$LOG"
+    fi
     $PY -c "import warp; print('warp-lang', warp.__version__)" 2>&1 | tee -a "$LOG"
+}
+if [ "$WHAT" = table ] || [ "$WHAT" = robust_warp ]; then
+    ensure_warp
+    block warp 190 $PY experiments/gpu/impl_table.py --out "$OUT" --impl warp --tag warp \
+        --budget 150 $T
+fi
+if [ "$WHAT" = robust_warp ]; then  # the second of two calls: Warp's row, then the preset runs
+    block mjx_seed0 170 bash -c "opt mjx 0"
+    block native16_seed0 150 bash -c "opt mujoco 0"
+    pack robust_warp
 fi
 if [ "$WHAT" = table ] || [ "$WHAT" = single ]; then
-    [ "$WHAT" = table ] && block warp 190 $PY experiments/gpu/impl_table.py --out "$OUT" \
-        --impl warp --tag warp --budget 150 $T
     block jax_shipped 190 $PY experiments/gpu/impl_table.py --out "$OUT" --impl jax \
         --tag shipped --native --budget 150 $T
     block jax_cmdbuf 100 env XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL \
