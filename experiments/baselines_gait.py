@@ -2,14 +2,19 @@
 
     python experiments/baselines_gait.py --out runs/baselines_gait          # ~30 min on 2 cores
     python experiments/baselines_gait.py --quick --out /tmp/bg              # a smoke test
+    python experiments/baselines_gait.py --backend mjx --batch --out runs/bg_gpu   # on a GPU
 
 Every method starts from the nominal IK gait with the paper preset's sigma0 (0.02 rad in every
 key-pose angle), samples P = 40 gaits a generation for G generations (budget P * G evaluations of
 eq. 12), and is run for ``--seeds`` seeds (0, 1, ...). The seeds of one method are vmapped in one
 program (:func:`edagait_jax.sweep.vmapped_runs`): each generation evaluates the R x P gaits of all
-seeds as one batch on the chosen backend. Every run uses the same objective as ``edagait
-optimize``: eq. 12 with the feasibility-first rule and the long-replay confirmation, so a run's
-best-so-far is always a gait that walked the 100-step plain-MuJoCo replay.
+seeds as one batch on the chosen backend. With ``--batch`` all methods run in one program
+(:func:`edagait_jax.sweep.vmapped_groups`): each generation evaluates the gaits of every method's
+seeds as one batch (7 methods x 30 seeds x P = 40: 8,400 gaits), what fills a GPU; a run samples
+exactly as it does alone, and only its wall time is then the whole program's.
+Every run uses the same objective as ``edagait optimize``: eq. 12 with the feasibility-first
+rule and the long-replay confirmation, so a run's best-so-far is always a gait that walked the
+100-step plain-MuJoCo replay.
 
 Methods: PBILc at the paper's alpha 0.01 and at alpha 0.5 (the best of the alpha study, docs/
 results.md section 3), UMDA-c and EMNA-global at alpha 0.5, evosax CMA-ES and SimpleGA at their

@@ -37,6 +37,10 @@ def test_baselines_functions_quick(tmp_path):
     assert (tmp_path / "baselines_functions.png").stat().st_size > 0
 
 
+METHOD_LABELS = {"pbilc_paper": "PBILc, alpha 0.01 (paper)", "cma_es": "CMA-ES (evosax)",
+                 "random": "random search"}
+
+
 def test_baselines_gait_quick(tmp_path):
     main = _main("baselines_gait")
     assert main(["--quick", "--out", str(tmp_path), "--methods", "pbilc_paper,cma_es,random"]) == 0
@@ -67,6 +71,19 @@ def test_baselines_gait_quick(tmp_path):
         np.testing.assert_allclose(all_["history"], one["history"], rtol=1e-6)
         assert bool(all_["batched"]) and not bool(one["batched"])
     assert all(r["batched"] == "True" for r in _rows(b / "baselines_gait.csv"))
+    # study_agreement.py: a study against itself has the same final costs per method, so
+    # Mann-Whitney finds no difference (p = 1 for equal samples) and the ranks are equal; against
+    # the batched study it reads every common method
+    agree = _main("study_agreement")
+    assert agree([str(tmp_path), str(tmp_path), "--out", str(b / "self.md")]) == 0
+    rows = [r.split("|") for r in (b / "self.md").read_text().splitlines()[2:5]]
+    assert [float(r[4]) for r in rows] == [1.0, 1.0, 1.0]
+    assert all(r[5].split("/")[0].strip() == r[5].split("/")[1].strip() for r in rows)
+    assert agree([str(tmp_path), str(b), "--out", str(b / "agree.md")]) == 0
+    rows = [r.split("|") for r in (b / "agree.md").read_text().splitlines()[2:5]]
+    assert [r[1].strip() for r in rows] == [METHOD_LABELS[s] for s in ("pbilc_paper", "cma_es",
+                                                                         "random")]
+    assert all(0 < float(r[4]) <= 1 for r in rows)
 
 
 def test_hparam_study_quick(tmp_path):

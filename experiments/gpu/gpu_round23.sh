@@ -17,6 +17,7 @@
 # single:   robust_a and table without Warp, in one call (when three calls do not fit).
 # robust_warp: after `single` on the same machine: Warp's table row, then robust_run and the
 #           16-thread native run of seed 0 (robust_b without the side-by-side seeds).
+# study:    experiments/baselines_gait.py --backend mjx --batch (issue 23 item 5).
 # Warp comes in two parts (.wa/xa with `single`, .wb/xb with robust_warp: a tar of the wheel's
 # files without warp-clang.so, warp.so xz-compressed) or in three (the wheel, split).
 # Every run folder is packed into $OUT/runs_<part>.tgz (a call brings back 8 files at most).
@@ -112,5 +113,13 @@ if [ "$WHAT" = table ] || [ "$WHAT" = single ]; then
     block jax_cmdbuf_highest 90 env XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL \
         $PY experiments/gpu/impl_table.py --out "$OUT" --impl jax --precision highest \
         --tag cmdbuf_highest --robots 0 --budget 70 $T
+fi
+if [ "$WHAT" = study ]; then  # the gait study (7 methods x 30 seeds, 4,000 evaluations) on MJX,
+    # every method's seeds in one program; compared with the native study by
+    # experiments/study_agreement.py afterwards
+    SQ=""; [ "$SMALL" = 1 ] && SQ="--quick"
+    block study 400 $PY experiments/baselines_gait.py --backend mjx --batch --check-num 0 \
+        --out "$R/study" $SQ
+    pack study
 fi
 echo "## done in $(( $(date +%s) - START )) s" | tee -a "$LOG"
