@@ -74,7 +74,11 @@ if [ "$WHAT" = robust_b ]; then
     pack robust_b
 fi
 if [ "$WHAT" = single ]; then  # one call without Warp: the robust agreement, then the JAX rows
-    block agreement_16 110 $PY experiments/gpu/robust_gpu.py --out "$OUT" --parts agreement $A
+    block agreement_16 100 $PY experiments/gpu/robust_gpu.py --out "$OUT" --parts agreement $A
+    # around the robust preset's seed-0 gait (sigma 0.01), where gaits feasible on all 16 are
+    # common (around the nominal none is)
+    block agreement_16c 80 $PY experiments/gpu/robust_gpu.py --out "$OUT" --parts agreement $A \
+        --center docs/data/robust_preset/gaits/seed0.json --sigma 0.01
 fi
 ensure_warp() {  # warp-lang into the first folder of PYTHONPATH, from what the calls carried
     $PY -c "import warp" 2>/dev/null && return 0
@@ -107,7 +111,7 @@ fi
 if [ "$WHAT" = table ] || [ "$WHAT" = single ]; then
     block jax_shipped 190 $PY experiments/gpu/impl_table.py --out "$OUT" --impl jax \
         --tag shipped --native --budget 150 $T
-    block jax_cmdbuf 100 env XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL \
+    block jax_cmdbuf 80 env XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL \
         $PY experiments/gpu/impl_table.py --out "$OUT" --impl jax --tag cmdbuf_float64 \
         --robots 0 --budget 80 $T
     block jax_cmdbuf_highest 90 env XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL \

@@ -10,7 +10,8 @@
   each and their ratio (what batching the model costs); and native MuJoCo's robust evaluation
   on this host's threads (one MjModel per rollout) for the x-native figure.
 * ``agreement``: the robust fitness (mean of eq. 12 over the K robots, infeasible unless
-  feasible on all K) of N gaits by MJX's batched models and by native MuJoCo, both normalized by
+  feasible on all K) of N gaits (N(nominal, sigma^2), or around ``--center``'s gait) by MJX's
+  batched models and by native MuJoCo, both normalized by
   native's nominal reference: feasibility agreement, Spearman, Q-best overlap (blocks of 40,
   Q = 20), the same best gait; and the per-rollout feasibility agreement of the N x K pairs.
 
@@ -87,9 +88,16 @@ def part_agreement(args, out, ref):
     k, num = args.robots, args.gaits
     ps = robust.sample(BipedProblem(backend="mujoco").spec, robust.Perturbations(), k, seed=0)
     rows = {}
+    center = None
+    if args.center:  # gaits around a handed-over gait, where feasibility on all K is common
+        from edagait_jax.runs.gaitfile import load_gait
+
+        center = np.asarray(load_gait(Path(args.center))[0], np.float32)
     for backend in ("mujoco", "mjx"):
         prob = BipedProblem(backend=backend, reference=ref)
-        x = sample_gaits(prob, num, 0.02, seed=2)
+        x = sample_gaits(prob, num, args.sigma, seed=2)
+        if center is not None:
+            x = (x - np.asarray(prob.nominal(), np.float32) + center).astype(np.float32)
         rp = robust.RobustProblem(prob, ps)
         t0 = time.perf_counter()
         fit, m = rp.evaluate(x)
@@ -102,6 +110,7 @@ def part_agreement(args, out, ref):
     nat, mjx = rows["mujoco"], rows["mjx"]
     stats = compare(nat, mjx)
     log(out, dict(part="agreement", gaits=num, robots=k, precision=mjx["precision"],
+                  center=args.center or "nominal", sigma=args.sigma,
                   pair_feasibility_agreement=float(np.mean(nat["pair_feasible"]
                                                            == mjx["pair_feasible"])),
                   pair_feasible_native=float(nat["pair_feasible"].mean()),
@@ -118,6 +127,10 @@ def main(argv=None):
     ap.add_argument("--rollouts", type=int, default=32768, help="P x K of the throughput part")
     ap.add_argument("--native-rollouts", type=int, default=2048)
     ap.add_argument("--gaits", type=int, default=400, help="gaits of the agreement part")
+    ap.add_argument("--center", default=None,
+                    help="a gait file: the agreement part's gaits from N(its gait, sigma^2) "
+                         "instead of N(nominal, sigma^2)")
+    ap.add_argument("--sigma", type=float, default=0.02, help="rad, of the agreement's gaits")
     ap.add_argument("--small", action="store_true", help="tiny sizes (CPU smoke test)")
     args = ap.parse_args(argv)
     if args.small:
