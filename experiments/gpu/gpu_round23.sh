@@ -17,6 +17,7 @@
 # single:   robust_a and table without Warp, in one call (when three calls do not fit).
 # robust_warp: after `single` on the same machine: Warp's table row, then robust_run and the
 #           16-thread native run of seed 0 (robust_b without the side-by-side seeds).
+# mini:     the agreement around the robust gait and MJX-JAX as shipped (~5 minutes).
 # study:    experiments/baselines_gait.py --backend mjx --batch (issue 23 item 5).
 # Warp comes in two parts (.wa/xa with `single`, .wb/xb with robust_warp: a tar of the wheel's
 # files without warp-clang.so, warp.so xz-compressed) or in three (the wheel, split).
@@ -107,6 +108,13 @@ if [ "$WHAT" = robust_warp ]; then  # the second of two calls: Warp's row, then 
     block mjx_seed0 170 bash -c "opt mjx 0"
     block native16_seed0 150 bash -c "opt mujoco 0"
     pack robust_warp
+fi
+if [ "$WHAT" = mini ]; then  # one short call: the robust agreement around a robust gait, then
+    # MJX-JAX as shipped with native MuJoCo in the same process
+    block agreement_16c 80 $PY experiments/gpu/robust_gpu.py --out "$OUT" --parts agreement $A \
+        --center docs/data/robust_preset/gaits/seed0.json --sigma 0.01
+    block jax_shipped 190 $PY experiments/gpu/impl_table.py --out "$OUT" --impl jax \
+        --tag shipped --native --budget 150 $T
 fi
 if [ "$WHAT" = table ] || [ "$WHAT" = single ]; then
     block jax_shipped 190 $PY experiments/gpu/impl_table.py --out "$OUT" --impl jax \
