@@ -68,6 +68,18 @@ METHODS = {
 REFERENCE = "pbilc_paper"
 
 
+def _quantiles(a, qs):
+    """NaN-ignoring quantiles of ``a``; NaN (no warning) where nothing was measured."""
+    a = np.asarray(a, np.float64)
+    if np.all(np.isnan(a)):
+        return np.full(len(qs), np.nan)
+    return np.nanquantile(a, qs)
+
+
+def _share(q):
+    return "not checked" if np.isnan(q) else f"{q:.1%}"
+
+
 class RandomSearch:
     """Random search as a group of runs (:func:`edagait_jax.sweep.vmapped_groups`): every
     generation each run draws N(nominal, sigma0^2) clipped to the joint bounds, and keeps the
@@ -204,7 +216,8 @@ def _finish(slug, ran, prob, wall, batched, milestones, args, out, results):  # 
           + (f"{wall:.0f} s for all methods" if batched
              else f"{wall:.0f} s ({p * g * n_seeds / wall:.0f} evals/s)")
           +
-          f"; robustness median {np.nanmedian(share[-1]):.1%} ({res['check_s']:.0f} s)",
+          f"; robustness median {_share(_quantiles(share[-1], [0.5])[0])} "
+          f"({res['check_s']:.0f} s)",
           flush=True)
 
 
@@ -298,9 +311,9 @@ def main(argv=None):
             mannwhitney_p_vs_paper=pval, median_zmp_dev=float(np.median(res["zmp_dev"])),
             median_torque=float(np.median(res["torque"])), wall_s=float(res["wall_s"]),
             batched=bool(res.get("batched", False)),
-            median_robustness=float(np.nanmedian(res["check_share"][-1])),
-            robustness_q25=float(np.nanquantile(res["check_share"][-1], 0.25)),
-            robustness_q75=float(np.nanquantile(res["check_share"][-1], 0.75))))
+            **dict(zip(("median_robustness", "robustness_q25", "robustness_q75"),
+                       map(float, _quantiles(res["check_share"][-1], [0.5, 0.25, 0.75])),
+                       strict=True))))
     with open(out / "baselines_gait.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
@@ -321,18 +334,23 @@ def main(argv=None):
             f"{'-' if np.isnan(ev) else f'{ev:,.0f}'} | {r['median_zmp_dev']:.3g} | "
             f"{r['median_torque']:.3f} | {'-' if np.isnan(pv) else f'{pv:.2g}'} | "
             f"{r['wall_s']:.0f}{' (all methods, one program)' if r['batched'] else ''} |")
-    lines += ["", f"Cost and robustness by budget (robustness: share of the same {args.check_num} "
-              "fresh perturbed robots, robust.check seed 12345, on which the run's gait at that "
-              "budget walks 100 steps; medians over seeds, IQR in brackets):", "",
+    checked = args.check_num > 0
+    lines += ["", (f"Cost and robustness by budget (robustness: share of the same "
+                   f"{args.check_num} fresh perturbed robots, robust.check seed 12345, on which "
+                   "the run's gait at that budget walks 100 steps; medians over seeds, IQR in "
+                   "brackets):") if checked else
+              "Cost by budget (medians over seeds, IQR in brackets; robustness not checked: "
+              "--check-num 0):", "",
               "| method | evaluations | median best cost [IQR] | median robustness [IQR] |",
               "|---|---:|---|---|"]
     for slug, res in results.items():
         for k, gen in enumerate(res["check_generations"]):
             c, sh = res["check_cost"][k], res["check_share"][k]
-            cq, sq = np.quantile(c, [0.5, 0.25, 0.75]), np.nanquantile(sh, [0.5, 0.25, 0.75])
+            cq, sq = np.quantile(c, [0.5, 0.25, 0.75]), _quantiles(sh, [0.5, 0.25, 0.75])
+            rob = ("-" if np.isnan(sq[0]) else
+                   f"{100 * sq[0]:.1f} % [{100 * sq[1]:.1f}, {100 * sq[2]:.1f}]")
             lines.append(f"| {METHODS[slug][0]} | {int(gen) * p:,} | {cq[0]:.3f} [{cq[1]:.3f}, "
-                         f"{cq[2]:.3f}] | {100 * sq[0]:.1f} % [{100 * sq[1]:.1f}, "
-                         f"{100 * sq[2]:.1f}] |")
+                         f"{cq[2]:.3f}] | {rob} |")
     (out / "baselines_gait.md").write_text("\n".join(lines) + "\n")
     (out / "baselines_gait.json").write_text(json.dumps(rows, indent=1))
     print("\n".join(lines))
@@ -369,6 +387,9 @@ def main(argv=None):
             ylabel=f"walks 100 steps on {args.check_num} fresh robots (%)",
             title="robustness of the gait handed over: median and IQR")
     ax2.grid(alpha=0.3)
+    if not checked:
+        ax2.text(0.5, 0.5, "robustness not checked (--check-num 0)", ha="center", va="center",
+                 transform=ax2.transAxes)
     fig.tight_layout()
     fig.savefig(out / "baselines_gait.png")
     print(f"wrote {out}/baselines_gait.{{csv,md,json,png}}")
