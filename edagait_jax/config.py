@@ -384,7 +384,7 @@ PRESETS: dict[str, RunConfig] = {
     # samples a generation from the nominal at sigma0 0.02 rad, 100 generations (4,000
     # evaluations, half the paper preset's), native MuJoCo on the host's threads even on a GPU
     # machine (one run of 40 gaits a generation is latency on a GPU; measured: the host's 16
-    # threads match an H100 up to P = 1,024). 30 seeds: median cost 0.291 against 0.453 for the
+    # threads match an H100 up to P = 1,024). 30 seeds: median cost 0.290 against 0.450 for the
     # paper's PBILc at the same budget (0.430 at its own 8,000). Re-chosen from the curves to
     # 32,000 evaluations (10 seeds a method, robustness on 200 fresh robots at each budget):
     # 4,000 is CMA-ES's knee, where its gaits are both the cheapest any PBILc reaches at any

@@ -361,6 +361,9 @@ def main(argv=None):
 
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 4.5), dpi=100)
     x = (np.arange(g) + 1) * p
+    # One budget checked: robustness against cost of the gaits handed over (a point a method);
+    # several: robustness against the budget (a line a method).
+    one_budget = all(len(res["check_generations"]) == 1 for res in results.values())
     for slug, res in results.items():
         h = np.where(res["history"] < INFEASIBLE, res["history"], np.nan)  # feasible only
         with np.errstate(all="ignore"), warnings.catch_warnings():
@@ -374,8 +377,16 @@ def main(argv=None):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             q = np.nanquantile(sh, [0.25, 0.5, 0.75], axis=1)
-        ax2.errorbar(xb, q[1], yerr=[q[1] - q[0], q[2] - q[1]], color=line.get_color(),
-                     marker="o", ms=4, capsize=3, lw=1.2, label=METHODS[slug][0])
+        if one_budget:
+            c = np.quantile(np.asarray(res["check_cost"])[-1], [0.25, 0.5, 0.75])
+            ax2.errorbar(c[1], q[1, -1], xerr=[[c[1] - c[0]], [c[2] - c[1]]],
+                         yerr=[[q[1, -1] - q[0, -1]], [q[2, -1] - q[1, -1]]],
+                         color=line.get_color(), marker="o", ms=5, capsize=3, lw=1.2)
+            ax2.annotate(METHODS[slug][0], (c[1], q[1, -1]), fontsize=7, textcoords="offset points",
+                         xytext=(4, 4 if list(results).index(slug) % 3 == 0 else -10))
+        else:
+            ax2.errorbar(xb, q[1], yerr=[q[1] - q[0], q[2] - q[1]], color=line.get_color(),
+                         marker="o", ms=4, capsize=3, lw=1.2, label=METHODS[slug][0])
     ax.axhline(args.threshold, color="k", ls=":", lw=0.8)
     ax.set(xlabel="evaluations", ylabel="best-so-far cost (eq. 12)",
            title=f"gait, {n_seeds} seeds: median and IQR band")
@@ -383,9 +394,14 @@ def main(argv=None):
     if g * p > 8000:
         ax.set_xscale("log")
         ax2.set_xscale("log")
-    ax2.set(xlabel="evaluations (the run's gait at that budget)",
-            ylabel=f"walks 100 steps on {args.check_num} fresh robots (%)",
-            title="robustness of the gait handed over: median and IQR")
+    if one_budget:
+        ax2.set(xlabel=f"cost (eq. 12) of the gait handed over at {g * p:,} evaluations",
+                ylabel=f"walks 100 steps on {args.check_num} fresh robots (%)",
+                title="robustness against cost: medians and IQRs over seeds")
+    else:
+        ax2.set(xlabel="evaluations (the run's gait at that budget)",
+                ylabel=f"walks 100 steps on {args.check_num} fresh robots (%)",
+                title="robustness of the gait handed over: median and IQR")
     ax2.grid(alpha=0.3)
     if not checked:
         ax2.text(0.5, 0.5, "robustness not checked (--check-num 0)", ha="center", va="center",
