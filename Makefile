@@ -20,9 +20,12 @@ demo: $(STAMP)
 	$(BIN)/edagait optimize --out runs/demo --overwrite
 
 ## Lint, the whole test suite, and both notebooks executed headless at a small budget (what CI runs).
+## The suite runs on every core (pytest-xdist), a test file to a worker, so that each file's
+## module fixtures compile once: much of a test's time is one thread compiling (JAX, XLA).
+## One test or file alone: .venv/bin/python -m pytest -q tests/test_eda.py
 test: $(STAMP)
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto --dist loadfile
 	EDAGAIT_NB_GENERATIONS=3 $(BIN)/python -m pytest --nbmake --nbmake-timeout=300 -q notebooks/
 
 ## JupyterLab on notebooks/, in .venv with the notebooks extra (jupyterlab, ipykernel) added.
