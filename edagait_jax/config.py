@@ -396,9 +396,12 @@ PRESETS: dict[str, RunConfig] = {
     # best preset's CMA-ES for 200 generations (8,000 evaluations), ranked by eq. 12 averaged
     # over 8 perturbed robots redrawn every generation (objective.robust_redraw), with the robust
     # long-replay confirmation: a gait becomes the best so far only if it walks the 100-step
-    # replay on the exact model and on 16 perturbed robots (objective.confirm_robots).
+    # replay on the exact model and on 32 perturbed robots (objective.confirm_robots). 32, not
+    # 16: on the same 6 seeds, 32 robots raised every seed's robustness on the 1,000-robot check
+    # (median 99.6 % against 96.7 %) at the same median cost (0.371 against 0.369), for about
+    # 15 % more wall time; a gait at 95 % passes 16 robots with probability 44 %, 32 with 19 %.
     "robust": RunConfig(objective=ObjectiveConfig(robust_models=8, robust_redraw=True,
-                                                  confirm_robots=16),
+                                                  confirm_robots=32),
                         eda=EDAConfig(strategy="cma_es", generations=200, backend="mujoco")),
 }
 

@@ -85,8 +85,9 @@ DESIGNS.update({
 #: The robust preset: which design `--preset robust` ships (kept equal to config.PRESETS).
 PRESET_DESIGN = "preset"
 DESIGNS[PRESET_DESIGN] = ("--preset robust", ["--preset", "robust"])
-DESIGNS["preset_confirm32"] = ("--preset robust with 32 robots in the confirmation",
-                               ["--preset", "robust", "--set", "objective.confirm_robots=32"])
+DESIGNS["preset_confirm16"] = ("--preset robust with 16 robots in the confirmation (the preset "
+                               "before 32)", ["--preset", "robust", "--set",
+                                              "objective.confirm_robots=16"])
 
 COLUMNS = ("design", "seed", "cost", "share", "lo", "hi", "walks", "robots", "median_steps",
            "p10_steps", "evaluations", "run_wall_s", "check_wall_s")
