@@ -177,7 +177,7 @@ def _add_optimize(sub) -> None:
     o.add_argument("--preset", choices=sorted(PRESETS), default="paper",
                    help="base settings (paper: sample 40 keep 20, alpha 0.01, 200 generations, "
                         "under a minute on 2 cores; best: CMA-ES, 4,000 evaluations, its "
-                        "knee; robust: for a real robot, CMA-ES over perturbed robots, about 10 "
+                        "knee; robust: for a real robot, CMA-ES over perturbed robots, about 3 "
                         "minutes on 2 cores)")
     _search_options(o)
     o.add_argument("--out", metavar="RUN_DIR", default=None,
