@@ -364,7 +364,7 @@ def main(argv=None):
     # One budget checked: robustness against cost of the gaits handed over (a point a method);
     # several: robustness against the budget (a line a method).
     one_budget = all(len(res["check_generations"]) == 1 for res in results.values())
-    for slug, res in results.items():
+    for i, (slug, res) in enumerate(results.items()):
         h = np.where(res["history"] < INFEASIBLE, res["history"], np.nan)  # feasible only
         with np.errstate(all="ignore"), warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # generations with no feasible run
@@ -383,7 +383,7 @@ def main(argv=None):
                          yerr=[[q[1, -1] - q[0, -1]], [q[2, -1] - q[1, -1]]],
                          color=line.get_color(), marker="o", ms=5, capsize=3, lw=1.2)
             ax2.annotate(METHODS[slug][0], (c[1], q[1, -1]), fontsize=7, textcoords="offset points",
-                         xytext=(4, 4 if list(results).index(slug) % 3 == 0 else -10))
+                         xytext=(4, 4 if i % 3 == 0 else -10))
         else:
             ax2.errorbar(xb, q[1], yerr=[q[1] - q[0], q[2] - q[1]], color=line.get_color(),
                          marker="o", ms=4, capsize=3, lw=1.2, label=METHODS[slug][0])
