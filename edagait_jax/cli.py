@@ -379,7 +379,7 @@ def _add_robustness(sub) -> None:
     q.add_argument("--steps", type=_positive_int, default=100, help="steps of each replay")
     q.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="a perturbation range, e.g. mass=0.2, friction=0.4,1.0, slope_deg=5 "
-                        "(repeatable; fields of edagait_jax.robust.Perturbations)")
+                        "(repeatable; settings of edagait_jax.robots.Perturbations)")
     q.add_argument("--out", metavar="FILE.png", default=None,
                    help="also draw the success rates and the steps walked")
     q.add_argument("--json", action="store_true", help="print JSON instead of a table")
@@ -781,7 +781,7 @@ def cmd_evaluate(args: argparse.Namespace, argv: list[str]) -> int:
         unit, meaning = runs.METRIC_UNITS[k]
         _print(f"  {k:<19} {v:>12.6g} {'-' if unit == '1' else unit:<6} {meaning}")
     if check is not None:
-        from edagait_jax.robust import check_line
+        from edagait_jax.runs.gaitfile import check_line
 
         _print(f"  robustness: {check_line(check)}")
     return 0
@@ -946,12 +946,11 @@ def cmd_benchmark(args: argparse.Namespace, argv: list[str]) -> int:
 
 
 def _perturbations(items: list[str]):
-    import dataclasses as dc
     import difflib
 
-    from edagait_jax import robust
+    from edagait_jax import robots
 
-    fields = {f.name: f for f in dc.fields(robust.Perturbations)}
+    fields = robots.Perturbations.defaults()
     kw = {}
     for item in items:
         key, sep, value = item.partition("=")
@@ -965,18 +964,17 @@ def _perturbations(items: list[str]):
             parts = [float(v) for v in value.split(",")]
         except ValueError:
             raise UsageError(f"--set {item}: not a number") from None
-        pair = key in ("friction", "servo_lag", "backlash")
+        pair = isinstance(fields[key], tuple)
         if len(parts) != (2 if pair else 1):
             raise UsageError(f"--set {item}: {key} takes {'low,high' if pair else 'one number'}")
         kw[key] = tuple(parts) if pair else parts[0]
     try:
-        return robust.Perturbations(**kw)
+        return robots.Perturbations(**kw)
     except ValueError as e:
         raise UsageError(f"--set: {e}") from None
 
 
 def cmd_robustness(args: argparse.Namespace, argv: list[str]) -> int:
-    import dataclasses
 
     import numpy as np
 
@@ -1012,7 +1010,7 @@ def cmd_robustness(args: argparse.Namespace, argv: list[str]) -> int:
     # The results first, the figure after: a figure that cannot be written loses nothing.
     if args.json:
         _print(json.dumps(dict(num=args.num, seed=args.seed, steps=args.steps,
-                               ranges=dataclasses.asdict(ranges), wall_s=wall, gaits=rows),
+                               ranges=ranges.as_dict(), wall_s=wall, gaits=rows),
                           indent=2))
     else:
         _print(f"{args.num} perturbed robots (seed {args.seed}), {args.steps}-step replays, "

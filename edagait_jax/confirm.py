@@ -8,7 +8,7 @@ best so far. Each generation, per run:
 1. the *candidates* are the feasible gaits (fitness < ``INFEASIBLE / 2``) whose fitness beats
    the run's best so far (the strategy state's ``best_fitness``, which this rule keeps equal to
    the fitness of a confirmed gait);
-2. they are replayed in native MuJoCo (:class:`~edagait_jax.sim.replay.LongReplay`, exactly as
+2. they are replayed in native MuJoCo (:class:`~edagait_jax.sim.replay.Replay`, exactly as
    ``best_gait.json`` plays) for ``objective.replay_steps`` steps, cheapest first, in rounds of
    ``confirm_batch``, until one walks the whole replay or ``confirm_rounds`` rounds are spent;
 3. a replayed gait that falls at step k is infeasible: fitness ``INFEASIBLE + violation +
@@ -48,7 +48,13 @@ class ConfirmedObjective:
         the long replay, -1 where not replayed) is added.
     """
 
+    # The objective contract of the loop (edagait_jax.optimize.DeclaredObjective).
+    host = True
     takes_best_so_far = True
+
+    def prepare(self, population_size: int = 1) -> None:
+        """The ranked problem's one-time setup (the reference of eq. 12)."""
+        self.problem.prepare(population_size)
 
     def __init__(self, problem, aux_names=("zmp_dev", "torque", "violation", "steps_walked",
                                            "distance")):
@@ -62,9 +68,9 @@ class ConfirmedObjective:
 
     @property
     def replay(self):
-        """The long replay of a candidate: the exact model's (:class:`~edagait_jax.sim.replay.
-        LongReplay`), and with ``objective.confirm_robots`` = M > 0 also M perturbed robots'
-        (:class:`edagait_jax.robust.ConfirmReplay`: the gait must walk on all of them)."""
+        """The long replay of a candidate, ``decisions [G, D] -> ReplayResult [G]``: the exact
+        model's (:class:`~edagait_jax.sim.replay.Replay`), and with ``objective.confirm_robots``
+        = M > 0 also M perturbed robots' (:class:`RobotsReplay`: the gait must walk on all)."""
         if self._replay is None:
             from edagait_jax.sim.replay import long_replay
 
@@ -72,10 +78,10 @@ class ConfirmedObjective:
             self._replay = long_replay(self.problem.spec, self.problem.gait, o.replay_steps,
                                        o.fall_height_ratio, o.fall_pitch)
             if o.confirm_robots > 0:
-                from edagait_jax import robust
+                from edagait_jax.robots import confirm_robots
 
-                self._replay = robust.ConfirmReplay(
-                    self._replay, robust.confirm_robots(self.problem.spec, o))
+                self._replay = RobotsReplay(self._replay, confirm_robots(
+                    self.problem.spec, o.confirm_robots, o.robust_seed, o.robust_push))
         return self._replay
 
     def __call__(self, x, best_so_far=None):
@@ -129,3 +135,37 @@ class ConfirmedObjective:
                 rows = np.asarray(pending[r])
                 fitness[rows] = DEFERRED + np.minimum(cost[rows], 249.0)
                 self.num_deferred += len(rows)
+
+
+class RobotsReplay:
+    """The confirmation's replay on the exact model and on M perturbed robots:
+    ``__call__(decisions [G, D])`` returns a :class:`~edagait_jax.sim.replay.ReplayResult` of
+    ``[G]`` arrays whose ``walks`` is true only for a gait that walks the whole replay on the
+    exact model *and* on every robot, whose ``steps_walked`` is the fewest over them (a fall
+    anywhere ranks as that fall), and whose ``distance`` is the exact model's. A would-be best
+    gait must then walk on robots other than the model too: the rule aims the best so far at
+    what the robustness check measures, which the 4-step objective cannot see.
+
+    Cost: the exact replay first (a gait that falls there is done), then the robots for the
+    gaits that walked, each stopped at its first fall on any robot
+    (:meth:`~edagait_jax.sim.replay.Replay.fewest_steps`, in pieces of ``segment`` steps)."""
+
+    def __init__(self, exact, robots, segment: int = 10):
+        if not (isinstance(segment, int) and segment >= 1):
+            raise ValueError(f"segment must be an int >= 1 (steps), got {segment!r}")
+        self.exact, self.robots, self.segment = exact, robots, segment
+        self.num_steps = exact.num_steps
+
+    def __call__(self, decisions):
+        from edagait_jax.sim.replay import ReplayResult
+
+        a = self.exact(decisions)
+        x = np.asarray(decisions, np.float64)
+        steps = np.asarray(a.steps_walked).copy()
+        walks = np.asarray(a.walks).copy()
+        on = np.flatnonzero(walks)
+        if on.size:
+            ws, ok = self.exact.fewest_steps(x[on], self.robots, self.segment)
+            steps[on] = np.minimum(steps[on], ws)
+            walks[on] = ok
+        return ReplayResult(steps, a.distance, walks)

@@ -32,7 +32,7 @@ import functools
 import time
 import warnings
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import jax
 import jax.numpy as jnp
@@ -68,6 +68,8 @@ __all__ = [
     "OptimizeResult",
     "Progress",
     "checkpoint_steps",
+    "DeclaredObjective",
+    "HostObjective",
     "generation_metrics",
     "is_host_objective",
     "make_step",
@@ -79,6 +81,47 @@ __all__ = [
 ]
 
 Objective = Callable[[Any], Any]
+
+
+@runtime_checkable
+class DeclaredObjective(Protocol):
+    """An objective that says how it is to be called (the contract :func:`optimize` and
+    :func:`~edagait_jax.sweep.vmapped_runs` rely on; a plain function declares nothing and is
+    traced, falling back to the host once if it cannot be).
+
+    Attributes:
+      host: True: called on the host between the jitted ask and tell (numpy ``[P, D]`` in,
+        ``[P]`` or ``([P], aux)`` out: native MuJoCo, the long replay); False: a JAX function,
+        traced into the jitted generation.
+      takes_best_so_far: called as ``objective(x, best_so_far=b)`` (``b`` the run's best
+        fitness, a scalar, or ``[R]`` for R stacked runs).
+    """
+
+    host: bool
+    takes_best_so_far: bool
+
+    def prepare(self, population_size: int) -> None:
+        """One-time setup before the first generation (e.g. the normalization reference of
+        eq. 12, which needs a concrete simulation)."""
+
+    def __call__(self, x, *args, **kwargs) -> Any: ...
+
+
+@dataclasses.dataclass(frozen=True)
+class HostObjective:
+    """A host function ``fn(x [P, D] numpy) -> [P] | ([P], aux)`` declared as such: wrap a
+    numpy objective in it to run it between the jitted ask and tell without a trace attempt.
+    ``takes_best_so_far``: ``fn(x, best_so_far=b)``."""
+
+    fn: Callable[..., Any]
+    takes_best_so_far: bool = False
+    host: bool = dataclasses.field(default=True, init=False)
+
+    def prepare(self, population_size: int) -> None:
+        del population_size
+
+    def __call__(self, x, **kwargs):
+        return self.fn(x, **kwargs)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -326,32 +369,19 @@ _UNTRACEABLE = (jax.errors.TracerArrayConversionError, jax.errors.Concretization
                 jax.errors.TracerIntegerConversionError)
 
 
-def _unwrap(objective: Objective) -> Any:
-    while isinstance(objective, functools.partial):
-        objective = objective.func
-    return objective
-
-
-def _problem_of(objective: Objective) -> Any:
-    """The object ``objective`` is a method of (through ``functools.partial``s) when it names a
-    simulator ``backend``, e.g. a :class:`~edagait_jax.problem.BipedProblem`; else None."""
-    owner = getattr(_unwrap(objective), "__self__", None)
-    return owner if isinstance(getattr(owner, "backend", None), str) else None
-
-
 def is_host_objective(objective: Objective) -> bool | None:
-    """Whether ``objective`` is a host function (numpy in, numpy out), as far as it says.
+    """Whether ``objective`` is a host function (numpy in, numpy out), as it declares
+    (:class:`DeclaredObjective`: a :class:`~edagait_jax.problem.BipedProblem` on native MuJoCo,
+    a :class:`~edagait_jax.confirm.ConfirmedObjective`, a :class:`HostObjective`); None for a
+    plain function, which declares nothing."""
+    if isinstance(objective, DeclaredObjective):
+        return bool(objective.host)
+    return None
 
-    True for an objective that takes ``best_so_far`` (a
-    :class:`~edagait_jax.confirm.ConfirmedObjective`, whose long replay is native MuJoCo) and
-    for a method (or a ``functools.partial`` of one) of a problem whose ``backend`` is
-    ``"mujoco"``, e.g. ``BipedProblem(backend="mujoco").evaluate``; False for a method of a
-    problem on another backend (MJX, traced); None when it does not say.
-    """
-    if getattr(objective, "takes_best_so_far", False):
-        return True
-    problem = _problem_of(objective)
-    return None if problem is None else problem.backend == "mujoco"
+
+def takes_best_so_far(objective: Objective) -> bool:
+    """Whether ``objective`` declares that it takes the run's ``best_so_far``."""
+    return isinstance(objective, DeclaredObjective) and bool(objective.takes_best_so_far)
 
 
 def _host_step(strategy: Strategy, objective: Objective) -> Callable:
@@ -363,7 +393,7 @@ def _host_step(strategy: Strategy, objective: Objective) -> Callable:
         state, key = carry
         key, key_ask = split(key)
         population, state = strategy.ask(key_ask, state)
-        if getattr(objective, "takes_best_so_far", False):  # e.g. ConfirmedObjective
+        if takes_best_so_far(objective):  # e.g. ConfirmedObjective
             out = objective(np.asarray(population), best_so_far=np.asarray(state.best_fitness))
         else:
             out = objective(np.asarray(population))
@@ -388,7 +418,7 @@ def _auto_step(strategy: Strategy, objective: Objective) -> Callable:
         try:
             out = current[0](carry)
         except _UNTRACEABLE as e:
-            name = getattr(_unwrap(objective), "__qualname__", type(objective).__name__)
+            name = getattr(objective, "__qualname__", type(objective).__name__)
             warnings.warn(f"the objective {name} cannot be traced by JAX "
                           f"({type(e).__name__}); it is called on the host between the jitted "
                           f"ask and tell instead (pass jit_objective=False to say so)",
@@ -446,14 +476,11 @@ def _generation_step(strategy: Strategy, objective: Objective,
                      jit_objective: bool | str) -> Callable:
     """The generation step ``carry -> (carry, metrics)`` for ``objective``: the host step, the
     jitted one, or (``"auto"``, traced) the jitted one falling back to the host."""
+    if isinstance(objective, DeclaredObjective):  # its one-time setup, before any trace
+        objective.prepare(strategy.population_size)
     host = is_host_objective(objective) if jit_objective == "auto" else not jit_objective
     if host:
         return _host_step(strategy, objective)
-    problem = _problem_of(objective)
-    if problem is not None and getattr(problem, "reference", ()) is None:
-        # A problem normalizes by its nominal gait on first use, a concrete evaluation that
-        # cannot happen inside the trace: done here, as its first call would.
-        problem.ensure_reference(strategy.population_size)
     if jit_objective == "auto":  # traced, unless tracing fails
         return _auto_step(strategy, objective)
     return _jitted_step(strategy, objective)
@@ -512,9 +539,11 @@ def optimize(
     """Runs the EDA eagerly, one jitted generation at a time.
 
     Args:
-      objective: JAX objective ``[P, D] -> [P]`` (or ``-> ([P], aux)``), or a host function
-        taking numpy ``[P, D]`` and returning numpy ``[P]`` (or ``([P], aux)``), e.g.
-        ``BipedProblem(backend="mujoco").evaluate``.
+      objective: JAX objective ``[P, D] -> [P]`` (or ``-> ([P], aux)``), a host function
+        taking numpy ``[P, D]`` and returning numpy ``[P]`` (or ``([P], aux)``), or a
+        :class:`DeclaredObjective` that says which it is and is prepared before the first
+        generation, e.g. a :class:`~edagait_jax.problem.BipedProblem` itself (``optimize(
+        problem, ...)``) or its ranked objective (``problem.search_objective()``).
       strategy: an EDA.
       key: PRNG key (typed or raw uint32). Split once into an init key and the carried key.
       mean: ``[D]`` initial mean (ignored when resuming from a checkpoint).
@@ -525,10 +554,10 @@ def optimize(
       progress: report progress on stderr (:class:`Progress`: a tqdm bar on a terminal, a
         plain line every few seconds elsewhere; best cost, mean sigma, recent evaluations/s).
       jit_objective: True: a JAX function, jitted with ask and tell; False: a host function,
-        called between them; ``"auto"`` (default): a host function where
-        :func:`is_host_objective` says so (a native-backend problem's ``evaluate``), else
-        jitted (an MJX problem's ``evaluate``, a JAX function), falling back to the host once,
-        with a one-line :class:`HostObjectiveWarning`, if JAX cannot trace it.
+        called between them; ``"auto"`` (default): as the objective declares
+        (:class:`DeclaredObjective`'s ``host``: a native-backend problem, a confirmed
+        objective, a :class:`HostObjective`), else jitted (a JAX function), falling back to the
+        host once, with a one-line :class:`HostObjectiveWarning`, if JAX cannot trace it.
       callback: called with each generation's metrics dict (host scalars).
       resume: restore the newest valid checkpoint in ``run_dir`` first, if any (a corrupt newer
         one is reported, moved aside to ``RUN_DIR/checkpoints.corrupt/`` and recomputed).

@@ -154,6 +154,50 @@ class BipedProblem:
     # Static facts (class constants, not constructor arguments) -------------------------------
     num_dims: ClassVar[int] = NUM_DIMS
     decision_names: ClassVar[tuple[str, ...]] = DECISION_NAMES
+    takes_best_so_far: ClassVar[bool] = False
+
+    # The objective contract of the loop (edagait_jax.optimize.DeclaredObjective) ------------
+    @property
+    def host(self) -> bool:
+        """Whether :meth:`evaluate` runs on the host (native MuJoCo) rather than traced (MJX)."""
+        return self.backend == "mujoco"
+
+    def prepare(self, population_size: int = 1) -> None:
+        """Computes the normalization reference of eq. 12 (:meth:`ensure_reference`) now, with
+        a batch of ``population_size`` (the compiled shape the search will use)."""
+        self.ensure_reference(population_size)
+
+    def __call__(self, decisions, beta_f=None):
+        """:meth:`evaluate`: a problem is itself an objective of :func:`edagait_jax.optimize`."""
+        return self.evaluate(decisions, beta_f)
+
+    def search_objective(self, aux_names=None):
+        """The objective ``edagait optimize`` ranks gaits by, built from this problem's
+        :class:`~edagait_jax.objective.cost.ObjectiveConfig`: eq. 12 with the feasibility-first
+        rule, over ``robust_models`` perturbed robots when that is > 0
+        (:class:`~edagait_jax.robust.RobustProblem`: ``robust_risk``, ``robust_level``, fixed
+        robots from ``robust_seed`` or redrawn every generation with ``robust_redraw``, pushes
+        of ``robust_push``), with the long-replay confirmation of the would-be best gaits
+        (:class:`~edagait_jax.confirm.ConfirmedObjective`: ``replay_steps``, on
+        ``confirm_robots`` perturbed robots too). A host objective taking ``best_so_far``
+        (:class:`~edagait_jax.optimize.DeclaredObjective`).
+
+        Args:
+          aux_names: the metrics it returns beside the fitness (default: ZMP deviation,
+            torque, violation, steps walked, distance), each ``[P]``.
+        """
+        from edagait_jax import robots, robust
+        from edagait_jax.confirm import ConfirmedObjective
+
+        o, ranked = self.objective, self
+        if o.robust_models > 0:
+            ranges = robots.Perturbations(push=o.robust_push)
+            fixed = robots.sample(self.spec, ranges, o.robust_models, o.robust_seed)
+            ranked = robust.RobustProblem(self, fixed, o.robust_risk, o.robust_level,
+                                          redraw=ranges if o.robust_redraw else None,
+                                          redraw_seed=o.robust_seed)
+        return (ConfirmedObjective(ranked) if aux_names is None else
+                ConfirmedObjective(ranked, aux_names))
 
     @property
     def mjcf(self) -> str:
@@ -170,8 +214,9 @@ class BipedProblem:
         With precision ``"float64"``, jit and call it inside
         :func:`edagait_jax.sim.precision.x64_scope`.
         """
-        if isinstance(self.simulator, MjxSimulator):  # the lockstep rollout, also when segmented
-            return self.simulator.trajectory
+        traced = self.simulator.traced_trajectory()
+        if traced is not None:  # MJX's own lockstep rollout
+            return traced
         rollout = make_mjx_rollout(self.spec, self.gait, self.precision)
         to_traj = make_trajectory_fn(self.spec, load_model(self.spec))
         return lambda decision: to_traj(rollout(decision))
@@ -192,15 +237,18 @@ class BipedProblem:
         simulator is built for this call.
         """
         sim = self.simulator
-        if not isinstance(sim, NativeSimulator):
+        if self.backend != "mujoco":
             sim = NativeSimulator(self.spec, self.gait)
         return sim.trajectories(decisions)
 
-    def raw_metrics(self, decisions) -> dict[str, jax.Array]:
-        """Simulate ``decisions [P, D]``; return the un-normalized metrics, dict of ``[P]``."""
+    def raw_metrics(self, decisions, robots=None) -> dict[str, jax.Array]:
+        """Simulate ``decisions [P, D]``; return the un-normalized metrics, dict of ``[P]``
+        (``[P, M]`` on M ``robots``, :class:`~edagait_jax.robots.Robots`)."""
         x = jnp.asarray(decisions, jnp.float32)
         if x.ndim != 2 or x.shape[1] != self.num_dims:
             raise ValueError(f"decisions must have shape [P, {self.num_dims}], got {x.shape}")
+        if robots is not None:
+            return self.simulator.evaluate(np.asarray(x), self.gait_metrics, robots)
         return self.simulator.evaluate(x, self.gait_metrics)
 
     def reset_compiled(self):

@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from edagait_jax.eda import STRATEGY_INFO, Strategy
-from edagait_jax.optimize import generation_metrics
+from edagait_jax.optimize import DeclaredObjective, generation_metrics, takes_best_so_far
 
 
 class RunGroup:
@@ -90,8 +90,13 @@ class RunGroup:
         return f
 
 
+def _prepare(objective, population_size: int) -> None:
+    if isinstance(objective, DeclaredObjective):
+        objective.prepare(population_size)
+
+
 def _evaluate(objective, x, best_so_far):
-    if getattr(objective, "takes_best_so_far", False):  # long-replay confirmation per run
+    if takes_best_so_far(objective):  # long-replay confirmation per run
         out = objective(x, best_so_far=best_so_far)
     else:
         out = objective(x)
@@ -141,6 +146,7 @@ def vmapped_runs(
     t0 = time.perf_counter()
     group = RunGroup(strategy, seeds, learning_rates, mean, std, stds)
     r, p = group.runs, group.population
+    _prepare(objective, r * p)
     metrics_fn = jax.jit(jax.vmap(generation_metrics))
     history = []
     for g in range(num_generations):
@@ -190,6 +196,7 @@ def vmapped_groups(
     if len(pops) != 1:
         raise ValueError(f"every group must have the same population; got {sorted(pops)}")
     sizes = [grp.runs * grp.population for grp in groups]
+    _prepare(objective, sum(sizes))
     cuts = np.cumsum(sizes)[:-1]
     histories: list[list[np.ndarray]] = [[] for _ in groups]
     for g in range(num_generations):

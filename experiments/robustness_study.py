@@ -6,7 +6,7 @@
     python experiments/robustness_study.py --quick --out /tmp/rs nominal     # a smoke test
 
 Every gait (``nominal`` is the nominal IK gait of the paper preset; any other argument a gait
-file) meets the same ``--num`` robots drawn from :class:`edagait_jax.robust.Perturbations` with
+file) meets the same ``--num`` robots drawn from :class:`edagait_jax.robots.Perturbations` with
 ``--seed`` (by default 12345, not the seed 0 that ``--robust K`` optimizes against, so these
 are fresh robots). Per gait:
 
@@ -23,7 +23,6 @@ Writes ``OUT/robustness.md``, ``OUT/robustness.json`` and ``OUT/robustness.png``
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 import time
@@ -34,10 +33,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from edagait_jax import robots as rb  # noqa: E402
 from edagait_jax import robust, runs  # noqa: E402
 from edagait_jax.config import preset  # noqa: E402
 from edagait_jax.objective.cost import INFEASIBLE  # noqa: E402
 from edagait_jax.runs.gaitfile import load_gait  # noqa: E402
+from edagait_jax.sim.replay import Replay  # noqa: E402
 
 
 def main(argv=None):
@@ -69,11 +70,11 @@ def main(argv=None):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    ranges = robust.Perturbations()
-    ps = robust.sample(cfg.spec, ranges, args.num, args.seed)
+    ranges = rb.Perturbations()
+    ps = rb.sample(cfg.spec, ranges, args.num, args.seed)
     o = cfg.objective
-    rep = robust.PerturbedReplay(cfg.spec, cfg.gait, args.steps,
-                                 height_ratio=o.fall_height_ratio, max_pitch=o.fall_pitch)(x, ps)
+    rep = Replay(cfg.spec, cfg.gait, args.steps,
+                 height_ratio=o.fall_height_ratio, max_pitch=o.fall_pitch)(x, ps)
     rp = robust.RobustProblem(prob, ps)
     per_gait = [rp.raw_metrics_per_model(x[i:i + 1]) for i in range(len(x))]  # bounded memory
     per = {k: np.concatenate([d[k] for d in per_gait]) for k in per_gait[0]}
@@ -99,7 +100,7 @@ def main(argv=None):
             cost_q75=float(np.quantile(c, 0.75)) if c.size else float("nan"),
             exact_cost=float(np.asarray(exact)[i])))
     lines = [f"{args.num} perturbed robots (seed {args.seed}; ranges: "
-             f"{json.dumps(dataclasses.asdict(ranges))}), {args.steps}-step replays; "
+             f"{json.dumps(ranges.as_dict())}), {args.steps}-step replays; "
              f"{wall:.0f} s.", "",
              f"| gait | walks {args.steps} steps | 95 % CI | steps walked: median, 10th pct | "
              "feasible on (4-step evaluation) | cost on those: median | IQR | cost on the exact "

@@ -15,6 +15,7 @@ import pytest
 from edagait_jax import eda
 from edagait_jax.checkpoint import checkpoint_steps
 from edagait_jax.optimize import (
+    HostObjective,
     HostObjectiveWarning,
     Progress,
     is_host_objective,
@@ -255,13 +256,22 @@ def test_progress_bar_on_a_terminal_shows_the_recent_rate():
 
 
 class _Problem:
-    """A stand-in problem: ``evaluate`` is JAX on "mjx", numpy on "mujoco"; it notes what it
-    was called with."""
+    """A stand-in problem declaring the objective contract (DeclaredObjective): JAX on "mjx",
+    numpy on "mujoco"; it notes what it was called with and whether it was prepared."""
+
+    takes_best_so_far = False
 
     def __init__(self, backend):
-        self.backend, self.seen = backend, []
+        self.backend, self.seen, self.prepared = backend, [], []
 
-    def evaluate(self, x):
+    @property
+    def host(self):
+        return self.backend == "mujoco"
+
+    def prepare(self, population_size):
+        self.prepared.append(population_size)
+
+    def __call__(self, x):
         self.seen.append(type(x))
         if self.backend == "mjx":
             return jnp.sum(x**2, axis=-1)
@@ -269,29 +279,37 @@ class _Problem:
 
 
 def test_auto_picks_host_or_jit_by_what_the_objective_is(strategy):
-    """jit_objective="auto": a method of a problem on the native backend is called on the host
-    with numpy arrays (no warning); one on MJX is traced into the jitted step; a plain function
-    that cannot be traced falls back to the host once, with one HostObjectiveWarning, and gives
-    what jit_objective=False gives."""
+    """jit_objective="auto" follows the declared contract: an objective declaring host=True (a
+    problem on the native backend) is called on the host with numpy arrays (no warning, no
+    trace attempt); one declaring host=False (MJX) is traced into the jitted step; both are
+    prepared once, before the first generation, with the population size; a plain function
+    declares nothing: it is traced, and one that cannot be falls back to the host once, with
+    one HostObjectiveWarning, giving what jit_objective=False gives (or what HostObjective
+    declares)."""
     native, mjx = _Problem("mujoco"), _Problem("mjx")
-    assert is_host_objective(native.evaluate) is True and is_host_objective(mjx.evaluate) is False
+    assert is_host_objective(native) is True and is_host_objective(mjx) is False
     assert is_host_objective(sum_sq_numpy) is None
+    assert is_host_objective(HostObjective(sum_sq_numpy)) is True
     with warnings.catch_warnings():
         warnings.simplefilter("error", HostObjectiveWarning)
-        optimize(native.evaluate, strategy, jax.random.key(1), MEAN0, 1.0, 3, progress=False)
-        optimize(mjx.evaluate, strategy, jax.random.key(1), MEAN0, 1.0, 3, progress=False)
+        optimize(native, strategy, jax.random.key(1), MEAN0, 1.0, 3, progress=False)
+        optimize(mjx, strategy, jax.random.key(1), MEAN0, 1.0, 3, progress=False)
+        declared = optimize(HostObjective(sum_sq_numpy), strategy, jax.random.key(1), MEAN0,
+                            1.0, 5, progress=False)
     assert native.seen == [np.ndarray] * 3
     assert len(mjx.seen) == 1 and issubclass(mjx.seen[0], jax.core.Tracer)  # traced once
+    assert native.prepared == mjx.prepared == [strategy.population_size]
     with pytest.warns(HostObjectiveWarning, match="cannot be traced") as rec:
         auto = optimize(sum_sq_numpy, strategy, jax.random.key(1), MEAN0, 1.0, 5, progress=False)
     assert len(rec) == 1
     host = optimize(sum_sq_numpy, strategy, jax.random.key(1), MEAN0, 1.0, 5, progress=False,
                     jit_objective=False)
     _assert_same(auto.state, host.state)
+    _assert_same(declared.state, host.state)
 
 
 def test_readme_python_api_on_the_native_backend():
-    """The README's ``edagait_jax.optimize(problem.evaluate, eda, key, mean, std, generations)``
+    """The README's ``edagait_jax.optimize(problem, eda, key, mean, std, generations)``
     runs as written on the native backend (a host function, detected without a warning), at
     P = 8 and one walking step; the result prints as a few lines, no arrays."""
     import edagait_jax
@@ -302,7 +320,7 @@ def test_readme_python_api_on_the_native_backend():
                  learning_rate=0.01, lower=problem.lower, upper=problem.upper)
     with warnings.catch_warnings():
         warnings.simplefilter("error", HostObjectiveWarning)
-        result = edagait_jax.optimize(problem.evaluate, eda_, jax.random.key(0),
+        result = edagait_jax.optimize(problem, eda_, jax.random.key(0),
                                       problem.nominal(), 0.02, 2, progress=False)
     assert len(result.records) == 2 and float(result.state.best_fitness) < 1000
     text = repr(result)
@@ -352,7 +370,7 @@ def test_readme_checkpointed_snippet_runs_twice_in_a_row(tmp_path, monkeypatch, 
 @pytest.mark.skipif(os.environ.get("EDAGAIT_MJX_TESTS") != "1",
                     reason="MJX compile is ~40 s on CPU; set EDAGAIT_MJX_TESTS=1")
 def test_readme_python_api_on_mjx():
-    """The same call on MJX: ``problem.evaluate`` is traced into the jitted step (no fallback
+    """The same call on MJX: the problem is traced into the jitted step (no fallback
     warning), its normalization reference computed before the trace."""
     import edagait_jax
     from edagait_jax import BipedProblem, GaitConfig, pbilc
@@ -362,7 +380,7 @@ def test_readme_python_api_on_mjx():
                  learning_rate=0.01, lower=problem.lower, upper=problem.upper)
     with warnings.catch_warnings():
         warnings.simplefilter("error", HostObjectiveWarning)
-        result = edagait_jax.optimize(problem.evaluate, eda_, jax.random.key(0),
+        result = edagait_jax.optimize(problem, eda_, jax.random.key(0),
                                       problem.nominal(), 0.02, 2, progress=False)
     assert len(result.records) == 2 and float(result.state.best_fitness) < 1000
     assert problem.reference is not None

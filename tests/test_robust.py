@@ -1,6 +1,8 @@
-"""Perturbed physics (edagait_jax.robust): the laws the robustness check rests on.
+"""Perturbed robots (edagait_jax.robots, edagait_jax.robust): the laws the robustness check
+rests on.
 
-* the all-zero perturbation is the plain model: the replay equals LongReplay bit for bit;
+* the all-identity robots are the plain model: the replay on them equals the plain replay bit
+  for bit;
 * the batched replay (one MjModel per rollout) equals M separate replays of single models, and
   MJX with a batched model (vmapped fields) equals each robot simulated alone on MJX;
 * a seeded perturbation set is the same every time, and another seed gives another;
@@ -18,11 +20,14 @@ import os
 import numpy as np
 import pytest
 
+from edagait_jax import robots as rb
 from edagait_jax import robust
 from edagait_jax.biped.gait import GaitConfig
 from edagait_jax.biped.spec import BipedSpec
+from edagait_jax.confirm import RobotsReplay
 from edagait_jax.problem import BipedProblem
-from edagait_jax.sim.replay import LongReplay
+from edagait_jax.runs.gaitfile import check_line
+from edagait_jax.sim.replay import Replay
 
 SPEC, GAIT = BipedSpec(), GaitConfig()
 STEPS = 8
@@ -36,19 +41,19 @@ def gaits():
 
 @pytest.fixture(scope="module")
 def replay():
-    return robust.PerturbedReplay(SPEC, GAIT, STEPS)
+    return Replay(SPEC, GAIT, STEPS)
 
 
 def test_zero_perturbation_is_the_plain_replay_bit_for_bit(gaits, replay):
-    plain = LongReplay(SPEC, GAIT, STEPS)(gaits)
-    got = replay(gaits, robust.zero(3))
+    plain = Replay(SPEC, GAIT, STEPS)(gaits)
+    got = replay(gaits, rb.zero(3))
     for a, b in zip(plain, got, strict=True):
         for i in range(3):
             np.testing.assert_array_equal(np.asarray(b)[:, i], np.asarray(a))
 
 
 def test_batched_models_match_separate_replays(gaits, replay):
-    ps = robust.sample(SPEC, robust.Perturbations(), 4, seed=7)
+    ps = rb.sample(SPEC, rb.Perturbations(), 4, seed=7)
     batched = replay(gaits, ps)
     for i in range(4):
         alone = replay(gaits, ps.row(i))
@@ -57,13 +62,13 @@ def test_batched_models_match_separate_replays(gaits, replay):
 
 
 def test_seeded_sets_are_reproducible():
-    a = robust.sample(SPEC, robust.Perturbations(), 5, seed=3)
-    b = robust.sample(SPEC, robust.Perturbations(), 5, seed=3)
-    c = robust.sample(SPEC, robust.Perturbations(), 5, seed=4)
-    for u, v in zip(a, b, strict=True):
+    a = rb.sample(SPEC, rb.Perturbations(), 5, seed=3)
+    b = rb.sample(SPEC, rb.Perturbations(), 5, seed=3)
+    c = rb.sample(SPEC, rb.Perturbations(), 5, seed=4)
+    for u, v in zip(a.fields.values(), b.fields.values(), strict=True):
         np.testing.assert_array_equal(u, v)
     assert not np.array_equal(a.mass_scale, c.mass_scale)
-    p = robust.Perturbations()
+    p = rb.Perturbations()
     assert np.all(np.abs(a.mass_scale - 1) <= p.mass)
     assert np.all((a.friction >= 0.5) & (a.friction <= 1.2))
     assert np.all(np.abs(np.rad2deg(a.slope)) <= p.slope_deg)
@@ -71,10 +76,10 @@ def test_seeded_sets_are_reproducible():
 
 def test_each_field_changes_the_model_as_documented(replay):
     base = replay.model
-    ps = robust.zero(1)._replace(mass_scale=np.full((1, 7), 1.1), friction=np.array([0.6]),
-                                 kp_scale=np.full((1, 6), 0.9), slope=np.array([0.05]),
-                                 torso_com_shift=np.array([0.01]))
-    m = robust.perturbed_model(base, ps, 0)
+    ps = rb.zero(1).replace(mass_scale=np.full((1, 7), 1.1), friction=np.array([0.6]),
+                                kp_scale=np.full((1, 6), 0.9), slope=np.array([0.05]),
+                                torso_com_shift=np.array([0.01]))
+    m = rb.perturbed_model(base, ps, 0)
     t = base.body("torso").id
     assert m.body_mass[t] == pytest.approx(1.1 * base.body_mass[t])
     np.testing.assert_allclose(m.body_inertia[t], 1.1 * base.body_inertia[t])
@@ -91,9 +96,9 @@ def test_lag_and_play_by_hand():
     u = np.zeros((5, 6))
     u[1:, 0] = 1.0  # a unit step on joint 0
     u[:, 1] = [0.0, 0.3, 0.6, 0.4, 0.0]
-    ps = robust.zero(1)._replace(lag=np.array([[0.005, 0, 0, 0, 0, 0]]),
-                                 backlash=np.array([[0, 0.2, 0, 0, 0, 0]]))
-    y = robust.perturbed_targets(u, ps, 0, dt=0.005)
+    ps = rb.zero(1).replace(lag=np.array([[0.005, 0, 0, 0, 0, 0]]),
+                                backlash=np.array([[0, 0.2, 0, 0, 0, 0]]))
+    y = rb.servo_targets(u, ps.row(0), dt=0.005)[0]
     np.testing.assert_allclose(y[:, 0], [0, 0.5, 0.75, 0.875, 0.9375])  # a = dt/(tau+dt) = 1/2
     # play of width 0.2: the output follows only once the input is 0.1 away
     np.testing.assert_allclose(y[:, 1], [0.0, 0.2, 0.5, 0.5, 0.1])
@@ -101,7 +106,7 @@ def test_lag_and_play_by_hand():
 
 
 def test_a_steep_uphill_makes_the_nominal_gait_fall(gaits, replay):
-    ps = robust.zero(2)._replace(slope=np.array([0.0, math.radians(25.0)]))
+    ps = rb.zero(2).replace(slope=np.array([0.0, math.radians(25.0)]))
     res = replay(gaits[:1], ps)
     assert bool(res.walks[0, 0]) and not bool(res.walks[0, 1])
 
@@ -113,16 +118,16 @@ def test_push_schedule_by_hand():
     xfrc_applied; a zero force is no push. sample() draws the pushes after every other field
     (push = 0 leaves the robots as they were) and inside their ranges; bad ranges are errors."""
     dt = 0.005
-    ps = robust.zero(4)._replace(push_at=np.array([0.1, 0.5, 0.9, 0.52]),
-                                 push_force=np.array([5.0, 0.0, -3.0, 2.0]))
-    start, stop, force = robust.push_schedule(ps, 20, dt, 0.012)  # n_push = round(2.4) = 2
+    ps = rb.zero(4).replace(push_at=np.array([0.1, 0.5, 0.9, 0.52]),
+                                push_force=np.array([5.0, 0.0, -3.0, 2.0]))
+    start, stop, force = rb.push_schedule(ps, 20, dt, 0.012)  # n_push = round(2.4) = 2
     np.testing.assert_allclose(start, np.array([1.5, 9.5, 17.5, 9.5]) * dt)
     np.testing.assert_allclose(stop, np.array([3.5, 11.5, 19.5, 11.5]) * dt)
     np.testing.assert_array_equal(force, ps.push_force)
-    s1, t1, _ = robust.push_schedule(ps, 20, dt, 0.001)  # shorter than a step: one step
+    s1, t1, _ = rb.push_schedule(ps, 20, dt, 0.001)  # shorter than a step: one step
     np.testing.assert_allclose(t1 - s1, dt)
     model = robust_model()
-    xf = robust.push_xfrc(model, ps, 20, dt, 0.05).reshape(4, 20, model.nbody, 6)
+    xf = rb.push_xfrc(model, ps, 20, dt, 0.05).reshape(4, 20, model.nbody, 6)
     torso = model.body("torso").id
     want = np.zeros((4, 20))
     want[0, 2:12], want[2, 18:], want[3, 10:20] = 5.0, -3.0, 2.0  # 10 steps; cut at step 20
@@ -130,27 +135,27 @@ def test_push_schedule_by_hand():
     xf[:, :, torso, 0] = 0.0
     assert not xf.any()  # nothing but the torso's fx
     # model_fields: the push fields only when some robot is pushed, then the same schedule
-    assert not any(k.startswith("push") for k in robust.model_fields(model, robust.zero(2)))
-    f = robust.model_fields(model, ps, dt, num_steps=20, push_duration=0.012)
+    assert not any(k.startswith("push") for k in rb.model_fields(model, rb.zero(2)))
+    f = rb.model_fields(model, ps, dt, num_steps=20, push_duration=0.012)
     for k, v in zip(("push_start", "push_stop", "push_force"), (start, stop, force),
                     strict=True):
         np.testing.assert_array_equal(f[k], v)
     with pytest.raises(ValueError, match="num_steps"):
-        robust.model_fields(model, ps, dt)
+        rb.model_fields(model, ps, dt)
     # sampling: the robots of push = 0, then the pushes
-    a = robust.sample(SPEC, robust.Perturbations(), 50, seed=5)
-    b = robust.sample(SPEC, robust.Perturbations(push=20.0), 50, seed=5)
-    for u, v in zip(a[:7], b[:7], strict=True):
+    a = rb.sample(SPEC, rb.Perturbations(), 50, seed=5)
+    b = rb.sample(SPEC, rb.Perturbations(push=20.0), 50, seed=5)
+    for u, v in zip(list(a.fields.values())[:7], list(b.fields.values())[:7], strict=True):
         np.testing.assert_array_equal(u, v)
     assert not a.push_force.any() and np.all(a.push_at == 0.5)
     assert np.all((b.push_at >= 0.1) & (b.push_at <= 0.9)) and np.all(np.abs(b.push_force) <= 20)
     assert (b.push_force > 0).any() and (b.push_force < 0).any()
     assert np.array_equal(b.rows([3, 7]).push_force, b.push_force[[3, 7]])
-    assert not robust.zero(3).push_force.any()
+    assert not rb.zero(3).push_force.any()
     for bad in (dict(push=-1.0), dict(push=math.nan), dict(push_duration=0.0),
                 dict(push_duration=math.inf)):
         with pytest.raises(ValueError, match="push"):
-            robust.Perturbations(**bad)
+            rb.Perturbations(**bad)
 
 
 def test_a_backward_push_makes_the_nominal_gait_fall(gaits, replay):
@@ -158,9 +163,9 @@ def test_a_backward_push_makes_the_nominal_gait_fall(gaits, replay):
     2 N*s, 1 m/s on the 2 kg robot): the pushed nominal gait walks until the push, then falls;
     the unpushed robot of the same (pushed) batch is the plain replay bit for bit (a zero force
     is no push)."""
-    ps = robust.zero(2)._replace(push_force=np.array([0.0, -20.0]), push_at=np.full(2, 0.5))
+    ps = rb.zero(2).replace(push_force=np.array([0.0, -20.0]), push_at=np.full(2, 0.5))
     res = replay(gaits[:1], ps)
-    plain = LongReplay(SPEC, GAIT, STEPS)(gaits[:1])
+    plain = Replay(SPEC, GAIT, STEPS)(gaits[:1])
     for a, b in zip(plain, res, strict=True):
         np.testing.assert_array_equal(np.asarray(b)[:, 0], np.asarray(a))
     assert bool(res.walks[0, 0]) and not bool(res.walks[0, 1])
@@ -181,8 +186,8 @@ def test_a_push_adds_its_impulse_to_the_momentum(problem, gaits):
     ctrl, qpos, qvel = sim.controls(gaits[:1])
     n, tau = ctrl.shape[1], 0.05
     forces = np.array([0.0, 60.0, -60.0])
-    ps = robust.zero(3)._replace(push_force=forces, push_at=np.full(3, 0.5))
-    xfrc = robust.push_xfrc(model, ps, n, dt, tau)
+    ps = rb.zero(3).replace(push_force=forces, push_at=np.full(3, 0.5))
+    xfrc = rb.push_xfrc(model, ps, n, dt, tau)
     smp = sim.rollout(np.repeat(ctrl, 3, 0), np.repeat(qpos, 3, 0), np.repeat(qvel, 3, 0),
                       xfrc=xfrc)
     k0, k1 = n // 2, n // 2 + round(tau / dt)
@@ -206,16 +211,16 @@ def test_a_push_adds_its_impulse_to_the_momentum(problem, gaits):
 
 
 def test_robustness_summary_and_bad_ranges(gaits):
-    out = robust.robustness(SPEC, GAIT, gaits[:1], robust.Perturbations(), 6, seed=0,
+    out = robust.robustness(SPEC, GAIT, gaits[:1], rb.Perturbations(), 6, seed=0,
                             num_steps=STEPS)
     assert out["walks"].shape == (1, 6)
     lo, hi = out["interval"][0]
     assert 0 <= lo <= out["success_rate"][0] <= hi <= 1
     assert robust.wilson_interval(10, 10)[1] == 1.0
     with pytest.raises(ValueError, match="friction"):
-        robust.Perturbations(friction=(1.2, 0.5))
+        rb.Perturbations(friction=(1.2, 0.5))
     with pytest.raises(ValueError, match="mass"):
-        robust.Perturbations(mass=1.5)
+        rb.Perturbations(mass=1.5)
 
 
 def test_the_robustness_command(tmp_path, gaits, capsys):
@@ -256,7 +261,7 @@ def problem():
 
 
 def test_robust_problem_with_zero_perturbation_is_the_plain_objective(problem, gaits):
-    rp = robust.RobustProblem(problem, robust.zero(1))
+    rp = robust.RobustProblem(problem, rb.zero(1))
     f0, m0 = problem.evaluate(gaits)
     f1, m1 = rp.evaluate(gaits)
     np.testing.assert_array_equal(np.asarray(f1), np.asarray(f0))
@@ -265,7 +270,7 @@ def test_robust_problem_with_zero_perturbation_is_the_plain_objective(problem, g
 
 
 def test_robust_metrics_batched_match_each_model_alone(problem, gaits):
-    ps = robust.sample(SPEC, robust.Perturbations(), 3, seed=1)
+    ps = rb.sample(SPEC, rb.Perturbations(), 3, seed=1)
     both = robust.RobustProblem(problem, ps).raw_metrics_per_model(gaits)
     for i in range(3):
         alone = robust.RobustProblem(problem, ps.row(i)).raw_metrics_per_model(gaits)
@@ -274,7 +279,7 @@ def test_robust_metrics_batched_match_each_model_alone(problem, gaits):
 
 
 def test_robust_aggregates(problem, gaits):
-    ps = robust.sample(SPEC, robust.Perturbations(mass=0.05, slope_deg=0.5), 4, seed=2)
+    ps = rb.sample(SPEC, rb.Perturbations(mass=0.05, slope_deg=0.5), 4, seed=2)
     per = robust.RobustProblem(problem, ps).raw_metrics_per_model(gaits)
     flat = {k: np.asarray(v).reshape(-1) for k, v in per.items()}
     fit, cost = problem.cost(flat)
@@ -287,8 +292,9 @@ def test_robust_aggregates(problem, gaits):
         np.testing.assert_allclose(np.asarray(f)[~ok], fit.max(1)[~ok], rtol=1e-6)
     import types
 
-    with pytest.raises(ValueError, match="lockstep"):  # a segmented simulator, say
-        robust.RobustProblem(types.SimpleNamespace(simulator=object()), robust.zero(1))
+    no_robots = types.SimpleNamespace(supports_robots=False)  # a segmented simulator, say
+    with pytest.raises(ValueError, match="lockstep"):
+        robust.RobustProblem(types.SimpleNamespace(simulator=no_robots), rb.zero(1))
 
 
 def test_robust_host_objective_and_its_errors(gaits):
@@ -303,11 +309,11 @@ def test_robust_host_objective_and_its_errors(gaits):
     prob = runs.make_problem(cfg)
     prob.ensure_reference()
     obj = runs.host_objective(prob)
-    assert isinstance(obj.problem, robust.RobustProblem) and obj.problem.perturbations.num == 2
+    assert isinstance(obj.problem, robust.RobustProblem) and obj.problem.robots.num == 2
     fitness, aux = obj(gaits, best_so_far=np.inf)
     assert fitness.shape == (2,) and np.all(np.isfinite(fitness))
     pushed = runs.host_objective(runs.make_problem(cfg.with_overrides(
-        {"objective.robust_push": "5"}))).problem.perturbations
+        {"objective.robust_push": "5"}))).problem.robots
     assert np.all(np.abs(pushed.push_force) <= 5) and np.any(pushed.push_force != 0)
     with pytest.raises(ConfigError, match="robust_push"):
         preset("paper").with_overrides({"objective.robust_push": "-1"})
@@ -318,9 +324,9 @@ def test_robust_host_objective_and_its_errors(gaits):
 
 
 def test_chunked_replays_equal_one_chunk(gaits):
-    ps = robust.sample(SPEC, robust.Perturbations(), 5, seed=11)
-    a = robust.PerturbedReplay(SPEC, GAIT, 4, chunk=2)(gaits, ps)
-    b = robust.PerturbedReplay(SPEC, GAIT, 4, chunk=64)(gaits, ps)
+    ps = rb.sample(SPEC, rb.Perturbations(), 5, seed=11)
+    a = Replay(SPEC, GAIT, 4, chunk=2)(gaits, ps)
+    b = Replay(SPEC, GAIT, 4, chunk=64)(gaits, ps)
     for u, v in zip(a, b, strict=True):
         np.testing.assert_array_equal(u, v)
 
@@ -336,7 +342,7 @@ def test_optimize_refuses_robust_on_segmented_mjx_before_compiling(tmp_path, cap
 
 
 def test_jax_servo_filter_is_the_scipy_recurrence():
-    """sim.mjx.servo_filter (the MJX path, one lax.scan) = robust.perturbed_targets (scipy's
+    """sim.mjx.servo_filter (the MJX path, one lax.scan) = robots.servo_targets (scipy's
     lfilter, then the play operator), in float64; lag 0 and play 0 leave a joint exactly as is."""
     import jax.numpy as jnp
 
@@ -345,10 +351,10 @@ def test_jax_servo_filter_is_the_scipy_recurrence():
 
     rng = np.random.default_rng(0)
     u = np.cumsum(rng.normal(0, 0.01, (120, 6)), axis=0)
-    ps = robust.zero(1)._replace(lag=np.array([[0.0, 0.005, 0.02, 0.0, 0.01, 0.0]]),
-                                 backlash=np.array([[0.0, 0.0, 0.01, 0.0175, 0.004, 0.0]]))
-    want = robust.perturbed_targets(u, ps, 0, dt=0.005)
-    f = robust.model_fields(robust_model(), ps, 0.005)
+    ps = rb.zero(1).replace(lag=np.array([[0.0, 0.005, 0.02, 0.0, 0.01, 0.0]]),
+                            backlash=np.array([[0.0, 0.0, 0.01, 0.0175, 0.004, 0.0]]))
+    want = rb.servo_targets(u, ps.row(0), dt=0.005)[0]
+    f = rb.model_fields(robust_model(), ps, 0.005)
     with P.x64_scope("float64"):
         got = np.asarray(servo_filter(jnp.asarray(u), f["lag_a"][0], f["backlash"][0]))
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-14)
@@ -369,8 +375,8 @@ def mjx_robust():
     MJX tests below check the push fields too."""
     prob = BipedProblem(gait=GaitConfig(num_steps=1), backend="mjx", precision="float64")
     x = np.stack([prob.nominal(), prob.nominal() + 0.01]).astype(np.float32)
-    ps = robust.sample(SPEC, robust.Perturbations(push=20.0), 3, seed=1)
-    ps = ps._replace(push_force=ps.push_force * np.array([1.0, 0.0, 1.0]))
+    ps = rb.sample(SPEC, rb.Perturbations(push=20.0), 3, seed=1)
+    ps = ps.replace(push_force=ps.push_force * np.array([1.0, 0.0, 1.0]))
     rp = robust.RobustProblem(prob, ps)
     return prob, x, ps, rp, rp.raw_metrics_per_model(x)
 
@@ -387,20 +393,22 @@ def test_mjx_batched_models_match_each_model_alone(mjx_robust):
     from edagait_jax.sim import precision as P
     from edagait_jax.sim.controls import control_times
     from edagait_jax.sim.mjx import make_mjx_parts, samples_from_records
+    from edagait_jax.sim.trajectory import make_trajectory_fn
 
     prob, x, ps, _, batched = mjx_robust
     parts = make_mjx_parts(SPEC, prob.gait, "float64")
     base = robust_model()
-    push = robust.push_schedule(ps, len(control_times(SPEC, prob.gait)), SPEC.timestep, 0.1)
+    push = rb.push_schedule(ps, len(control_times(SPEC, prob.gait)), SPEC.timestep, 0.1)
     with P.x64_scope("float64"):
         run = jax.jit(lambda model, d, ctrl, push: parts.advance(d, ctrl, model, push)[1])
-        score = jax.jit(lambda a, smp: prob.gait_metrics(a, prob.simulator._to_traj(smp)))
+        to_traj = make_trajectory_fn(SPEC, base)
+        score = jax.jit(lambda a, smp: prob.gait_metrics(a, to_traj(smp)))
         for i in range(ps.num):
-            model = mjx.put_model(robust.perturbed_model(base, ps, i))
+            model = mjx.put_model(rb.perturbed_model(base, ps, i))
             for a in range(x.shape[0]):
                 d, ctrl = parts.start(jnp.asarray(x[a]))
-                c = robust.perturbed_targets(np.asarray(ctrl).reshape(-1, ctrl.shape[-1]), ps,
-                                             i, SPEC.timestep).reshape(ctrl.shape)
+                c = rb.servo_targets(np.asarray(ctrl).reshape(-1, ctrl.shape[-1]), ps.row(i),
+                                     SPEC.timestep)[0].reshape(ctrl.shape)
                 smp = samples_from_records(run(model, d, jnp.asarray(c),
                                                tuple(float(v[i]) for v in push)))
                 alone = score(jnp.asarray(x[a]), smp)
@@ -415,7 +423,7 @@ def test_mjx_zero_perturbation_is_the_plain_mjx_evaluation(mjx_robust):
     """The identity robot on MJX's batched model = the plain MJX evaluation (the model fields
     are program inputs there, constants here: equal to float rounding)."""
     prob, x, _, _, _ = mjx_robust
-    rp = robust.RobustProblem(prob, robust.zero(1))
+    rp = robust.RobustProblem(prob, rb.zero(1))
     per = rp.raw_metrics_per_model(x)
     plain = prob.raw_metrics(x)
     for k in ("zmp_dev", "torque", "violation", "distance"):
@@ -436,7 +444,7 @@ def test_mjx_robust_ranks_like_native(mjx_robust):
     np.testing.assert_array_equal(batched["violation"] > 0, nat["violation"] > 0)
     pushed = ps.push_force != 0
     assert pushed.any() and np.all(ps.push_force[pushed] < 0)
-    free = robust.RobustProblem(native, ps._replace(push_force=0 * ps.push_force))
+    free = robust.RobustProblem(native, ps.replace(push_force=0 * ps.push_force))
     unpushed = free.raw_metrics_per_model(x)
     np.testing.assert_array_equal(unpushed["distance"][:, ~pushed], nat["distance"][:, ~pushed])
     assert np.all(unpushed["distance"][:, pushed] > 1.05 * nat["distance"][:, pushed])
@@ -463,7 +471,7 @@ def test_a_robust_run_says_what_it_ranked(tmp_path, capsys):
 
 def _rows_of(ps):
     """Each robot of a set as one tuple of all its drawn numbers (a robot's identity)."""
-    return {tuple(np.concatenate([np.ravel(np.asarray(f)[i]) for f in ps]).round(12))
+    return {tuple(np.concatenate([np.ravel(np.asarray(f)[i]) for f in ps.fields.values()]).round(12))
             for i in range(ps.num)}
 
 
@@ -474,10 +482,10 @@ def test_the_checks_robots_are_none_a_robust_run_trains_on(problem, gaits):
     from edagait_jax import runs
     from edagait_jax.config import ConfigError, preset
 
-    check = robust.check_robots(SPEC, 200, 12345)
-    assert check.num == 200 and _rows_of(check) == _rows_of(robust.check_robots(SPEC, 200, 12345))
+    check = rb.check_robots(SPEC, 200, 12345)
+    assert check.num == 200 and _rows_of(check) == _rows_of(rb.check_robots(SPEC, 200, 12345))
     first = np.asarray(check.mass_scale)[:, 0]
-    training = [robust.sample(SPEC, robust.Perturbations(), 64, s) for s in (0, 1, 2, 12345)]
+    training = [rb.sample(SPEC, rb.Perturbations(), 64, s) for s in (0, 1, 2, 12345)]
     cfg = preset("paper").with_overrides({"objective.robust_models": "8", "eda.backend":
                                           "mujoco", "objective.robust_redraw": "true",
                                           "objective.replay_steps": "0"})
@@ -498,15 +506,15 @@ def test_redrawn_robots_are_common_within_a_generation_and_new_across(problem, g
     """robust_redraw: every gait of one population meets the same K robots (evaluating a gait
     alone or in its population gives one fitness only if the robots are the population's), a
     new population meets new robots, and the same population (a resumed run) the same ones."""
-    ranges = robust.Perturbations()
-    rp = robust.RobustProblem(problem, robust.sample(SPEC, ranges, 3, 0), redraw=ranges,
+    ranges = rb.Perturbations()
+    rp = robust.RobustProblem(problem, rb.sample(SPEC, ranges, 3, 0), redraw=ranges,
                               redraw_seed=0)
     pop = np.concatenate([gaits, gaits[:1] + 0.005]).astype(np.float32)
     a, b = rp.generation_robots(pop), rp.generation_robots(pop.copy())
     assert _rows_of(a) == _rows_of(b) and a.num == 3
     assert not _rows_of(a) & _rows_of(rp.generation_robots(pop[::-1].copy()))
     f, _ = rp.evaluate(pop)
-    assert _rows_of(rp.perturbations) == _rows_of(a)  # the robots of the evaluation
+    assert _rows_of(rp.robots) == _rows_of(a)  # the robots of the evaluation
     fixed = robust.RobustProblem(problem, a)  # the same robots, fixed: the same fitnesses
     np.testing.assert_array_equal(np.asarray(f), np.asarray(fixed.evaluate(pop)[0]))
 
@@ -515,12 +523,12 @@ def test_check_by_hand_from_the_replay(gaits):
     """robust.check's share, Wilson interval and steps are those of PerturbedReplay on the
     check's robots, counted here by hand."""
     (c,) = robust.check(SPEC, GAIT, gaits[:1], num=6, seed=7, num_steps=STEPS)
-    res = robust.PerturbedReplay(SPEC, GAIT, STEPS)(gaits[:1], robust.check_robots(SPEC, 6, 7))
+    res = Replay(SPEC, GAIT, STEPS)(gaits[:1], rb.check_robots(SPEC, 6, 7))
     k = int(np.sum(res.walks[0]))
     assert (c["robots"], c["seed"], c["steps"], c["walks"]) == (6, 7, STEPS, k)
     assert c["share"] == k / 6 and c["interval"] == list(robust.wilson_interval(k, 6))
     assert c["median_steps"] == float(np.median(res.steps_walked[0]))
-    assert "of 6 perturbed robots (check seed 7" in robust.check_line(c)
+    assert "of 6 perturbed robots (check seed 7" in check_line(c)
 
 
 def test_a_run_prints_and_stores_its_gaits_robustness(tmp_path, capsys):
@@ -540,7 +548,7 @@ def test_a_run_prints_and_stores_its_gaits_robustness(tmp_path, capsys):
     c = doc["robustness"]
     assert (c["robots"], c["seed"], c["steps"]) == (6, 12345, 5)
     assert 0 <= c["share"] <= 1 and c["interval"][0] <= c["share"] <= c["interval"][1]
-    assert robust.check_line(c) in out and "Robustness: the gait walks on" in out
+    assert check_line(c) in out and "Robustness: the gait walks on" in out
     summary = json.loads((tmp_path / "r" / "config.json").read_text())["summary"]
     assert summary["robustness"]["share"] == c["share"]
     assert main(["evaluate", str(tmp_path / "r" / "best_gait.json"), "--check", "6",
@@ -553,16 +561,16 @@ def test_a_run_prints_and_stores_its_gaits_robustness(tmp_path, capsys):
 
 
 def test_the_confirmation_on_robots_is_the_whole_replay_stopped_at_the_fall(gaits):
-    """robust.ConfirmReplay (objective.confirm_robots): a gait is confirmed only if it walks the
+    """RobotsReplay (objective.confirm_robots): a gait is confirmed only if it walks the
     whole replay on the exact model and on every robot, as whole replays of each say; the replay
     in pieces (stopped at a gait's first fall) changes no verdict and no fall's step by more
     than the piece's warm-start reset can (one step)."""
-    exact = LongReplay(SPEC, GAIT, STEPS)
-    robots = robust.sample(SPEC, robust.Perturbations(), 5, seed=4)
+    exact = Replay(SPEC, GAIT, STEPS)
+    robots = rb.sample(SPEC, rb.Perturbations(), 5, seed=4)
     rng = np.random.default_rng(5)
     x = np.concatenate([gaits, gaits[0] + rng.normal(0, 0.03, (6, 18))]).astype(np.float32)
-    res = robust.ConfirmReplay(exact, robots, segment=3)(x)
-    e, b = exact(x), robust.PerturbedReplay(SPEC, GAIT, STEPS)(x, robots)
+    res = RobotsReplay(exact, robots, segment=3)(x)
+    e, b = exact(x), Replay(SPEC, GAIT, STEPS)(x, robots)
     want = e.walks & b.walks.all(axis=1)
     np.testing.assert_array_equal(res.walks, want)
     # The sample tells them apart: some gaits walk on the exact model but fall on a robot.

@@ -33,7 +33,7 @@ from edagait_jax.objective import constraints as C
 from edagait_jax.objective.cost import INFEASIBLE, ObjectiveConfig
 from edagait_jax.objective.zmp import contact_support
 from edagait_jax.problem import BipedProblem
-from edagait_jax.sim.replay import LongReplay, ReplayResult
+from edagait_jax.sim.replay import Replay, ReplayResult
 
 
 def _write_gait_dir(tmp: Path, cfg: RunConfig, decision) -> Path:
@@ -48,7 +48,7 @@ def test_long_replay_plays_exactly_what_the_gait_file_plays(tmp_path):
     nominal = BipedProblem(backend="mujoco").nominal()
     rng = np.random.default_rng(1)
     x = nominal + rng.normal(0.0, 0.02, (6, 18))  # measured: some walk 100 steps, some fall
-    res = LongReplay(cfg.spec, cfg.gait, 30)(x)
+    res = Replay(cfg.spec, cfg.gait, 30)(x)
     assert 0 < res.walks.sum() < len(x), res.steps_walked  # both verdicts are exercised
     for i in range(len(x)):
         steps, dist = steps_walked(_write_gait_dir(tmp_path / str(i), cfg, x[i]), 30)
@@ -189,7 +189,7 @@ def test_nominal_gait_is_feasible_and_walks_100_steps(mass):
     fitness, m = prob.evaluate(np.tile(prob.nominal(), (2, 1)))
     assert float(m["violation"][0]) == 0.0
     assert float(fitness[0]) == pytest.approx(1.0, abs=1e-5)  # it is the reference
-    res = LongReplay(prob.spec, prob.gait, 100)(prob.nominal()[None])
+    res = Replay(prob.spec, prob.gait, 100)(prob.nominal()[None])
     assert res.walks[0], res.steps_walked
 
 

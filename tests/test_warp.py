@@ -100,10 +100,11 @@ def test_warp_repeats_bit_for_bit(problems):
 
 
 def test_warp_batched_models_are_native_per_robot(problems):
+    from edagait_jax import robots as rb
     from edagait_jax import robust
 
     nat, warp, x = problems
-    ps = robust.sample(nat.spec, robust.Perturbations(), 2, seed=0)
+    ps = rb.sample(nat.spec, rb.Perturbations(), 2, seed=0)
     w = robust.RobustProblem(warp, ps).raw_metrics_per_model(x[:2])
     n = robust.RobustProblem(nat, ps).raw_metrics_per_model(x[:2])
     assert np.asarray(w["zmp_dev"]).shape == (2, 2)

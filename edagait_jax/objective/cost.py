@@ -73,14 +73,14 @@ class ObjectiveConfig:
     # Robust evaluation (edagait_jax.robust; native MuJoCo, or MJX's lockstep evaluation with
     # batched models: P x K rollouts in one vmapped program): each gait is simulated on this
     # many perturbed robots, drawn once per run from robust_seed with the default ranges of
-    # robust.Perturbations, and ranked by an aggregate of eq. 12 over them; a gait that is
+    # robots.Perturbations, and ranked by an aggregate of eq. 12 over them; a gait that is
     # infeasible on any of them is infeasible. 0: the exact model only (the paper's objective).
     robust_models: int = 0
     # The aggregate: "mean", "cvar" (mean of the worst 1 - robust_level share) or "worst".
     robust_risk: str = "mean"
     robust_level: float = 0.75
     robust_seed: int = 0
-    # Peak horizontal push on the torso of each robot (N; robust.Perturbations.push, one push
+    # Peak horizontal push on the torso of each robot (N; robots.Perturbations.push, one push
     # of 0.1 s at a random instant of the rollout); 0: no pushes (the default).
     robust_push: float = 0.0
     # Fresh robots every generation instead of the same K all run: generation g's K robots are
@@ -91,12 +91,12 @@ class ObjectiveConfig:
     robust_redraw: bool = False
     # The robust long-replay confirmation: a would-be best gait must walk the replay_steps
     # replay on the exact model and on each of this many perturbed robots (drawn once from
-    # (robust_seed, robust.CONFIRM_STREAM), default ranges); 0: the exact model only. Works with
+    # (robust_seed, robots.CONFIRM_STREAM), default ranges); 0: the exact model only. Works with
     # or without robust_models: the ranking stays the objective's, what may become the best
     # so far (the gait handed over) must walk on robots other than the model.
     confirm_robots: int = 0
     # The robustness check of every gait handed over (optimize, sweep, evaluate): the share of
-    # check_robots fresh perturbed robots (robust.Perturbations' default ranges, drawn from
+    # check_robots fresh perturbed robots (robots.Perturbations' default ranges, drawn from
     # check_seed, never a training seed) on which the gait walks check_steps steps in the long
     # replay, with its 95 % Wilson interval. 0 robots: no check.
     check_robots: int = 200

@@ -102,21 +102,10 @@ def host_objective(prob) -> Callable:
     """``x [P, D]`` (numpy) -> ``(fitness [P], aux)``: eq. 12 plus the metrics logged per gen,
     with the long-replay confirmation of :mod:`edagait_jax.confirm` (a gait becomes the best so
     far only once it walks ``objective.replay_steps`` steps in native MuJoCo)."""
-    from edagait_jax.confirm import ConfirmedObjective
-
-    o = prob.objective
-    if o.robust_models > 0:  # eq. 12 over K perturbed robots (edagait_jax.robust)
-        from edagait_jax import robust
-
-        ranges = robust.Perturbations(push=o.robust_push)
-        ps = robust.sample(prob.spec, ranges, o.robust_models, o.robust_seed)
-        try:
-            prob = robust.RobustProblem(prob, ps, o.robust_risk, o.robust_level,
-                                        redraw=ranges if o.robust_redraw else None,
-                                        redraw_seed=o.robust_seed)
-        except ValueError as e:
-            raise ConfigError(f"objective.robust_models: {e}") from None
-    return ConfirmedObjective(prob, AUX_NAMES)
+    try:
+        return prob.search_objective(AUX_NAMES)
+    except ValueError as e:
+        raise ConfigError(f"objective.robust_models: {e}") from None
 
 
 def evaluate_gaits(prob, decisions: np.ndarray, *, replay: bool = True) -> list[dict[str, float]]:
@@ -158,7 +147,7 @@ def check_gaits(prob, decisions: np.ndarray, objective=None) -> list[dict | None
 
 
 def long_replay(prob):
-    """The :class:`~edagait_jax.sim.replay.LongReplay` of a problem's robot, gait and thresholds
+    """The :class:`~edagait_jax.sim.replay.Replay` of a problem's robot, gait and thresholds
     (the same instance the confirmation of :mod:`edagait_jax.confirm` uses)."""
     from edagait_jax.sim.replay import long_replay as _long_replay
 

@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 
 from edagait_jax.config import RunConfig
-from edagait_jax.robust import check_line
 from edagait_jax.runs.build import (
     check_gaits,
     check_robust,
@@ -42,7 +41,7 @@ from edagait_jax.runs.files import (
     write_config,
     write_csv,
 )
-from edagait_jax.runs.gaitfile import degrees_document, gait_document, write_gait
+from edagait_jax.runs.gaitfile import check_line, degrees_document, gait_document, write_gait
 
 # ----------------------------------------------------------------------------------------------
 # One run, start to finish.

@@ -115,11 +115,10 @@ def _robustness_doc(check: dict | None) -> dict[str, Any] | None:
     records it, with a sentence saying what it is."""
     if not check:
         return None
-    from edagait_jax.robust import check_line
 
     return {**check, "note": f"{check_line(check)}: replayed from this file in native MuJoCo "
                              f"on robots drawn with the default ranges of "
-                             f"edagait_jax.robust.Perturbations (masses, torso CoM, friction, "
+                             f"edagait_jax.robots.Perturbations (masses, torso CoM, friction, "
                              f"servo gain, lag and play, floor slope) that no run optimizes "
                              f"against"}
 
@@ -235,3 +234,15 @@ def degrees_document(doc: dict[str, Any]) -> dict[str, Any]:
     deg["playback"] = ("degrees for reading; angles (not root x/z) converted; "
                        "MuJoCo's model.xml expects radians: play best_gait.json")
     return deg
+
+
+def check_line(c: dict | None) -> str:
+    """One phrase for a robustness check's result (:func:`edagait_jax.robust.check`): ``walks
+    on 97.0 % (95 % CI 93.6-98.6 %) of 200 perturbed robots (check seed 12345; median 100 of
+    100 steps)``."""
+    if not c:
+        return "robustness not checked"
+    lo, hi = c["interval"]
+    return (f"walks on {100 * c['share']:.1f} % (95 % CI {100 * lo:.1f}-{100 * hi:.1f} %) of "
+            f"{c['robots']} perturbed robot{'s' * (c['robots'] != 1)} (check seed {c['seed']}; "
+            f"median {c['median_steps']:.0f} of {c['steps']} steps)")

@@ -25,35 +25,35 @@ from mujoco import mjx
 from edagait_jax.biped.gait import GaitConfig
 from edagait_jax.biped.model import load_model
 from edagait_jax.biped.spec import BipedSpec
+from edagait_jax.robots import Robots, model_fields
 from edagait_jax.sim import precision as P
 from edagait_jax.sim.base import Simulator, pad_rows
 from edagait_jax.sim.controls import control_times, make_controls_fn
 from edagait_jax.sim.trajectory import Samples, make_trajectory_fn
 
-__all__ = ["DEFAULT_WARP_WORLDS", "MODEL_FIELDS", "PUSH_FIELDS", "SERVO_FIELDS", "MjxParts",
+__all__ = ["DEFAULT_WARP_WORLDS", "PUSH_FIELDS", "SERVO_FIELDS", "MjxParts",
            "MjxSimulator", "control_times", "make_controls_fn", "make_mjx_model_rollout",
            "make_mjx_parts", "make_mjx_rollout", "samples_from_records", "servo_filter",
            "warp_capacity", "with_fields"]
 
-# The mjx.Model fields a batched-model evaluation may vary per rollout (edagait_jax.robust's
-# perturbations), plus "gravity" (``opt.gravity``). Each is a traced array in ``mjx.Model``, so
-# a rollout vmapped over them simulates a different robot in every lane.
-MODEL_FIELDS = ("body_mass", "body_inertia", "body_ipos", "geom_friction", "actuator_gainprm",
-                "actuator_biasprm", "gravity")
 # Servo fields of a batched evaluation: per joint, the first-order lag's coefficient
 # ``lag_a = dt / (tau + dt)`` (1: no lag) and the gear play's width (0: none), servo_filter.
 SERVO_FIELDS = ("lag_a", "backlash")
-# Push fields of a batched evaluation (edagait_jax.robust.push_schedule): a horizontal force
+# Push fields of a batched evaluation (edagait_jax.robots.push_schedule): a horizontal force
 # ``push_force`` (N, world x) on the torso's centre of mass on the control steps whose start
 # time t has ``push_start < t < push_stop`` (s); elsewhere, and with a zero force, none.
 PUSH_FIELDS = ("push_start", "push_stop", "push_force")
 
 
 def with_fields(m, fields: dict):
-    """``m`` (an ``mjx.Model``) with the :data:`MODEL_FIELDS` present in ``fields`` replaced
-    (cast to the model's dtypes); other keys are ignored. Traced values allowed."""
+    """``m`` (an ``mjx.Model``) with its fields present in ``fields`` replaced (cast to the
+    model's dtypes; ``"gravity"`` is ``opt.gravity``, the fields of the registered model
+    perturbations, :func:`edagait_jax.robots.model_field_names`); the servo and push fields
+    are not the model's and are left to :func:`servo_filter` and the step. Each is a traced
+    array in ``mjx.Model``, so a rollout vmapped over them simulates a different robot in every
+    lane."""
     kw = {k: jnp.asarray(v, getattr(m, k).dtype) for k, v in fields.items()
-          if k in MODEL_FIELDS and k != "gravity"}
+          if k != "gravity" and k not in SERVO_FIELDS + PUSH_FIELDS and hasattr(m, k)}
     if "gravity" in fields:
         kw["opt"] = m.opt.replace(gravity=jnp.asarray(fields["gravity"], m.opt.gravity.dtype))
     return m.replace(**kw)
@@ -64,7 +64,7 @@ def servo_filter(ctrl, lag_a, backlash):
     ``y_k = a u_k + (1 - a) y_{k-1}`` from ``y_0 = u_0`` (``a = lag_a [nu]``; 1 leaves the
     targets as they are, exactly), then the play operator ``z_k = clip(z_{k-1}, y_k - b/2,
     y_k + b/2)`` (``b = backlash [nu]``; 0: exactly ``y``). The same recurrences as
-    :func:`edagait_jax.robust.perturbed_targets` (scipy's ``lfilter``), as one ``lax.scan``."""
+    :func:`edagait_jax.robots.servo_targets` (scipy's ``lfilter``), as one ``lax.scan``."""
     a = jnp.asarray(lag_a, ctrl.dtype)
     c = -(a - 1)  # lfilter's -a1, as scipy forms it
     h = jnp.asarray(backlash, ctrl.dtype) / 2
@@ -374,7 +374,7 @@ def make_mjx_rollout(spec: BipedSpec, gait: GaitConfig, precision: str = "highes
 def make_mjx_model_rollout(spec: BipedSpec, gait: GaitConfig, precision: str = "highest",
                            worlds: int | None = None):
     """Return ``rollout(decision [D], fields) -> Samples`` (jit/vmap-able) on a robot of its
-    own: ``fields`` a dict of :data:`MODEL_FIELDS` (replacing the spec's model's, see
+    own: ``fields`` a dict of model fields (replacing the spec's model's, see
     :func:`with_fields`), optionally :data:`SERVO_FIELDS` (:func:`servo_filter`) and
     optionally :data:`PUSH_FIELDS` (a push on the torso, :attr:`MjxParts.advance`). Vmapped
     over decisions and fields together, every lane simulates a different robot (a batched
@@ -443,9 +443,14 @@ class MjxSimulator(Simulator):
         self._to_traj = make_trajectory_fn(spec, load_model(spec))
         self.trajectory = lambda d: self._to_traj(self.rollout(d))  # decision [D] -> Trajectory
         self._model_rollout = None  # make_mjx_model_rollout, built on first use
+        self._base_model = None  # the native model the robots' fields are read off
+        self._robots = None  # (robots, fields, {P: tiled fields on device}) of the last set
         self.chunk = 0  # the largest chunk compiled so far
         # One jitted program over the chunks per function (the rollout, or a per_gait function).
         self._programs: dict[Callable, Callable] = {}
+
+    def traced_trajectory(self):
+        return self.trajectory
 
     def reset(self) -> None:
         self.chunk = 0
@@ -454,18 +459,46 @@ class MjxSimulator(Simulator):
     def simulate(self, decisions) -> Samples:
         return self._batched((decisions,), self.rollout, lambda: self.rollout)
 
-    def evaluate(self, decisions, per_gait):
+    def evaluate(self, decisions, per_gait, robots: Robots | None = None):
         """Chunked (``lax.map``) and, with several devices, sharded MJX evaluation of
-        ``decisions [P, D]``: rollout, trajectory and ``per_gait`` in one jitted program."""
-        return self._batched((decisions,), per_gait,
-                             lambda: lambda d: per_gait(d, self.trajectory(d)))
+        ``decisions [P, D]``: rollout, trajectory and ``per_gait`` in one jitted program. With
+        ``robots`` (M of them): every gait on every robot, ``[P, M]`` leaves, as one batch of
+        P x M lanes (lane ``a * M + j`` gait a on robot j), each lane's model fields, servo
+        fields and push its robot's (:func:`edagait_jax.robots.model_fields`; a batched
+        model). The robots' fields are inputs of the program, so new robots of the same
+        perturbations do not recompile."""
+        if robots is None:
+            return self._batched((decisions,), per_gait,
+                                 lambda: lambda d: per_gait(d, self.trajectory(d)))
+        x = np.asarray(decisions, np.float32)
+        p, k = x.shape[0], robots.num
+        out = self._evaluate_fields(np.repeat(x, k, 0), self._robot_fields(robots, p),
+                                    per_gait)
+        return jax.tree.map(lambda v: np.asarray(v).reshape((p, k) + v.shape[1:]), out)
 
-    def evaluate_models(self, decisions, fields: dict, per_gait):
+    def _robot_fields(self, robots: Robots, p: int) -> dict:
+        """The robots' fields tiled for ``p`` gaits (row ``a * M + j``: robot j), on the device;
+        built once per set of robots and P."""
+        cached = self._robots
+        if cached is None or cached[0] is not robots:
+            if self._base_model is None:
+                self._base_model = load_model(self.spec)
+            num_steps = len(control_times(self.spec, self.gait))  # the rollout's horizon
+            fields = model_fields(self._base_model, robots, self.spec.timestep,
+                                  num_steps=num_steps)
+            cached = self._robots = (robots, fields, {})
+        tiled = cached[2]
+        if p not in tiled:
+            with P.x64_scope(self.precision):  # float64 MJX keeps the fields in double
+                tiled.clear()
+                tiled[p] = {n: jnp.asarray(np.tile(v, (p,) + (1,) * (v.ndim - 1)))
+                            for n, v in cached[1].items()}
+        return tiled[p]
+
+    def _evaluate_fields(self, decisions, fields: dict, per_gait):
         """:meth:`evaluate` with a robot of its own per row: ``decisions [B, D]`` and ``fields``
-        a dict of ``[B, ...]`` arrays (:func:`make_mjx_model_rollout`; ``edagait_jax.robust``
-        builds them), chunked and sharded over B as :meth:`evaluate` does over P. The fields
-        are inputs of the program (not constants), so a new set of robots does not
-        recompile; a new set of field names does."""
+        a dict of ``[B, ...]`` arrays (:func:`make_mjx_model_rollout`), chunked and sharded
+        over B as :meth:`evaluate` does over P. A new set of field names compiles anew."""
         names = tuple(sorted(fields))
         if self._model_rollout is None:
             self._model_rollout = make_mjx_model_rollout(self.spec, self.gait, self.precision,

@@ -29,6 +29,7 @@ from mujoco import rollout as mj_rollout
 from edagait_jax.biped.gait import GaitConfig
 from edagait_jax.biped.model import load_model
 from edagait_jax.biped.spec import BipedSpec
+from edagait_jax.robots import Robots, perturbed_model, push_xfrc, servo_targets
 from edagait_jax.sim.base import Simulator, pad_rows
 from edagait_jax.sim.controls import make_controls_fn
 from edagait_jax.sim.trajectory import Samples, Trajectory, make_trajectory_fn
@@ -105,39 +106,40 @@ class NativeRollout:
         out[:, self._qvel_adr:self._qvel_adr + nv] = qvel
         return out
 
+    def run(self, state0, ctrl, models=None, control_spec=None):
+        """``mujoco.rollout`` of full physics states ``state0 [R, nstate]`` under controls
+        ``ctrl [R, n, nctrl]`` on this model (or one ``MjModel`` per rollout, ``models``), on
+        the rollout threads: ``(state [R, n, nstate], sensordata [R, n, nsensordata])``."""
+        kw = {} if control_spec is None else dict(control_spec=control_spec)
+        return mj_rollout.rollout(self.model if models is None else list(models), self.datas,
+                                  state0, ctrl, persistent_pool=False, **kw)
+
     def __call__(self, ctrl, qpos0, qvel0, models=None, xfrc=None) -> Samples:
         """Roll out ``ctrl [P, N, 6]`` from ``qpos0, qvel0 [P, 9]``; return batched Samples.
-        ``models``: optionally one ``MjModel`` per rollout (of this model's sizes), e.g. the
-        perturbed robots of :mod:`edagait_jax.robust`. ``xfrc``: optionally external forces
-        ``[P, N, nbody * 6]``, each step's ``xfrc_applied`` (per body ``[fx, fy, fz, tx, ty,
-        tz]`` at its centre of mass, world frame), e.g. the pushes of
-        :func:`edagait_jax.robust.push_xfrc`; without them the rollout is that of before."""
+        ``models``: optionally one ``MjModel`` per rollout (of this model's sizes), e.g.
+        perturbed robots (:func:`edagait_jax.robots.perturbed_model`). ``xfrc``: optionally
+        external forces ``[P, N, nbody * 6]``, each step's ``xfrc_applied`` (per body ``[fx,
+        fy, fz, tx, ty, tz]`` at its centre of mass, world frame), e.g. the pushes of
+        :func:`edagait_jax.robots.push_xfrc`."""
         ctrl = np.asarray(ctrl, dtype=np.float64)
         qpos0 = np.asarray(qpos0, dtype=np.float64)
         qvel0 = np.asarray(qvel0, dtype=np.float64)
         p, n, _ = ctrl.shape
         if models is not None and len(models) != p:
             raise ValueError(f"models: one per rollout ({p}), got {len(models)}")
-        kw = {}
+        spec = None
         if xfrc is not None:
             xfrc = np.asarray(xfrc, dtype=np.float64)
             if xfrc.shape != (p, n, self.model.nbody * 6):
                 raise ValueError(f"xfrc must have shape [{p}, {n}, {self.model.nbody * 6}], "
                                  f"got {xfrc.shape}")
             ctrl = np.concatenate([ctrl, xfrc], -1)
-            kw["control_spec"] = CONTROL_XFRC
-        state, sensordata = mj_rollout.rollout(
-            self.model if models is None else list(models), self.datas,
-            self.initial_states(qpos0, qvel0), ctrl,
-            persistent_pool=False, **kw,
-        )
+            spec = CONTROL_XFRC
+        state, sensordata = self.run(self.initial_states(qpos0, qvel0), ctrl, models, spec)
         nq, nv = self.model.nq, self.model.nv
         qpos = np.concatenate([qpos0[:, None], state[:, :, self._qpos_adr:self._qpos_adr + nq]], 1)
         qvel = np.concatenate([qvel0[:, None], state[:, :, self._qvel_adr:self._qvel_adr + nv]], 1)
-        time = state[:, :, 0]
-        expected = self.dt * np.arange(1, n + 1)
-        unstable = (np.any(np.abs(time - expected[None]) > 0.25 * self.dt, axis=1)
-                    | ~np.all(np.isfinite(state), axis=(1, 2)))
+        unstable = ~stable_steps(state, 0, self.dt).all(axis=1)
         self.last_unstable = int(np.count_nonzero(unstable))
         idx = np.arange(0, n, self.stride)
         qacc = (qvel[:, idx + 1] - qvel[:, idx]) / self.dt
@@ -147,6 +149,22 @@ class NativeRollout:
             qacc=qacc.astype(np.float32), sensordata=sensordata[:, idx].astype(np.float32),
             unstable=unstable,
         )
+
+    def qpos_of(self, state) -> np.ndarray:
+        """The qpos columns of full physics states ``[..., nstate]``."""
+        return state[..., self._qpos_adr:self._qpos_adr + self.model.nq]
+
+
+def stable_steps(state, t0: int, dt: float) -> np.ndarray:
+    """``[R, n]``: whether each recorded step of rollouts ``state [R, n, nstate]`` (full physics
+    states; the first recorded step is control step ``t0 + 1``) is finite and at its expected
+    time. MuJoCo's divergence reset sets the time back to 0, and ``mujoco.rollout`` stops
+    advancing a diverged rollout, so a step off its time has diverged."""
+    n = state.shape[1]
+    expected = dt * np.arange(t0 + 1, t0 + n + 1)
+    with np.errstate(invalid="ignore"):
+        return (np.isfinite(state).all(axis=2)
+                & (np.abs(state[:, :, 0] - expected[None]) <= 0.25 * dt))
 
 
 class NativeSimulator(Simulator):
@@ -174,6 +192,7 @@ class NativeSimulator(Simulator):
         self._to_trajectory = jax.jit(jax.vmap(make_trajectory_fn(spec, self.rollout.model)))
         self.batch = 0
         self._programs: dict[Callable, Callable] = {}  # per_gait -> jit(vmap(per_gait))
+        self._robots = None  # (robots, num_steps, models, pushes) of the last robot set
 
     def reset(self) -> None:
         self.batch = 0
@@ -201,10 +220,43 @@ class NativeSimulator(Simulator):
         _, samples, p = self._padded(decisions)
         return jax.tree.map(lambda a: a[:p], self._to_trajectory(samples))
 
-    def evaluate(self, decisions, per_gait):
+    def evaluate(self, decisions, per_gait, robots: Robots | None = None):
+        """``per_gait`` of every gait (``[P]`` leaves), or with ``robots`` (M of them) of every
+        gait on every robot (``[P, M]`` leaves; rollout ``a * M + j`` is gait a on robot j,
+        one ``MjModel`` per rollout, the servo targets through the robots' servos, pushes as
+        ``xfrc_applied``). The robot batch is not padded: P x M rollouts exactly."""
+        if robots is not None:
+            return self._evaluate_robots(decisions, per_gait, robots)
         x, samples, p = self._padded(decisions)
         traj = self._to_trajectory(samples)  # its own program: the numbers of a lone trajectory
+        out = self._program(per_gait)(x, traj)
+        return jax.tree.map(lambda a: a[:p], out)
+
+    def _program(self, per_gait):
         if per_gait not in self._programs:
             self._programs[per_gait] = jax.jit(jax.vmap(per_gait))
-        out = self._programs[per_gait](x, traj)
-        return jax.tree.map(lambda a: a[:p], out)
+        return self._programs[per_gait]
+
+    def _robot_inputs(self, robots: Robots, num_steps: int):
+        """The robots' models and pushes ``[M, N, nbody * 6]`` (or None), built once per set."""
+        cached = self._robots
+        if cached is None or cached[0] is not robots or cached[1] != num_steps:
+            base = self.rollout.model
+            models = [perturbed_model(base, robots, i) for i in range(robots.num)]
+            xfrc = (push_xfrc(base, robots, num_steps, self.spec.timestep) if robots.pushes
+                    else None)
+            self._robots = cached = (robots, num_steps, models, xfrc)
+        return cached[2], cached[3]
+
+    def _evaluate_robots(self, decisions, per_gait, robots: Robots):
+        x = np.asarray(decisions, np.float32)
+        p, k = x.shape[0], robots.num
+        ctrl, qpos, qvel = self.controls(x)
+        models, xfrc = self._robot_inputs(robots, ctrl.shape[1])
+        ctrl_k = np.concatenate([servo_targets(c, robots, self.spec.timestep) for c in ctrl])
+        samples = self.rollout(ctrl_k, np.repeat(qpos, k, 0), np.repeat(qvel, k, 0),
+                               models=models * p,
+                               xfrc=None if xfrc is None else np.tile(xfrc, (p, 1, 1)))
+        traj = self._to_trajectory(samples)
+        out = self._program(per_gait)(jnp.asarray(np.repeat(x, k, 0)), traj)
+        return jax.tree.map(lambda v: np.asarray(v).reshape((p, k) + v.shape[1:]), out)

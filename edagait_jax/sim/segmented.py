@@ -220,7 +220,12 @@ class SegmentedMjxSimulator(Simulator):
             out = self._finish_program(per_gait)(x, rec, jnp.asarray(stop))
         return out, counts
 
-    def evaluate(self, decisions, per_gait):
+    supports_robots = False
+
+    def evaluate(self, decisions, per_gait, robots=None):
+        if robots is not None:
+            raise ValueError("the segmented MJX evaluation (eda.segments > 1) has no batched "
+                             "robots; evaluate on robots with segments = 1 or native MuJoCo")
         x = jnp.asarray(decisions, jnp.float32)
         p = x.shape[0]
         chunk = p if self.chunk_size is None else min(self.chunk_size, p)

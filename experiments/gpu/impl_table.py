@@ -42,6 +42,7 @@ import gpu_speed  # noqa: E402  (experiments/gpu_speed.py: its log and step coun
 from robust_gpu import timed  # noqa: E402  (this folder: first call and median of repeats)
 
 from edagait_jax import BipedProblem, robust  # noqa: E402
+from edagait_jax import robots as rb  # noqa: E402
 from edagait_jax.agreement import backend_agreement, sample_gaits  # noqa: E402
 from edagait_jax.biped.gait import GaitConfig  # noqa: E402
 from edagait_jax.biped.spec import BipedSpec  # noqa: E402
@@ -114,7 +115,7 @@ def main(argv=None):
 
     k = args.robots
     if k > 0:
-        ps = robust.sample(nat.spec, robust.Perturbations(), k, seed=0)
+        ps = rb.sample(nat.spec, rb.Perturbations(), k, seed=0)
         rp = robust.RobustProblem(prob, ps)
         rn = robust.RobustProblem(nat, ps)
         for total in pops:

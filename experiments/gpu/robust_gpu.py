@@ -4,7 +4,7 @@
     python experiments/gpu/robust_gpu.py --out /tmp/r --small          # CPU smoke test
 
 * ``throughput``: B = P x K rollouts of 4-step gaits (P gaits from N(nominal, 0.02), K robots
-  from ``robust.sample``) as the robust objective runs them (``RobustProblem.
+  from ``robots.sample``) as the robust objective runs them (``RobustProblem.
   raw_metrics_per_model``: one vmapped program, every lane its robot's model fields), against
   the plain evaluation of B gaits on the exact model in the same process: physics steps/s of
   each and their ratio (what batching the model costs); and native MuJoCo's robust evaluation
@@ -36,6 +36,7 @@ sys.path.insert(0, str(HERE.parent))  # experiments/: gpu_speed.py
 import gpu_speed  # noqa: E402  (experiments/gpu_speed.py: its log and step count)
 
 from edagait_jax import BipedProblem, robust  # noqa: E402
+from edagait_jax import robots as rb  # noqa: E402
 from edagait_jax.agreement import compare, sample_gaits  # noqa: E402
 from edagait_jax.objective.cost import INFEASIBLE  # noqa: E402
 
@@ -64,7 +65,7 @@ def part_throughput(args, out, ref):
     prob = BipedProblem(backend="mjx", reference=ref)
     x = sample_gaits(prob, p, 0.02, seed=1)
     xb = sample_gaits(prob, b, 0.02, seed=1)
-    ps = robust.sample(prob.spec, robust.Perturbations(), k, seed=0)
+    ps = rb.sample(prob.spec, rb.Perturbations(), k, seed=0)
     rp = robust.RobustProblem(prob, ps)
     n = gpu_speed.steps_per_gait(prob)
     first_p, plain = timed(lambda: prob.raw_metrics(xb))
@@ -86,7 +87,7 @@ def part_throughput(args, out, ref):
 
 def part_agreement(args, out, ref):
     k, num = args.robots, args.gaits
-    ps = robust.sample(BipedProblem(backend="mujoco").spec, robust.Perturbations(), k, seed=0)
+    ps = rb.sample(BipedProblem(backend="mujoco").spec, rb.Perturbations(), k, seed=0)
     rows = {}
     center = None
     if args.center:  # gaits around a handed-over gait, where feasibility on all K is common

@@ -1,0 +1,49 @@
+"""One objective for the library and the command line.
+
+Law checked: a :class:`~edagait_jax.problem.BipedProblem` built in Python from a config ranks
+gaits exactly as ``edagait optimize`` with that config does. Its ``search_objective()`` (eq. 12
+with the feasibility-first rule, ranked over K perturbed robots redrawn every generation, the
+long-replay confirmation on the exact model and on perturbed robots), driven by
+:func:`edagait_jax.optimize` with the config's strategy, seed, mean and sigma0, gives the same
+best cost every generation and hands over the gait the CLI's ``best_gait.json`` holds, bit for
+bit.
+"""
+
+import csv
+import json
+
+import jax
+import numpy as np
+
+from edagait_jax import BipedProblem, optimize, pbilc
+from edagait_jax.cli import main
+from edagait_jax.config import preset
+
+OVERRIDES = {"eda.population": "8", "eda.selected": "4", "eda.generations": "3",
+             "eda.backend": "mujoco", "gait.num_steps": "1", "objective.replay_steps": "10",
+             "objective.robust_models": "2", "objective.robust_redraw": "true",
+             "objective.confirm_robots": "2", "objective.check_robots": "0"}
+
+
+def test_the_library_objective_ranks_as_edagait_optimize(tmp_path):
+    sets = [a for k, v in OVERRIDES.items() for a in ("--set", f"{k}={v}")]
+    assert main(["optimize", "--preset", "paper", *sets, "--no-progress", "--no-figures",
+                 "--out", str(tmp_path / "cli")]) == 0
+    gait = json.loads((tmp_path / "cli" / "best_gait.json").read_text())
+    with open(tmp_path / "cli" / "metrics.csv", newline="") as f:
+        cli_best = [float(r["best_so_far"]) for r in csv.DictReader(f)]
+
+    cfg = preset("paper").with_overrides(OVERRIDES)
+    problem = BipedProblem(spec=cfg.spec, gait=cfg.gait, objective=cfg.objective,
+                           backend=cfg.eda.backend)
+    e = cfg.eda
+    strategy = pbilc(num_dims=problem.num_dims, population_size=e.population,
+                     num_selected=e.selected, learning_rate=e.learning_rate,
+                     lower=problem.lower, upper=problem.upper, min_std=e.min_std)
+    result = optimize(problem.search_objective(), strategy, jax.random.key(e.seed),
+                      np.asarray(problem.nominal(), np.float32), e.sigma0, e.generations,
+                      progress=False)
+    np.testing.assert_array_equal(np.asarray(result.history["best_so_far"], np.float32),
+                                  np.asarray(cli_best, np.float32))
+    np.testing.assert_array_equal(np.asarray(result.state.best_solution, np.float64),
+                                  np.asarray(gait["decision"], np.float64))
