@@ -29,8 +29,9 @@ from edagait_jax.biped.gait import DECISION_NAMES, GaitConfig, nominal_decision
 from edagait_jax.biped.model import build_mjcf, load_model
 from edagait_jax.biped.spec import BipedSpec
 from edagait_jax.eda import STRATEGIES, emna, make_strategy, pbilc, umda
+from edagait_jax.loop import make_step, run_scan
 from edagait_jax.objective.cost import ObjectiveConfig
-from edagait_jax.optimize import OptimizeResult, make_step, optimize, resume, run_scan
+from edagait_jax.optimize import OptimizeResult, optimize, resume
 from edagait_jax.problem import BipedProblem
 from edagait_jax.sim.trajectory import Samples, Trajectory
 

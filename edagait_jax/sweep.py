@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from edagait_jax.eda import STRATEGY_INFO, Strategy
-from edagait_jax.optimize import DeclaredObjective, generation_metrics, takes_best_so_far
+from edagait_jax.loop import DeclaredObjective, generation_metrics, takes_best_so_far
 
 
 class RunGroup:
@@ -129,7 +129,7 @@ def vmapped_runs(
       callback: called as ``callback(generation, best_so_far [R])`` after each generation.
       on_records: called after each generation with one record per run, the dict of host
         scalars :func:`edagait_jax.optimize.optimize` hands its callback
-        (:func:`~edagait_jax.optimize.generation_metrics` of that run, ``aux_<name>`` of its
+        (:func:`~edagait_jax.loop.generation_metrics` of that run, ``aux_<name>`` of its
         generation's best gait, and ``elapsed``: seconds since this call started, the time of
         the whole vmapped program and so the same for every run).
       stds: optional initial std of each run (one scalar per run, replacing ``std``), so

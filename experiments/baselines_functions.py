@@ -34,7 +34,7 @@ from scipy.stats import mannwhitneyu
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from edagait_jax import eda  # noqa: E402
-from edagait_jax.optimize import run_scan  # noqa: E402
+from edagait_jax.loop import run_scan  # noqa: E402
 
 
 def sphere(x):

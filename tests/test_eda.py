@@ -10,7 +10,7 @@ import optax
 import pytest
 
 from edagait_jax import eda
-from edagait_jax.optimize import run_scan
+from edagait_jax.loop import run_scan
 
 # A hand-worked generation, P=5, D=3, Q=3, alpha=0.25, mu0=0.5, sigma0=1.
 # Fitness has a NaN (x2) and a tie (x0 and x4 at 3.0): ties rank the lower index first, so the

@@ -14,16 +14,15 @@ import pytest
 
 from edagait_jax import eda
 from edagait_jax.checkpoint import checkpoint_steps
-from edagait_jax.optimize import (
+from edagait_jax.loop import (
     HostObjective,
     HostObjectiveWarning,
-    Progress,
     is_host_objective,
     make_step,
-    optimize,
-    resume,
     run_scan,
 )
+from edagait_jax.optimize import optimize, resume
+from edagait_jax.progress import Progress
 
 D, P, Q = 4, 10, 5
 MEAN0 = np.full(D, 2.0, np.float32)
@@ -162,8 +161,8 @@ def test_resume_without_checkpoint_raises(strategy, tmp_path):
 def test_counts_of_feasible_and_infeasible_costs(strategy):
     """num_feasible / num_infeasible count the costs below / not below INFEASIBLE (a NaN is
     infeasible) and add up to P; num_failed counts only the non-finite costs."""
+    from edagait_jax.loop import generation_metrics
     from edagait_jax.objective.cost import INFEASIBLE
-    from edagait_jax.optimize import generation_metrics
 
     fitness = jnp.array([0.5, INFEASIBLE, INFEASIBLE + 3.0, jnp.nan, 2.0, jnp.inf, 600.0,
                          INFEASIBLE - 1.0, 0.1, 1e9])

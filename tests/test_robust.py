@@ -471,7 +471,8 @@ def test_a_robust_run_says_what_it_ranked(tmp_path, capsys):
 
 def _rows_of(ps):
     """Each robot of a set as one tuple of all its drawn numbers (a robot's identity)."""
-    return {tuple(np.concatenate([np.ravel(np.asarray(f)[i]) for f in ps.fields.values()]).round(12))
+    fields = list(ps.fields.values())
+    return {tuple(np.concatenate([np.ravel(np.asarray(f)[i]) for f in fields]).round(12))
             for i in range(ps.num)}
 
 

@@ -172,22 +172,19 @@ _builtin(
     identity=lambda n: dict(kp_scale=np.ones((n, NUM_JOINTS))),
     apply=_apply_servo_gain, mjx_fields=("actuator_gainprm", "actuator_biasprm"),
     validate=_in_unit("servo_gain"))
-_builtin(
-    name="servo_lag", kind="servo", settings={"servo_lag": (0.0, 0.02)},
-    fields={"lag": (NUM_JOINTS,)},
-    draw=lambda rng, s, n, spec: dict(lag=uniform(rng, *s["servo_lag"], (n, NUM_JOINTS))),
-    identity=lambda n: dict(lag=np.zeros((n, NUM_JOINTS))),
-    filter=_lag_filter,
-    mjx_values=lambda v, dt: dict(lag_a=dt / (np.asarray(v["lag"], np.float64) + dt)),
-    validate=_range("servo_lag", 0.0))
-_builtin(
-    name="backlash", kind="servo", settings={"backlash": (0.0, 0.0175)},
-    fields={"backlash": (NUM_JOINTS,)},
-    draw=lambda rng, s, n, spec: dict(backlash=uniform(rng, *s["backlash"], (n, NUM_JOINTS))),
-    identity=lambda n: dict(backlash=np.zeros((n, NUM_JOINTS))),
-    filter=_play_filter,
-    mjx_values=lambda v, dt: dict(backlash=np.asarray(v["backlash"], np.float64)),
-    validate=_range("backlash", 0.0))
+def _servo_range(name: str, field: str, default: tuple[float, float], filter_, mjx_values):
+    """A per-joint servo perturbation drawn uniform in a ``(low, high)`` range (0: none)."""
+    return _builtin(
+        name=name, kind="servo", settings={name: default}, fields={field: (NUM_JOINTS,)},
+        draw=lambda rng, s, n, spec: {field: uniform(rng, *s[name], (n, NUM_JOINTS))},
+        identity=lambda n: {field: np.zeros((n, NUM_JOINTS))},
+        filter=filter_, mjx_values=mjx_values, validate=_range(name, 0.0))
+
+
+_servo_range("servo_lag", "lag", (0.0, 0.02), _lag_filter,
+             lambda v, dt: dict(lag_a=dt / (np.asarray(v["lag"], np.float64) + dt)))
+_servo_range("backlash", "backlash", (0.0, 0.0175), _play_filter,
+             lambda v, dt: dict(backlash=np.asarray(v["backlash"], np.float64)))
 _builtin(
     name="slope", settings={"slope_deg": 2.0}, fields={"slope": ()},
     draw=lambda rng, s, n, spec: dict(slope=np.deg2rad(

@@ -174,7 +174,7 @@ def run_optimization(cfg: RunConfig, run_dir: Path, *, prob=None, resume: bool =
     can render it (:func:`edagait_jax.runs.video.run_video`); where not, one line on stderr says
     why and the run goes on.
     """
-    from edagait_jax.optimize import CheckpointError, checkpoint_steps
+    from edagait_jax.checkpoint import CheckpointError, checkpoint_steps
 
     run_dir = Path(run_dir)
     start = latest_checkpoint(run_dir) if resume else None
