@@ -28,7 +28,7 @@ import jax
 import numpy as np
 from scipy.stats import spearmanr
 
-from edagait_jax.objective.cost import INFEASIBLE
+from edagait_jax.objective.bands import INFEASIBLE
 
 
 def sample_gaits(problem, num_gaits: int, sigma: float, seed: int = 0) -> np.ndarray:

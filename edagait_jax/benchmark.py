@@ -34,6 +34,7 @@ import numpy as np
 
 from edagait_jax.biped.gait import GaitConfig
 from edagait_jax.biped.spec import BipedSpec
+from edagait_jax.objective.bands import INFEASIBLE
 from edagait_jax.problem import BipedProblem
 
 FIELDS = (
@@ -205,7 +206,7 @@ def real_generations(p: int, sigmas=(0.02, 0.05), generations: int = 3, segments
                 fit = np.asarray(prob.evaluate(pop)[0])
                 times.append(time.perf_counter() - t0)
                 state = eda.tell(state, pop, jnp.asarray(fit))
-                feasible.append(float(np.mean(fit < 1000)))
+                feasible.append(float(np.mean(fit < INFEASIBLE)))
                 counts = getattr(prob.simulator, "last_counts", None)
                 if counts:
                     simulated.append(sum(counts) / (len(counts) * p))

@@ -5,7 +5,7 @@ over 4 steps can still fall at step 8 or 10. Replaying every gait for 100 steps 
 evaluations each, so only the gaits that matter are replayed: those that would become the run's
 best so far. Each generation, per run:
 
-1. the *candidates* are the feasible gaits (fitness < ``INFEASIBLE / 2``) whose fitness beats
+1. the *candidates* are the feasible gaits (fitness < ``FEASIBLE_CAP``) whose fitness beats
    the run's best so far (the strategy state's ``best_fitness``, which this rule keeps equal to
    the fitness of a confirmed gait);
 2. they are replayed in native MuJoCo (:class:`~edagait_jax.sim.replay.LongReplay`, exactly as
@@ -14,7 +14,7 @@ best so far. Each generation, per run:
 3. a replayed gait that falls at step k is infeasible: fitness ``INFEASIBLE + violation +
    w_replay * (1 - k / replay_steps)`` (a named constraint, ``replay``, like a fall);
 4. a candidate left unreplayed once the rounds are spent (every replayed one fell) is *deferred*:
-   fitness ``DEFERRED + min(cost, 249)``, behind every feasible gait and ahead of every
+   fitness ``DEFERRED + min(cost, DEFERRED_SPAN)``, behind every feasible gait and ahead of every
    infeasible one, so it cannot become the best so far unconfirmed but keeps its rank for
    selection. (With the defaults, 8 x 4 = 32 replays a generation at most.)
 
@@ -29,9 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from edagait_jax.objective.cost import INFEASIBLE
-
-DEFERRED = 750.0  # fitness floor of a would-be best gait that could not be replayed in time
+from edagait_jax.objective.bands import DEFERRED, DEFERRED_SPAN, FEASIBLE_CAP, INFEASIBLE
 
 
 class ConfirmedObjective:
@@ -103,7 +101,7 @@ class ConfirmedObjective:
         for r in range(runs):
             rows = np.arange(r * p, (r + 1) * p)
             f = fitness[rows].astype(np.float64)
-            cand = rows[(f < INFEASIBLE / 2) & (f < best[r])]
+            cand = rows[(f < FEASIBLE_CAP) & (f < best[r])]
             pending.append(list(cand[np.argsort(fitness[cand], kind="stable")]))
         passed = [False] * runs  # some replayed gait of run r walked the whole replay
         for _ in range(o.confirm_rounds):
@@ -127,5 +125,5 @@ class ConfirmedObjective:
         for r in range(runs):
             if pending[r] and not passed[r]:
                 rows = np.asarray(pending[r])
-                fitness[rows] = DEFERRED + np.minimum(cost[rows], 249.0)
+                fitness[rows] = DEFERRED + np.minimum(cost[rows], DEFERRED_SPAN)
                 self.num_deferred += len(rows)

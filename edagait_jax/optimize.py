@@ -51,7 +51,7 @@ from edagait_jax.checkpoint import (  # re-exported: older imports name them her
     write_manifest,
 )
 from edagait_jax.eda import Strategy
-from edagait_jax.objective.cost import INFEASIBLE
+from edagait_jax.objective.bands import INFEASIBLE
 from edagait_jax.progress import Progress  # re-exported: it used to live here
 
 if TYPE_CHECKING:  # annotations only: the loop itself touches no path

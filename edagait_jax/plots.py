@@ -28,7 +28,7 @@ import numpy as np  # noqa: E402
 
 from edagait_jax.biped.gait import DECISION_NAMES  # noqa: E402
 from edagait_jax.columns import distribution_value  # noqa: E402
-from edagait_jax.objective.cost import INFEASIBLE  # noqa: E402
+from edagait_jax.objective.bands import FEASIBLE_CAP, INFEASIBLE  # noqa: E402
 
 FIGURE_FILES = {
     "fig4": "fig4_q1_distribution.png",
@@ -188,7 +188,7 @@ def fig_torque(history: dict[str, np.ndarray], path: Path,
     ax.grid(alpha=0.3)
     if has_cost:
         ax_c = axes[1, 0]
-        feasible = best_cost < INFEASIBLE / 2  # eq. 12 costs; infeasible ones left out
+        feasible = best_cost < FEASIBLE_CAP  # eq. 12 costs; deferred and infeasible ones left out
         ax_c.plot(g, np.where(feasible, best_cost, np.nan), lw=2.2, color="C3",
                   drawstyle="steps-post", label="best-so-far gait: cost, eq. 12")
         ax_c.axhline(1.0, color="k", ls="--", lw=1, label="nominal gait (cost 1)")
@@ -307,7 +307,7 @@ def fig_convergence(history: dict[str, np.ndarray], path: Path) -> Path:
     ax.axhline(1.0, color="k", ls="--", lw=1, label="nominal gait (cost 1 by normalization)")
     ax.set_yscale("log")
     ax.set_xlabel("generation")
-    ax.set_ylabel("cost, eq. 12 (normalized; >= 1000: infeasible)")
+    ax.set_ylabel(f"cost, eq. 12 (normalized; >= {INFEASIBLE:g}: infeasible)")
     ax.set_title("Convergence of PBILc")
     ax.legend(fontsize=8, frameon=False)
     ax.grid(alpha=0.3, which="both")

@@ -52,7 +52,7 @@ sys.path.insert(0, str(ROOT))
 
 from edagait_jax import robust, runs  # noqa: E402
 from edagait_jax.config import preset  # noqa: E402
-from edagait_jax.objective.cost import INFEASIBLE  # noqa: E402
+from edagait_jax.objective.bands import INFEASIBLE  # noqa: E402
 from edagait_jax.sweep import RunGroup, vmapped_groups  # noqa: E402
 
 # slug -> (label, strategy name or None for random search, config overrides)

@@ -48,6 +48,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from edagait_jax import BipedProblem, pbilc  # noqa: E402
 from edagait_jax.agreement import compare, sample_gaits, scored  # noqa: E402
+from edagait_jax.objective.bands import INFEASIBLE  # noqa: E402
 from edagait_jax.profiling import profile_evaluation, profile_table  # noqa: E402
 
 VARIANTS = {
@@ -162,7 +163,7 @@ def part_segmented(args, out, sigmas, population, generations):
                     fit = np.asarray(fit)
                     times.append(time.perf_counter() - t0)
                     state = eda.tell(state, pop, jnp.asarray(fit))
-                    feasible.append(float(np.mean(fit < 1000)))
+                    feasible.append(float(np.mean(fit < INFEASIBLE)))
                     best.append(float(fit.min()))
                     if name == "segmented":
                         counts.append(list(prob.simulator.last_counts))

@@ -33,7 +33,7 @@ sys.path.insert(0, str(ROOT))
 
 from edagait_jax import plots, runs  # noqa: E402
 from edagait_jax.config import preset  # noqa: E402
-from edagait_jax.objective.cost import INFEASIBLE  # noqa: E402
+from edagait_jax.objective.bands import INFEASIBLE  # noqa: E402
 from edagait_jax.sweep import vmapped_runs  # noqa: E402
 
 

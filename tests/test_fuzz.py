@@ -17,7 +17,7 @@ import pytest
 
 from edagait_jax import eda
 from edagait_jax.biped.gait import GaitConfig
-from edagait_jax.objective.cost import INFEASIBLE
+from edagait_jax.objective.bands import FEASIBLE_CAP, INFEASIBLE
 from edagait_jax.optimize import optimize
 from edagait_jax.problem import BipedProblem
 
@@ -85,7 +85,7 @@ def _check_batch(problem, x):
     viol = np.asarray(metrics["violation"])
     feasible = f < INFEASIBLE
     np.testing.assert_array_equal(feasible, viol <= 0)  # feasible iff no violation
-    assert np.all(f[feasible] <= INFEASIBLE / 2)
+    assert np.all(f[feasible] <= FEASIBLE_CAP)
     assert np.all(f[~feasible] >= INFEASIBLE)
     # The EDA's ranking puts every feasible gait before every infeasible one.
     order, _, _ = eda._rank(jnp.asarray(f))

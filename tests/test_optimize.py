@@ -14,6 +14,7 @@ import pytest
 
 from edagait_jax import eda
 from edagait_jax.checkpoint import checkpoint_steps
+from edagait_jax.objective.bands import INFEASIBLE
 from edagait_jax.optimize import (
     HostObjectiveWarning,
     Progress,
@@ -161,7 +162,6 @@ def test_resume_without_checkpoint_raises(strategy, tmp_path):
 def test_counts_of_feasible_and_infeasible_costs(strategy):
     """num_feasible / num_infeasible count the costs below / not below INFEASIBLE (a NaN is
     infeasible) and add up to P; num_failed counts only the non-finite costs."""
-    from edagait_jax.objective.cost import INFEASIBLE
     from edagait_jax.optimize import generation_metrics
 
     fitness = jnp.array([0.5, INFEASIBLE, INFEASIBLE + 3.0, jnp.nan, 2.0, jnp.inf, 600.0,
@@ -304,7 +304,7 @@ def test_readme_python_api_on_the_native_backend():
         warnings.simplefilter("error", HostObjectiveWarning)
         result = edagait_jax.optimize(problem.evaluate, eda_, jax.random.key(0),
                                       problem.nominal(), 0.02, 2, progress=False)
-    assert len(result.records) == 2 and float(result.state.best_fitness) < 1000
+    assert len(result.records) == 2 and float(result.state.best_fitness) < INFEASIBLE
     text = repr(result)
     assert str(result) == text and len(text.splitlines()) <= 5 and len(text) < 500, text
     assert text.startswith("OptimizeResult: 2 generations, 16 evaluations, ")
@@ -364,5 +364,5 @@ def test_readme_python_api_on_mjx():
         warnings.simplefilter("error", HostObjectiveWarning)
         result = edagait_jax.optimize(problem.evaluate, eda_, jax.random.key(0),
                                       problem.nominal(), 0.02, 2, progress=False)
-    assert len(result.records) == 2 and float(result.state.best_fitness) < 1000
+    assert len(result.records) == 2 and float(result.state.best_fitness) < INFEASIBLE
     assert problem.reference is not None

@@ -23,7 +23,7 @@ from edagait_jax.benchmark import solver_spec
 from edagait_jax.biped.gait import GaitConfig
 from edagait_jax.biped.spec import BipedSpec
 from edagait_jax.objective import constraints as C
-from edagait_jax.objective.cost import INFEASIBLE
+from edagait_jax.objective.bands import INFEASIBLE
 from edagait_jax.objective.zmp import centre_of_pressure, link_mass_inertia, zmp_x
 from edagait_jax.problem import BipedProblem
 from edagait_jax.sim.precision import x64_scope

@@ -21,7 +21,7 @@ import pytest
 from edagait_jax import plots
 from edagait_jax.biped.gait import DECISION_NAMES
 from edagait_jax.cli import build_parser, main
-from edagait_jax.objective.cost import INFEASIBLE
+from edagait_jax.objective.bands import INFEASIBLE
 from edagait_jax.runs import driver
 from edagait_jax.runs.files import METRICS_COLUMNS, read_csv
 

@@ -14,7 +14,7 @@ import pytest
 
 from edagait_jax import BipedProblem
 from edagait_jax.biped.gait import GaitConfig
-from edagait_jax.objective.cost import INFEASIBLE
+from edagait_jax.objective.bands import INFEASIBLE
 from edagait_jax.sim.segmented import SegmentedMjxSimulator, segment_bounds
 
 GAIT = dataclasses.replace(GaitConfig(), num_steps=2)  # 2 steps keep the compile short

@@ -28,9 +28,10 @@ from edagait_jax.biped.gait import GaitConfig
 from edagait_jax.biped.spec import BipedSpec
 from edagait_jax.cli import main
 from edagait_jax.config import RunConfig
-from edagait_jax.confirm import DEFERRED, ConfirmedObjective
+from edagait_jax.confirm import ConfirmedObjective
 from edagait_jax.objective import constraints as C
-from edagait_jax.objective.cost import INFEASIBLE, ObjectiveConfig
+from edagait_jax.objective.bands import DEFERRED, FEASIBLE_CAP, INFEASIBLE
+from edagait_jax.objective.cost import ObjectiveConfig
 from edagait_jax.objective.zmp import contact_support
 from edagait_jax.problem import BipedProblem
 from edagait_jax.sim.replay import LongReplay, ReplayResult
@@ -68,7 +69,7 @@ class _StubProblem:
         f = self.fitness
         m = {k: np.zeros_like(f) for k in ("zmp_dev", "torque", "violation", "steps_walked",
                                            "distance")}
-        return f, dict(m, cost_raw=np.where(f < 500, f, 0.0))
+        return f, dict(m, cost_raw=np.where(f < FEASIBLE_CAP, f, 0.0))
 
 
 class _StubReplay:
@@ -114,7 +115,7 @@ def test_confirmation_defers_candidates_it_could_not_replay():
     # Rows 2 and 3 were never replayed: deferred, ordered by cost, between feasible and
     # infeasible gaits, so neither becomes the best so far unconfirmed.
     assert f[2] == pytest.approx(DEFERRED + 0.4) and f[3] == pytest.approx(DEFERRED + 0.45)
-    assert 500 < f[2] < f[3] < INFEASIBLE
+    assert FEASIBLE_CAP < f[2] < f[3] < INFEASIBLE
 
 
 def test_confirmation_is_per_run_when_runs_are_stacked():

@@ -8,9 +8,10 @@ value over its samples and the sum over samples becomes a mean, so the nominal g
 ``beta_f + beta_g = 1`` and the two terms are comparable whatever s_n and the number of steps.
 
 Constraint rule (feasibility first, documented in docs/objective.md): a gait with any violation
-gets ``INFEASIBLE + total violation``; a feasible gait gets ``min(C, INFEASIBLE / 2)``. Since
-``INFEASIBLE = 1e3``, an infeasible gait never ranks above a feasible one, and among infeasible
-gaits the smaller violation ranks first, which drives the search back to the feasible set.
+gets ``INFEASIBLE + total violation``; a feasible gait gets ``min(C, FEASIBLE_CAP)``
+(``FEASIBLE_CAP = INFEASIBLE / 2``; the bands are named in :mod:`edagait_jax.objective.bands`).
+So an infeasible gait never ranks above a feasible one, and among infeasible gaits the smaller
+violation ranks first, which drives the search back to the feasible set.
 """
 
 from __future__ import annotations
@@ -20,7 +21,8 @@ import math
 
 import jax.numpy as jnp
 
-INFEASIBLE = 1.0e3
+from edagait_jax.objective.bands import FEASIBLE_CAP, INFEASIBLE
+
 UNSTABLE_VIOLATION = 1.0e3  # a simulator blow-up: worse than any fall
 ZC_SUPPORTS = ("contact", "schedule")
 ROBUST_RISKS = ("mean", "cvar", "worst")
@@ -207,6 +209,6 @@ def combine(zmp_dev, torque, violation, beta_f, f_ref, g_ref):
     """
     beta_g = 1.0 - beta_f
     c = beta_f * zmp_dev / f_ref + beta_g * torque / g_ref
-    c = jnp.where(jnp.isfinite(c), c, INFEASIBLE / 2)
+    c = jnp.where(jnp.isfinite(c), c, FEASIBLE_CAP)
     feasible = violation <= 0.0
-    return jnp.where(feasible, jnp.minimum(c, INFEASIBLE / 2), INFEASIBLE + violation), c
+    return jnp.where(feasible, jnp.minimum(c, FEASIBLE_CAP), INFEASIBLE + violation), c

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from edagait_jax.config import RunConfig
+from edagait_jax.objective.bands import Band, classify
 from edagait_jax.robust import check_line
 from edagait_jax.runs.build import (
     check_gaits,
@@ -23,7 +24,6 @@ from edagait_jax.runs.build import (
 from edagait_jax.runs.files import (
     CHECKPOINTS_DIR,
     CONFIG_FILE,
-    DEFERRED_COST,
     DISTRIBUTION_FILE,
     FIGURES_DIR,
     GAIT_DEG_FILE,
@@ -106,8 +106,9 @@ class RunSummary:
     def text(self) -> str:
         b, n = self.best, self.nominal
         walks = b.get("replay_walks", 1.0) >= 1.0
-        if b["cost"] >= DEFERRED_COST or not walks:
-            why = (f"violation {b['violation']:.3g}" if b["cost"] >= 1000.0 else
+        band = classify(b["cost"])
+        if band != Band.FEASIBLE or not walks:
+            why = (f"violation {b['violation']:.3g}" if band == Band.INFEASIBLE else
                    f"it falls at step {b.get('replay_steps_walked', float('nan')):.0f} of the "
                    f"{self.replay_steps}-step replay")
             verdict = (f"NO GAIT FOUND that meets every constraint and walks the "
@@ -129,7 +130,8 @@ class RunSummary:
             robust = (f" (ranked over {self.robust_models} perturbed robots: best robust fitness "
                       f"{self.robust_best:.4f}"
                       + (f", NO GAIT feasible on all {self.robust_models}; the figures here are "
-                         f"the exact model's" if self.robust_best >= 1000.0 else "") + ")")
+                         f"the exact model's" if classify(self.robust_best) == Band.INFEASIBLE
+                         else "") + ")")
         files = ", ".join(self.files())
         check = (f" Robustness: the gait {check_line(self.robustness)}." if self.robustness
                  else "")
@@ -232,15 +234,17 @@ def _write_interrupted_gait(cfg: RunConfig, run_dir: Path, prob, best: np.ndarra
     Only what is quick runs here, inside the interrupt: one evaluation of the best and the
     nominal gait (``gait.num_steps`` steps, at the batch size the run compiled), not the long
     replay nor the robustness check of a finished run (``edagait resume`` does those and
-    rewrites the file). With the long-replay confirmation on, a best fitness below 750 is a
-    gait that walked the long replay when it became the best (:mod:`edagait_jax.confirm`).
+    rewrites the file). With the long-replay confirmation on, a best fitness in the feasible
+    band (:func:`edagait_jax.objective.bands.classify`) is a gait that walked the long replay
+    when it became the best (:mod:`edagait_jax.confirm`).
     """
     nominal = prob.nominal()
     best_m, nom_m = evaluate_gaits(prob, np.stack([best, nominal]), replay=False)
     o = cfg.objective
-    if best_fitness >= 1000.0:
+    band = classify(best_fitness)
+    if band == Band.INFEASIBLE:
         found = "; NO GAIT FOUND yet that meets every constraint"
-    elif o.replay_steps > 0 and best_fitness >= DEFERRED_COST:
+    elif o.replay_steps > 0 and band == Band.DEFERRED:
         found = f"; NO GAIT FOUND yet that walks the {o.replay_steps}-step long replay"
     elif o.replay_steps > 0:
         found = (f"; it walked the {o.replay_steps}-step long replay in native MuJoCo when it "

@@ -24,6 +24,7 @@ from edagait_jax.columns import (  # the format, shared with plots.py
     distribution_value,
 )
 from edagait_jax.config import RunConfig
+from edagait_jax.objective.bands import DEFERRED, INFEASIBLE
 
 __all__ = [
     "check_out_location",
@@ -38,7 +39,6 @@ __all__ = [
     "MODEL_FILE",
     "FIGURES_DIR",
     "GAIT_FORMAT",
-    "DEFERRED_COST",
     "METRICS_COLUMNS",
     "AUX_NAMES",
     "REPORT_METRICS",
@@ -72,13 +72,12 @@ GAIT_DEG_FILE = "best_gait_degrees.json"
 MODEL_FILE = "model.xml"
 FIGURES_DIR = "figures"
 GAIT_FORMAT = "edagait-gait/1"
-DEFERRED_COST = 750.0  # edagait_jax.confirm.DEFERRED: a best gait never confirmed
 
 METRICS_COLUMNS = (
     "generation", "evaluations", "best_cost", "best_so_far", "mean_cost", "mean_sigma",
     "best_zmp_dev", "best_torque", "best_steps_walked", "best_distance", "best_replay_steps",
     "num_failed",  # non-finite costs (a simulator blow-up the objective could not score)
-    "num_feasible", "num_infeasible",  # cost below / not below objective.cost.INFEASIBLE
+    "num_feasible", "num_infeasible",  # cost below / not below objective.bands.INFEASIBLE
     "elapsed_s",
 )
 AUX_NAMES = ("zmp_dev", "torque", "violation", "steps_walked", "distance")
@@ -89,7 +88,8 @@ REPORT_METRICS = ("cost", "cost_raw", "zmp_dev", "torque", "violation", "steps_w
 #: Unit and one-line meaning of each of REPORT_METRICS (``edagait evaluate``).
 METRIC_UNITS: dict[str, tuple[str, str]] = {
     "cost": ("1", "eq. 12 under the feasibility-first rule, normalized so that the nominal gait "
-                  "costs 1; >= 1000: infeasible, 750-1000: not confirmed by the long replay"),
+                  f"costs 1; >= {INFEASIBLE:g}: infeasible, {DEFERRED:g}-{INFEASIBLE:g}: not "
+                  "confirmed by the long replay"),
     "cost_raw": ("1", "eq. 12 before the feasibility rule: beta_f f/f_ref + beta_g g/g_ref"),
     "zmp_dev": ("m^2", "f of eq. 12: mean over the sample poses of 1/2 (x_zmp - x_desired)^2"),
     "torque": ("N*m", "g of eq. 12: mean over the sample poses of sum_j |tau_j|"),

@@ -13,7 +13,8 @@ import edagait_jax
 from edagait_jax.biped.gait import DECISION_NAMES, KEY_POSES, LEG_JOINTS, NUM_DIMS, ROLES
 from edagait_jax.biped.spec import JOINT_NAMES
 from edagait_jax.config import ConfigError, RunConfig
-from edagait_jax.runs.files import DEFERRED_COST, GAIT_FORMAT, RunError, _read_json, _write_json
+from edagait_jax.objective.bands import Band, classify
+from edagait_jax.runs.files import GAIT_FORMAT, RunError, _read_json, _write_json
 
 # ----------------------------------------------------------------------------------------------
 # best_gait.json
@@ -93,7 +94,7 @@ def _long_replay_doc(cfg: RunConfig, metrics: dict | None) -> dict[str, Any] | N
         return None
     n = cfg.objective.replay_steps
     walks = metrics["replay_walks"] >= 1.0
-    feasible = metrics.get("cost", 0.0) < DEFERRED_COST
+    feasible = classify(metrics.get("cost", 0.0)) == Band.FEASIBLE
     return {
         "steps": n,
         "steps_walked": int(metrics["replay_steps_walked"]),

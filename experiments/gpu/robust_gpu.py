@@ -37,7 +37,7 @@ import gpu_speed  # noqa: E402  (experiments/gpu_speed.py: its log and step coun
 
 from edagait_jax import BipedProblem, robust  # noqa: E402
 from edagait_jax.agreement import compare, sample_gaits  # noqa: E402
-from edagait_jax.objective.cost import INFEASIBLE  # noqa: E402
+from edagait_jax.objective.bands import INFEASIBLE  # noqa: E402
 
 
 def log(out: Path, rec: dict) -> None:
