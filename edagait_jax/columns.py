@@ -7,11 +7,14 @@ numpy only, no I/O.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from edagait_jax.biped.gait import DECISION_NAMES
+
+if TYPE_CHECKING:  # annotations only: this module stays numpy only
+    from edagait_jax.eda import StrategyState
 
 __all__ = ["distribution_columns", "distribution_row", "distribution_value"]
 
@@ -22,7 +25,8 @@ def distribution_columns(names: tuple[str, ...] = DECISION_NAMES) -> list[str]:
     return (["generation"] + [f"mean_{n}" for n in names] + [f"std_{n}" for n in names])
 
 
-def distribution_row(state, names: tuple[str, ...] = DECISION_NAMES) -> dict[str, float]:
+def distribution_row(state: StrategyState, names: tuple[str, ...] = DECISION_NAMES
+                     ) -> dict[str, float]:
     mean = np.asarray(state.mean, np.float64)
     std = np.asarray(state.std, np.float64)
     if not len(mean) == len(std) == len(names):

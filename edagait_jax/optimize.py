@@ -50,7 +50,7 @@ from edagait_jax.checkpoint import (  # re-exported: older imports name them her
     verify_checkpoint,
     write_manifest,
 )
-from edagait_jax.eda import Strategy
+from edagait_jax.eda import Strategy, StrategyState
 from edagait_jax.objective.bands import INFEASIBLE
 from edagait_jax.progress import Progress  # re-exported: it used to live here
 
@@ -79,6 +79,8 @@ __all__ = [
 ]
 
 Objective = Callable[[Any], Any]
+#: What the loop carries from one generation to the next: the strategy state and the key.
+Carry = tuple[StrategyState, jax.Array]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -94,7 +96,7 @@ class OptimizeResult:
       run_dir: the run directory, or None.
     """
 
-    state: Any
+    state: StrategyState
     key: jax.Array
     history: dict[str, np.ndarray]
     records: list[dict[str, Any]]
@@ -173,7 +175,7 @@ def _split_output(out: Any) -> tuple[Any, dict[str, Any]]:
 
 
 def generation_metrics(
-    state: Any, population: jax.Array, fitness: jax.Array, aux: dict[str, jax.Array]
+    state: StrategyState, population: jax.Array, fitness: jax.Array, aux: dict[str, jax.Array]
 ) -> dict[str, jax.Array]:
     """Per-generation metrics, computed after ``tell``.
 
@@ -215,7 +217,7 @@ def generation_metrics(
 
 
 def _step_fn(strategy: Strategy, objective: Objective) -> Callable:
-    def step(carry: tuple[Any, jax.Array]) -> tuple[tuple[Any, jax.Array], dict[str, jax.Array]]:
+    def step(carry: Carry) -> tuple[Carry, dict[str, jax.Array]]:
         state, key = carry
         key, key_ask = jax.random.split(key)
         population, state = strategy.ask(key_ask, state)
@@ -261,7 +263,7 @@ def run_scan(
     std: Any,
     num_generations: int,
     learning_rate: Any = None,
-) -> tuple[Any, dict[str, jax.Array]]:
+) -> tuple[StrategyState, dict[str, jax.Array]]:
     """Runs ``num_generations`` generations as one ``lax.scan``; pure and vmappable.
 
     ``jax.vmap(lambda k, a: run_scan(s, f, k, m, sd, G, learning_rate=a))(keys, alphas)`` runs
@@ -432,7 +434,7 @@ def _refuse_used_run_dir(store: CheckpointStore) -> None:
 
 def _starting_point(restored: Any, strategy: Strategy, key_init: jax.Array, key: jax.Array,
                     mean: Any, std: Any, kwargs: dict[str, Any]
-                    ) -> tuple[tuple[Any, jax.Array], int, list[dict[str, Any]], int | None]:
+                    ) -> tuple[Carry, int, list[dict[str, Any]], int | None]:
     """``(carry, generations done, records, newest checkpoint)`` to start the loop from: those
     of the ``restored`` checkpoint, or a fresh state of ``strategy.init`` with no checkpoint."""
     if restored is not None:
@@ -467,12 +469,12 @@ def _record(metrics: dict[str, jax.Array], t0: float) -> dict[str, Any]:
     return record
 
 
-def _save(store: CheckpointStore, generation: int, carry: tuple[Any, jax.Array],
+def _save(store: CheckpointStore, generation: int, carry: Carry,
           records: list[dict[str, Any]]) -> None:
     store.save(generation, carry[0], carry[1], _records_to_history(records))
 
 
-def _save_interrupted(store: CheckpointStore | None, carry: tuple[Any, jax.Array],
+def _save_interrupted(store: CheckpointStore | None, carry: Carry,
                       records: list[dict[str, Any]], checkpoint: int | None) -> int | None:
     """After a Ctrl-C: checkpoints the last complete generation unless it is already; returns
     the generation of the run's newest checkpoint (None: none)."""
@@ -486,7 +488,7 @@ def _save_interrupted(store: CheckpointStore | None, carry: tuple[Any, jax.Array
     return checkpoint
 
 
-def _result(carry: tuple[Any, jax.Array], records: list[dict[str, Any]], t0: float,
+def _result(carry: Carry, records: list[dict[str, Any]], t0: float,
             store: CheckpointStore | None) -> OptimizeResult:
     return OptimizeResult(state=carry[0], key=carry[1], history=_records_to_history(records),
                           records=records, wall_time=time.perf_counter() - t0,

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from edagait_jax.eda import STRATEGY_INFO, Strategy
+from edagait_jax.eda import STRATEGY_INFO, Strategy, StrategyState
 from edagait_jax.optimize import generation_metrics
 
 
@@ -57,6 +57,7 @@ class RunGroup:
         else:
             run_std = jnp.broadcast_to(jnp.asarray(std, jnp.float32),
                                        (len(seeds),) + jnp.shape(std))
+        self.states: StrategyState  # every run's, with a leading run axis [R, ...]
         if info.traced_alpha:
             self.states = jax.vmap(lambda k, a, s: strategy.init(k, mean, s, learning_rate=a))(
                 key_init, alphas, run_std)
@@ -110,7 +111,7 @@ def vmapped_runs(
     *,
     on_records: Callable[[list[dict[str, Any]]], Any] | None = None,
     stds: Sequence[float] | None = None,
-):
+) -> tuple[StrategyState, np.ndarray]:
     """Run ``len(seeds)`` independent EDA runs, run r with ``seeds[r]`` and ``learning_rates[r]``.
 
     Args:

@@ -9,6 +9,11 @@ the static sizes (``num_dims`` D, ``population_size`` P, ``num_selected`` Q) and
     population, state = eda.ask(key_ask, state)        # population [P, D]
     state = eda.tell(state, population, fitness)       # fitness [P], a cost to minimize
 
+Typed as optax types its transformations: ``Strategy[S]`` holds an :class:`InitFn`, an
+:class:`AskFn` and a :class:`TellFn` of one state type ``S``; every state is a
+:class:`StrategyState` (``mean [D]``, ``std [D]``, ``generation``, ``best_solution [D]``,
+``best_fitness``), which the loop, the sweeps and the run files rely on and nothing more.
+
 Fitness is a cost: lower is better. A NaN or +-inf cost marks a failed individual: it ranks after
 every finite one and never enters the update of the mean or the standard deviation. A generation
 with no finite cost leaves the distribution unchanged; only ``generation`` advances.
@@ -37,8 +42,12 @@ No I/O happens here; the loop lives in :mod:`edagait_jax.optimize`, its progress
 
 from edagait_jax.eda._base import (
     REL_MIN_STD,
+    AskFn,
     EDAState,
+    InitFn,
     Strategy,
+    StrategyState,
+    TellFn,
     rank,
 )
 from edagait_jax.eda._base import rank as _rank  # noqa: F401  (the former private name)
@@ -52,11 +61,15 @@ __all__ = [
     "REL_MIN_STD",
     "STRATEGIES",
     "STRATEGY_INFO",
+    "AskFn",
     "EDAState",
     "EMNAState",
     "EvosaxState",
+    "InitFn",
     "Strategy",
     "StrategyInfo",
+    "StrategyState",
+    "TellFn",
     "emna",
     "evosax_strategy",
     "make_strategy",

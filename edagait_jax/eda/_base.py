@@ -1,4 +1,5 @@
-"""The surface every strategy shares: :class:`Strategy`, the diagonal-Gaussian state, ranking
+"""The surface every strategy shares: :class:`Strategy` and its typed parts (:class:`InitFn`,
+:class:`AskFn`, :class:`TellFn`, :class:`StrategyState`), the diagonal-Gaussian state, ranking
 with failures last, the moments of the Q best, validation and the sigma floor.
 
 Nothing here is specific to one algorithm; each algorithm's module builds on these helpers.
@@ -7,7 +8,7 @@ Nothing here is specific to one algorithm; each algorithm's module builds on the
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, NamedTuple
+from typing import Any, Generic, NamedTuple, Protocol, TypeVar, runtime_checkable
 
 import chex
 import jax
@@ -17,8 +18,68 @@ import numpy as np
 ScalarOrSchedule = float | Callable[[jax.Array], jax.Array]
 
 
-class Strategy(NamedTuple):
-    """An EDA as a tuple of pure functions plus static facts.
+@runtime_checkable
+class StrategyState(Protocol):
+    """What every strategy's state holds, whatever else it carries (:class:`EDAState`,
+    :class:`~edagait_jax.eda.EMNAState`, :class:`~edagait_jax.eda.EvosaxState`).
+
+    A structural type: the states are frozen pytrees of their own (their fields and field order
+    are what checkpoints store), and this protocol names the fields the loop, the sweeps, the
+    confirmation and the run files read. Under ``vmap`` each field gains a leading run axis.
+    """
+
+    @property
+    def mean(self) -> jax.Array:  # [D] mean of the sampling distribution
+        ...
+
+    @property
+    def std(self) -> jax.Array:  # [D] per-dimension standard deviation of the sampling
+        ...
+
+    @property
+    def generation(self) -> jax.Array:  # [] int32, number of tell() calls so far
+        ...
+
+    @property
+    def best_solution(self) -> jax.Array:  # [D] best finite individual seen (mean at init)
+        ...
+
+    @property
+    def best_fitness(self) -> jax.Array:  # [] float32, its cost; +inf until a finite one
+        ...
+
+
+S = TypeVar("S", bound=StrategyState)
+S_co = TypeVar("S_co", bound=StrategyState, covariant=True)
+
+
+class InitFn(Protocol[S_co]):
+    """``init(key, mean [D], std [D] or scalar, learning_rate=None) -> state``.
+
+    ``learning_rate`` overrides the factory's alpha (traced, so runs vmap over it) where the
+    registry says ``traced_alpha``; the other strategies refuse it.
+    """
+
+    def __call__(self, key: jax.Array, mean: Any, std: Any,
+                 learning_rate: Any = None) -> S_co: ...
+
+
+class AskFn(Protocol[S]):
+    """``ask(key, state) -> (population [P, D], state)``."""
+
+    def __call__(self, key: jax.Array, state: S) -> tuple[jax.Array, S]: ...
+
+
+class TellFn(Protocol[S]):
+    """``tell(state, population [P, D], fitness [P]) -> state``; fitness is a cost (lower is
+    better; NaN and +-inf are failures)."""
+
+    def __call__(self, state: S, population: jax.Array, fitness: jax.Array) -> S: ...
+
+
+class Strategy(NamedTuple, Generic[S]):
+    """An EDA as a tuple of pure functions plus static facts; ``Strategy[EDAState]`` names the
+    state type of its functions.
 
     Attributes:
       init: ``init(key, mean [D], std [D] or scalar, learning_rate=None) -> state``.
@@ -29,9 +90,9 @@ class Strategy(NamedTuple):
       population_size: P, the number of individuals sampled per generation.
     """
 
-    init: Callable[..., Any]
-    ask: Callable[..., Any]
-    tell: Callable[..., Any]
+    init: InitFn[S]
+    ask: AskFn[S]
+    tell: TellFn[S]
     name: str
     num_dims: int
     population_size: int
@@ -39,7 +100,7 @@ class Strategy(NamedTuple):
 
 @chex.dataclass(frozen=True)
 class EDAState:
-    """State of a diagonal-Gaussian EDA (PBILc, UMDA-c)."""
+    """State of a diagonal-Gaussian EDA (PBILc, UMDA-c); a :class:`StrategyState`."""
 
     mean: jax.Array  # [D] mu, the mean of the sampling distribution
     std: jax.Array  # [D] sigma, the per-dimension standard deviation

@@ -27,7 +27,8 @@ __all__ = ["EMNAState", "emna"]
 
 @chex.dataclass(frozen=True)
 class EMNAState:
-    """State of EMNA-global: a full-covariance Gaussian."""
+    """State of EMNA-global: a full-covariance Gaussian; a
+    :class:`~edagait_jax.eda.StrategyState`."""
 
     mean: jax.Array  # [D] mean of the sampling distribution
     std: jax.Array  # [D] sqrt(diag(cov)), for reporting
@@ -47,7 +48,7 @@ def emna(
     lower: Any = None,
     upper: Any = None,
     min_std: float = 0.0,
-) -> Strategy:
+) -> Strategy[EMNAState]:
     """EMNA-global (Larranaga et al.): a full-covariance Gaussian fit to the Q best individuals.
 
     ``mu <- (1 - alpha) mu + alpha xbar_Q`` and ``C <- (1 - alpha) C + alpha S_Q`` with ``S_Q``

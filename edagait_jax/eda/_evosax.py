@@ -26,7 +26,8 @@ __all__ = ["EvosaxState", "evosax_strategy"]
 
 @chex.dataclass(frozen=True)
 class EvosaxState:
-    """State of an evosax strategy seen through the common surface."""
+    """State of an evosax strategy seen through the common surface; a
+    :class:`~edagait_jax.eda.StrategyState`."""
 
     mean: jax.Array  # [D] distribution mean (CMA-ES) or mean of the GA's elite archive
     std: jax.Array  # [D] per-dimension std: sigma * sqrt(diag C) for CMA-ES, mutation std for GA
@@ -45,7 +46,7 @@ def evosax_strategy(
     lower: Any = None,
     upper: Any = None,
     **algorithm_kwargs: Any,
-) -> Strategy:
+) -> Strategy[EvosaxState]:
     """Wraps an evosax 0.3 strategy behind the common init/ask/tell surface.
 
     Supported ``algorithm`` names: ``"cma_es"`` (evosax ``CMA_ES``) and ``"ga"`` (evosax
@@ -152,11 +153,11 @@ def evosax_strategy(
     return Strategy(init, ask, tell, algorithm, num_dims, population_size)
 
 
-def _cma_es(num_dims: int, population_size: int, **kwargs: Any) -> Strategy:
+def _cma_es(num_dims: int, population_size: int, **kwargs: Any) -> Strategy[EvosaxState]:
     """evosax CMA-ES behind the common surface; see :func:`evosax_strategy`."""
     return evosax_strategy("cma_es", num_dims, population_size, **kwargs)
 
 
-def _ga(num_dims: int, population_size: int, **kwargs: Any) -> Strategy:
+def _ga(num_dims: int, population_size: int, **kwargs: Any) -> Strategy[EvosaxState]:
     """evosax SimpleGA behind the common surface; see :func:`evosax_strategy`."""
     return evosax_strategy("ga", num_dims, population_size, **kwargs)

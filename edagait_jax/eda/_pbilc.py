@@ -134,7 +134,7 @@ def pbilc(
     upper: Any = None,
     min_std: float = 0.0,
     rel_min_std: float = REL_MIN_STD,
-) -> Strategy:
+) -> Strategy[EDAState]:
     """PBILc, the continuous PBIL of Sebag & Ducoulombier (1998), as in Hu, Zhou & Sun.
 
     Each generation samples P individuals from N(mu, diag(sigma^2)) and then

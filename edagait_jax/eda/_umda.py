@@ -39,7 +39,7 @@ def umda(
     upper: Any = None,
     min_std: float = 0.0,
     rel_min_std: float = REL_MIN_STD,
-) -> Strategy:
+) -> Strategy[EDAState]:
     """UMDA-c (Larranaga et al.): a diagonal Gaussian fit to the Q best individuals.
 
     ``mu <- (1 - alpha) mu + alpha xbar_Q`` and ``sigma <- (1 - alpha) sigma + alpha sd_Q``, with

@@ -24,6 +24,7 @@ from edagait_jax.columns import (  # the format, shared with plots.py
     distribution_value,
 )
 from edagait_jax.config import RunConfig
+from edagait_jax.eda import Strategy, StrategyState
 from edagait_jax.objective.bands import DEFERRED, INFEASIBLE
 
 __all__ = [
@@ -407,11 +408,12 @@ class CsvAppender:
         self._f.close()
 
 
-def logging_strategy(strategy, appender: CsvAppender, names: tuple[str, ...] = DECISION_NAMES):
+def logging_strategy(strategy: Strategy, appender: CsvAppender,
+                     names: tuple[str, ...] = DECISION_NAMES) -> Strategy:
     """The strategy with ``ask`` logging the distribution it samples from (host loop only)."""
     ask = strategy.ask
 
-    def logged_ask(key, state):
+    def logged_ask(key, state: StrategyState):
         appender.append(distribution_row(state, names))
         return ask(key, state)
 
