@@ -540,9 +540,16 @@ def _parse_sets(items: list[str]) -> dict[str, str]:
 
 def config_from_args(args: argparse.Namespace) -> RunConfig:
     """The config of ``optimize``'s (or ``sweep``'s) arguments: preset, then the named options
-    it has (a sweep: :data:`SWEEP_SEARCH`), then ``--set``."""
+    it has (a sweep: :data:`SWEEP_SEARCH`), then ``--set``. Refuses (one line) a search setting
+    that the strategy would ignore (``--learning-rate`` for CMA-ES), before any work."""
     flags = {key: getattr(args, name, None) for name, key in FLAG_KEYS.items()}
-    return config_with_overrides(args.preset, flags, args.set)
+    cfg = config_with_overrides(args.preset, flags, args.set)
+    try:
+        cfg.eda.strategy_kwargs()
+    except ConfigError as e:  # name the options typed, not their config keys
+        typed = {k: KEY_OPTIONS[k] for k, v in flags.items() if v is not None and k in KEY_OPTIONS}
+        raise UsageError(name_options(str(e), typed)) from None
+    return cfg
 
 
 def default_check_robots() -> int:

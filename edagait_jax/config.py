@@ -37,8 +37,8 @@ from edagait_jax.eda import STRATEGY_INFO
 from edagait_jax.objective.cost import ObjectiveConfig
 from edagait_jax.sim.precision import PRECISIONS
 
-__all__ = ["BACKENDS", "PRESETS", "STRATEGY_NAMES", "ConfigError", "EDAConfig", "RunConfig",
-           "preset"]
+__all__ = ["BACKENDS", "PRESETS", "STRATEGY_NAMES", "STRATEGY_SETTINGS", "ConfigError",
+           "EDAConfig", "RunConfig", "preset"]
 
 BACKENDS = ("auto", "mjx", "mujoco")
 STRATEGY_NAMES = tuple(STRATEGY_INFO)  # the registered strategies (edagait_jax.eda)
@@ -126,6 +126,48 @@ class EDAConfig:
                "true or false")
         _check(_is_int(self.segments) and self.segments >= 1, "eda.segments", self.segments,
                "an integer >= 1")
+
+    def ignored_settings(self) -> dict[str, Any]:
+        """The settings of :data:`STRATEGY_SETTINGS` that this section's strategy has no
+        parameter for (:data:`edagait_jax.eda.STRATEGY_INFO`: CMA-ES and the GA take no
+        ``selected``, ``learning_rate`` or ``min_std``) and that are set away from their
+        defaults, as ``{field: value}``. A setting at its default is not counted: every config
+        carries one. For ``selected`` both its default and ``max(2, population // 2)`` (what
+        follows ``--population``, and what sweeps set) count as the default."""
+        takes = STRATEGY_INFO[self.strategy].kwargs
+        out = {}
+        for name, keyword in STRATEGY_SETTINGS.items():
+            value = getattr(self, name)
+            defaults = {_EDA_DEFAULTS[name]}
+            if name == "selected":
+                defaults.add(max(2, self.population // 2))
+            if keyword not in takes and value not in defaults:
+                out[name] = value
+        return out
+
+    def strategy_kwargs(self) -> dict[str, Any]:
+        """The keywords of :func:`edagait_jax.eda.make_strategy` this section gives its strategy
+        (``num_selected``, ``learning_rate``, ``min_std``, those the strategy takes).
+
+        Raises:
+          ConfigError: in one line, naming each of :meth:`ignored_settings`.
+        """
+        ignored = self.ignored_settings()
+        if ignored:
+            given = " and ".join(f"eda.{k} = {v!r}" for k, v in ignored.items())
+            keys = " and ".join(f"eda.{k}" for k in ignored)
+            such = "such parameter" if len(ignored) == 1 else "such parameters"
+            raise ConfigError(f"{self.strategy} ignores {given} (it has no {such}); drop {keys}")
+        takes = STRATEGY_INFO[self.strategy].kwargs
+        return {keyword: getattr(self, name) for name, keyword in STRATEGY_SETTINGS.items()
+                if keyword in takes}
+
+
+#: The search settings that some strategies take and others ignore, and the keyword of
+#: :func:`edagait_jax.eda.make_strategy` each is.
+STRATEGY_SETTINGS = {"selected": "num_selected", "learning_rate": "learning_rate",
+                     "min_std": "min_std"}
+_EDA_DEFAULTS = {f.name: f.default for f in dataclasses.fields(EDAConfig)}
 
 
 SECTIONS: dict[str, type] = {

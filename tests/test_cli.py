@@ -88,6 +88,55 @@ def test_config_rejects(overrides, needle):
         RunConfig().with_overrides(overrides)
 
 
+def test_settings_the_strategy_ignores():
+    """A setting away from its default that the strategy has no parameter for is named; a
+    default one (every config carries selected, learning_rate, min_std) is not, nor is the
+    selected that follows --population (P/2)."""
+    e = EDAConfig(strategy="cma_es", learning_rate=0.3)
+    assert e.ignored_settings() == {"learning_rate": 0.3}
+    with pytest.raises(ConfigError, match=r"^cma_es ignores eda\.learning_rate = 0\.3 \(it has "
+                                          r"no such parameter\); drop eda\.learning_rate$"):
+        e.strategy_kwargs()
+    assert EDAConfig(strategy="ga", selected=10, min_std=0.1).ignored_settings() == {
+        "selected": 10, "min_std": 0.1}
+    for fine in (dict(population=80), dict(population=80, selected=40),
+                 dict(population=16, selected=8), dict(population=3, selected=2)):
+        assert EDAConfig(strategy="cma_es", **fine).ignored_settings() == {}, fine
+    assert EDAConfig(strategy="cma_es").strategy_kwargs() == {}
+    assert EDAConfig(learning_rate=0.3, min_std=0.1).strategy_kwargs() == {
+        "num_selected": 20, "learning_rate": 0.3, "min_std": 0.1}
+    assert EDAConfig(strategy="pbilc", learning_rate=0.3).ignored_settings() == {}
+
+
+def test_cma_es_with_a_learning_rate_is_one_line_and_exit_2(tmp_path: Path, capsys):
+    out = tmp_path / "never"
+    rc = main(["optimize", "--strategy", "cma_es", "--learning-rate", "0.3", "--generations",
+               "1", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and err == ("edagait: error: cma_es ignores --learning-rate 0.3 (it has no "
+                               "such parameter); drop --learning-rate\n"), err
+    assert not out.exists()
+
+
+def test_every_preset_builds_its_strategy():
+    """The presets (best and robust are CMA-ES) and their --population variants pass the
+    ignored-settings rule and build their strategy."""
+    from types import SimpleNamespace
+
+    from edagait_jax import runs
+    from edagait_jax.biped.gait import decision_bounds
+    from edagait_jax.cli import build_parser, config_from_args
+
+    for name in PRESETS:
+        for extra in ([], ["--population", "80"], ["--population", "24", "--selected", "12"]):
+            args = build_parser().parse_args(["optimize", "--preset", name, *extra])
+            cfg = config_from_args(args)
+            lower, upper = decision_bounds(cfg.spec)  # the problem's (the strategy cache's key)
+            strategy = runs.make_strategy(cfg, SimpleNamespace(lower=lower, upper=upper))
+            assert (strategy.name, strategy.population_size) == (cfg.eda.strategy,
+                                                                 cfg.eda.population)
+
+
 def test_unknown_key_names_the_closest_keys():
     """An unknown key's error suggests the closest valid keys, not all of them."""
     with pytest.raises(ConfigError) as e:
@@ -307,6 +356,9 @@ def _bad_cases(tmp: Path) -> list[list[str]]:
         ["optimize", "--backend", "gpu", "--out", out],
         ["optimize", "--set", "spec.timestep=0.007", "--out", out],
         ["optimize", "--set", "spec.total_mass=heavy", "--out", out],
+        ["optimize", "--strategy", "cma_es", "--learning-rate", "0.3", "--out", out],
+        ["optimize", "--preset", "best", "--set", "eda.min_std=0.01", "--out", out],
+        ["sweep", "--preset", "best", "--learning-rates", "0.3", "--seeds", "0", "--out", out],
         ["frobnicate"],
         ["evaluate", str(tmp / "missing.json")],
         ["evaluate", str(bad_json)],

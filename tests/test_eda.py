@@ -1,6 +1,7 @@
 """Tests of the EDA strategies (edagait_jax.eda): eqs. 13-14, validation, NaN, vmap, retrace."""
 
 import inspect
+import re
 
 import chex
 import jax
@@ -281,12 +282,45 @@ def test_registry_kwargs_are_what_the_factory_accepts(name):
     else:
         params = inspect.signature(info.factory).parameters
         assert set(info.kwargs) == set(params) - {"num_dims", "population_size"}
-    # make_strategy drops the shared keywords a strategy does not take, and nothing else.
-    s = eda.make_strategy(name, num_dims=3, population_size=6, num_selected=3,
-                          learning_rate=0.5, min_std=0.0, rel_min_std=0.0, lower=-9.0, upper=9.0)
+    # make_strategy refuses, in one line, each shared keyword a strategy does not take (one
+    # given as None is left out), and passes any other keyword on to the factory.
+    shared = dict(num_selected=3, learning_rate=0.5, min_std=0.0, rel_min_std=0.0, lower=-9.0,
+                  upper=9.0, jitter=1e-8)
+    takes = {k: v for k, v in shared.items() if k in info.kwargs}
+    ignored = {k: v for k, v in shared.items() if k not in info.kwargs}
+    s = eda.make_strategy(name, num_dims=3, population_size=6, **takes,
+                          **dict.fromkeys(ignored))
     assert s.name == name
+    assert eda.ignored_kwargs(name, shared) == ignored
+    with pytest.raises(ValueError) as err:
+        eda.make_strategy(name, num_dims=3, population_size=6, **shared)
+    line = str(err.value)
+    assert "\n" not in line and line.startswith(f"{name} ignores ")
+    assert all(f"{k}={v!r}" in line for k, v in ignored.items()), line
+    assert not any(re.search(rf"\b{k}=", line) for k in takes), line
     with pytest.raises(TypeError):
-        eda.make_strategy(name, num_dims=3, population_size=6, num_selected=3, no_such_kw=1)
+        eda.make_strategy(name, num_dims=3, population_size=6, **takes, no_such_kw=1)
+
+
+def test_make_strategy_names_what_cma_es_ignores():
+    with pytest.raises(ValueError, match=r"^cma_es ignores learning_rate=0\.3 \(it has no such "
+                                         r"parameter\); leave it out$"):
+        eda.make_strategy("cma_es", num_dims=3, population_size=6, learning_rate=0.3)
+
+
+@pytest.mark.parametrize("name", sorted(eda.STRATEGY_INFO))
+def test_every_state_is_a_strategy_state(name):
+    """Each strategy's state has the fields of eda.StrategyState, of the shapes it names."""
+    s = eda.make_strategy(name, num_dims=3, population_size=8, **STRATEGY_KW_SMALL[name])
+    assert isinstance(s, eda.Strategy)
+    state = s.init(jax.random.key(0), jnp.array([1.0, -1.0, 0.5]), 0.3)
+    assert isinstance(state, eda.StrategyState)
+    assert state.mean.shape == state.std.shape == state.best_solution.shape == (3,)
+    assert state.generation.shape == state.best_fitness.shape == ()
+    assert state.generation.dtype == jnp.int32 and state.best_fitness.dtype == jnp.float32
+    population, state = s.ask(jax.random.key(1), state)
+    assert isinstance(s.tell(state, population, jnp.arange(8.0)), eda.StrategyState)
+    assert not isinstance(object(), eda.StrategyState)
 
 
 @pytest.mark.parametrize("name", sorted(eda.STRATEGY_INFO))

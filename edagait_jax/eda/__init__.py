@@ -54,7 +54,13 @@ from edagait_jax.eda._base import rank as _rank  # noqa: F401  (the former priva
 from edagait_jax.eda._emna import EMNAState, emna
 from edagait_jax.eda._evosax import EvosaxState, evosax_strategy
 from edagait_jax.eda._pbilc import pbilc, pbilc_target, pbilc_update_mean, pbilc_update_std
-from edagait_jax.eda._registry import STRATEGIES, STRATEGY_INFO, StrategyInfo, make_strategy
+from edagait_jax.eda._registry import (
+    STRATEGIES,
+    STRATEGY_INFO,
+    StrategyInfo,
+    ignored_kwargs,
+    make_strategy,
+)
 from edagait_jax.eda._umda import umda
 
 __all__ = [
@@ -72,6 +78,7 @@ __all__ = [
     "TellFn",
     "emna",
     "evosax_strategy",
+    "ignored_kwargs",
     "make_strategy",
     "pbilc",
     "pbilc_target",

@@ -11,7 +11,7 @@ from edagait_jax.eda._evosax import _cma_es, _ga
 from edagait_jax.eda._pbilc import pbilc
 from edagait_jax.eda._umda import umda
 
-__all__ = ["STRATEGIES", "STRATEGY_INFO", "StrategyInfo", "make_strategy"]
+__all__ = ["STRATEGIES", "STRATEGY_INFO", "StrategyInfo", "ignored_kwargs", "make_strategy"]
 
 
 class StrategyInfo(NamedTuple):
@@ -60,9 +60,20 @@ STRATEGIES: dict[str, Callable[..., Strategy]] = {
     name: info.factory for name, info in STRATEGY_INFO.items()
 }
 
-# The keywords a run configuration passes to whichever strategy it names; make_strategy drops
-# those a strategy does not accept (any other keyword goes through, and a wrong one raises).
-_SHARED_KWARGS = frozenset(_GAUSSIAN_KWARGS) | {"rel_min_std"}
+# The keywords some strategies take and others do not: make_strategy refuses one given to a
+# strategy that does not take it (any other keyword goes to the factory, which refuses a wrong
+# one with a TypeError, or for CMA-ES and the GA to evosax's constructor).
+_SHARED_KWARGS = frozenset(_GAUSSIAN_KWARGS) | {"mean_optimizer", "rel_min_std", "jitter"}
+
+
+def ignored_kwargs(name: str, kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The keywords of ``kwargs`` that strategy ``name`` has no parameter for: those of the
+    shared set (``num_selected``, ``learning_rate``, ``lower``, ``upper``, ``min_std``,
+    ``mean_optimizer``, ``rel_min_std``, ``jitter``) missing from its
+    :attr:`StrategyInfo.kwargs`; a keyword given as None counts as not given."""
+    takes = STRATEGY_INFO[name].kwargs
+    return {k: v for k, v in kwargs.items()
+            if k in _SHARED_KWARGS and k not in takes and v is not None}
 
 
 def make_strategy(name: str, **kwargs: Any) -> Strategy:
@@ -70,16 +81,25 @@ def make_strategy(name: str, **kwargs: Any) -> Strategy:
 
     Args:
       name: a key of :data:`STRATEGIES` (``pbilc``, ``umda``, ``emna``, ``cma_es``, ``ga``).
-      **kwargs: passed to the factory (``num_dims``, ``population_size``, ...). The shared
-        configuration keywords (``num_selected``, ``learning_rate``, ``lower``, ``upper``,
-        ``min_std``, ``rel_min_std``) that the strategy does not accept
-        (:attr:`StrategyInfo.kwargs`) are dropped; any other keyword is passed on.
+      **kwargs: passed to the factory (``num_dims``, ``population_size``, ...); a keyword of the
+        shared set that the strategy does not take is left out when it is None.
 
     Returns:
       The :class:`Strategy`.
+
+    Raises:
+      ValueError: on an unknown name, and on a keyword of the shared set that the strategy does
+        not take (:attr:`StrategyInfo.kwargs`: CMA-ES and the GA have no ``num_selected``,
+        ``learning_rate`` or ``min_std``), in one line naming each, instead of dropping it.
     """
     if name not in STRATEGY_INFO:
         raise ValueError(f"name must be one of {sorted(STRATEGY_INFO)}, got {name!r}")
-    info = STRATEGY_INFO[name]
-    kwargs = {k: v for k, v in kwargs.items() if k in info.kwargs or k not in _SHARED_KWARGS}
-    return info.factory(**kwargs)
+    ignored = ignored_kwargs(name, kwargs)
+    if ignored:
+        given = ", ".join(f"{k}={v!r}" for k, v in ignored.items())
+        such = "such parameter" if len(ignored) == 1 else "such parameters"
+        raise ValueError(f"{name} ignores {given} (it has no {such}); leave "
+                         f"{'it' if len(ignored) == 1 else 'them'} out")
+    takes = STRATEGY_INFO[name].kwargs
+    kwargs = {k: v for k, v in kwargs.items() if k in takes or k not in _SHARED_KWARGS}
+    return STRATEGY_INFO[name].factory(**kwargs)

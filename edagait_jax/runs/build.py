@@ -12,6 +12,7 @@ import numpy as np
 
 from edagait_jax.biped.gait import NUM_DIMS
 from edagait_jax.config import ConfigError, RunConfig
+from edagait_jax.eda import Strategy
 from edagait_jax.runs.files import AUX_NAMES, REPORT_METRICS
 
 # ----------------------------------------------------------------------------------------------
@@ -78,16 +79,23 @@ def check_robust(cfg: RunConfig) -> None:
                           "batched models)")
 
 
-def make_strategy(cfg: RunConfig, prob):
+def make_strategy(cfg: RunConfig, prob) -> Strategy:
+    """The strategy of a config (cached per spec and search settings within the process).
+
+    Raises:
+      ConfigError: on a search setting the strategy has no parameter for, set away from its
+        default (:meth:`~edagait_jax.config.EDAConfig.ignored_settings`: ``eda.learning_rate``
+        for CMA-ES, say), and on what the strategy's factory refuses.
+    """
     from edagait_jax.eda import make_strategy as _make
 
     e = cfg.eda
+    settings = e.strategy_kwargs()  # refuses the settings the strategy would ignore
     key = (cfg.spec, e.strategy, e.population, e.selected, e.learning_rate, e.min_std)
     if key in _STRATEGIES:
         return _STRATEGIES[key]
-    kw = dict(num_dims=NUM_DIMS, population_size=e.population, num_selected=e.selected,
-              learning_rate=e.learning_rate, lower=prob.lower, upper=prob.upper,
-              min_std=e.min_std)
+    kw = dict(num_dims=NUM_DIMS, population_size=e.population, lower=prob.lower,
+              upper=prob.upper, **settings)
     try:
         strategy = _make(e.strategy, **kw)
     except ValueError as err:

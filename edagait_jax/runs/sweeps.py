@@ -140,7 +140,9 @@ def check_grid(populations: Sequence[int], learning_rates: Sequence[float],
     """Raises RunError on an empty axis or a value listed twice (the options named), and on
     more than one learning rate for a ``strategy`` that takes none (CMA-ES, the GA:
     ``"learning_rate"`` not in its :data:`~edagait_jax.eda.STRATEGY_INFO` keywords), whose
-    runs at different rates would repeat each other."""
+    runs at different rates would repeat each other, or on one rate other than
+    ``eda.learning_rate``'s default for it (the strategy would ignore it)."""
+    from edagait_jax.config import EDAConfig
     from edagait_jax.eda import STRATEGY_INFO
 
     for option, values in (("--populations", populations),
@@ -156,8 +158,12 @@ def check_grid(populations: Sequence[int], learning_rates: Sequence[float],
         takers = ", ".join(n for n, i in STRATEGY_INFO.items() if "learning_rate" in i.kwargs)
         raise RunError(f"--learning-rates {','.join(f'{a:g}' for a in learning_rates)}: "
                        f"strategy {strategy} takes no learning rate, so its runs at these "
-                       f"rates would repeat each other; give one rate (or leave "
-                       f"--learning-rates out), or sweep a strategy that takes one ({takers})")
+                       f"rates would repeat each other; leave --learning-rates out, or "
+                       f"sweep a strategy that takes one ({takers})")
+    if (strategy is not None and learning_rates[0] != EDAConfig.learning_rate
+            and "learning_rate" not in STRATEGY_INFO[strategy].kwargs):
+        raise RunError(f"{strategy} ignores --learning-rates {learning_rates[0]:g} (it has no "
+                       "such parameter); drop --learning-rates")
 
 
 def check_sweep_dir(out: Path, overwrite: bool = False) -> None:
