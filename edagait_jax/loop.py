@@ -26,14 +26,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from edagait_jax.eda import Strategy
-from edagait_jax.objective.cost import INFEASIBLE
+from edagait_jax.eda import Strategy, StrategyState
+from edagait_jax.objective.bands import INFEASIBLE
 
-__all__ = ["DeclaredObjective", "HostObjective", "HostObjectiveWarning", "Objective", "auto_step",
-           "generation_metrics", "host_step", "is_host_objective", "jitted_step", "make_step",
-           "run_scan", "takes_best_so_far"]
+__all__ = ["Carry", "DeclaredObjective", "HostObjective", "HostObjectiveWarning", "Objective",
+           "auto_step", "generation_metrics", "host_step", "is_host_objective", "jitted_step",
+           "make_step", "run_scan", "takes_best_so_far"]
 
 Objective = Callable[[Any], Any]
+#: What the loop carries from one generation to the next: the strategy state and the key.
+Carry = tuple[StrategyState, jax.Array]
 
 
 @runtime_checkable
@@ -89,7 +91,7 @@ def _split_output(out: Any) -> tuple[Any, dict[str, Any]]:
 
 
 def generation_metrics(
-    state: Any, population: jax.Array, fitness: jax.Array, aux: dict[str, jax.Array]
+    state: StrategyState, population: jax.Array, fitness: jax.Array, aux: dict[str, jax.Array]
 ) -> dict[str, jax.Array]:
     """Per-generation metrics, computed after ``tell``.
 
@@ -131,7 +133,7 @@ def generation_metrics(
 
 
 def _step_fn(strategy: Strategy, objective: Objective) -> Callable:
-    def step(carry: tuple[Any, jax.Array]) -> tuple[tuple[Any, jax.Array], dict[str, jax.Array]]:
+    def step(carry: Carry) -> tuple[Carry, dict[str, jax.Array]]:
         state, key = carry
         key, key_ask = jax.random.split(key)
         population, state = strategy.ask(key_ask, state)
@@ -177,7 +179,7 @@ def run_scan(
     std: Any,
     num_generations: int,
     learning_rate: Any = None,
-) -> tuple[Any, dict[str, jax.Array]]:
+) -> tuple[StrategyState, dict[str, jax.Array]]:
     """Runs ``num_generations`` generations as one ``lax.scan``; pure and vmappable.
 
     ``jax.vmap(lambda k, a: run_scan(s, f, k, m, sd, G, learning_rate=a))(keys, alphas)`` runs

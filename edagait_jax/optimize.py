@@ -29,8 +29,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from edagait_jax.checkpoint import CheckpointStore, sigint_deferred
-from edagait_jax.eda import Strategy
+from edagait_jax.eda import Strategy, StrategyState
 from edagait_jax.loop import (
+    Carry,
     DeclaredObjective,
     Objective,
     auto_step,
@@ -58,7 +59,7 @@ class OptimizeResult:
       run_dir: the run directory, or None.
     """
 
-    state: Any
+    state: StrategyState
     key: jax.Array
     history: dict[str, np.ndarray]
     records: list[dict[str, Any]]
@@ -187,7 +188,7 @@ def _refuse_used_run_dir(store: CheckpointStore) -> None:
 
 def _starting_point(restored: Any, strategy: Strategy, key_init: jax.Array, key: jax.Array,
                     mean: Any, std: Any, kwargs: dict[str, Any]
-                    ) -> tuple[tuple[Any, jax.Array], int, list[dict[str, Any]], int | None]:
+                    ) -> tuple[Carry, int, list[dict[str, Any]], int | None]:
     """``(carry, generations done, records, newest checkpoint)`` to start the loop from: those
     of the ``restored`` checkpoint, or a fresh state of ``strategy.init`` with no checkpoint."""
     if restored is not None:
@@ -219,12 +220,12 @@ def _record(metrics: dict[str, jax.Array], t0: float) -> dict[str, Any]:
     return record
 
 
-def _save(store: CheckpointStore, generation: int, carry: tuple[Any, jax.Array],
+def _save(store: CheckpointStore, generation: int, carry: Carry,
           records: list[dict[str, Any]]) -> None:
     store.save(generation, carry[0], carry[1], _records_to_history(records))
 
 
-def _save_interrupted(store: CheckpointStore | None, carry: tuple[Any, jax.Array],
+def _save_interrupted(store: CheckpointStore | None, carry: Carry,
                       records: list[dict[str, Any]], checkpoint: int | None) -> int | None:
     """After a Ctrl-C: checkpoints the last complete generation unless it is already; returns
     the generation of the run's newest checkpoint (None: none)."""
@@ -238,7 +239,7 @@ def _save_interrupted(store: CheckpointStore | None, carry: tuple[Any, jax.Array
     return checkpoint
 
 
-def _result(carry: tuple[Any, jax.Array], records: list[dict[str, Any]], t0: float,
+def _result(carry: Carry, records: list[dict[str, Any]], t0: float,
             store: CheckpointStore | None) -> OptimizeResult:
     return OptimizeResult(state=carry[0], key=carry[1], history=_records_to_history(records),
                           records=records, wall_time=time.perf_counter() - t0,

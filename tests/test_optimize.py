@@ -21,6 +21,7 @@ from edagait_jax.loop import (
     make_step,
     run_scan,
 )
+from edagait_jax.objective.bands import INFEASIBLE
 from edagait_jax.optimize import optimize, resume
 from edagait_jax.progress import Progress
 
@@ -162,7 +163,6 @@ def test_counts_of_feasible_and_infeasible_costs(strategy):
     """num_feasible / num_infeasible count the costs below / not below INFEASIBLE (a NaN is
     infeasible) and add up to P; num_failed counts only the non-finite costs."""
     from edagait_jax.loop import generation_metrics
-    from edagait_jax.objective.cost import INFEASIBLE
 
     fitness = jnp.array([0.5, INFEASIBLE, INFEASIBLE + 3.0, jnp.nan, 2.0, jnp.inf, 600.0,
                          INFEASIBLE - 1.0, 0.1, 1e9])
@@ -321,7 +321,7 @@ def test_readme_python_api_on_the_native_backend():
         warnings.simplefilter("error", HostObjectiveWarning)
         result = edagait_jax.optimize(problem, eda_, jax.random.key(0),
                                       problem.nominal(), 0.02, 2, progress=False)
-    assert len(result.records) == 2 and float(result.state.best_fitness) < 1000
+    assert len(result.records) == 2 and float(result.state.best_fitness) < INFEASIBLE
     text = repr(result)
     assert str(result) == text and len(text.splitlines()) <= 5 and len(text) < 500, text
     assert text.startswith("OptimizeResult: 2 generations, 16 evaluations, ")
@@ -381,5 +381,5 @@ def test_readme_python_api_on_mjx():
         warnings.simplefilter("error", HostObjectiveWarning)
         result = edagait_jax.optimize(problem, eda_, jax.random.key(0),
                                       problem.nominal(), 0.02, 2, progress=False)
-    assert len(result.records) == 2 and float(result.state.best_fitness) < 1000
+    assert len(result.records) == 2 and float(result.state.best_fitness) < INFEASIBLE
     assert problem.reference is not None

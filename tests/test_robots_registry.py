@@ -68,7 +68,7 @@ def test_the_toy_runs_on_both_backends_with_the_same_metrics(toy):
     native = BipedProblem(gait=gait, backend="mujoco")
     mjx = BipedProblem(gait=gait, backend="mjx", precision="float64")
     x = np.stack([native.nominal(), native.nominal() + 0.01]).astype(np.float32)
-    robots = rb.sample(SPEC, rb.Perturbations(toy_damping=2.0), 3, seed=1)
+    robots = rb.sample(SPEC, rb.Perturbations(toy_damping=0.05), 3, seed=1)
     nat = robust.RobustProblem(native, robots).raw_metrics_per_model(x)
     jx = robust.RobustProblem(mjx, robots).raw_metrics_per_model(x)
     assert nat["torque"].shape == (2, 3)

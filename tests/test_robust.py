@@ -25,6 +25,7 @@ from edagait_jax import robust
 from edagait_jax.biped.gait import GaitConfig
 from edagait_jax.biped.spec import BipedSpec
 from edagait_jax.confirm import RobotsReplay
+from edagait_jax.objective.bands import INFEASIBLE
 from edagait_jax.problem import BipedProblem
 from edagait_jax.runs.gaitfile import check_line
 from edagait_jax.sim.replay import Replay
@@ -287,7 +288,7 @@ def test_robust_aggregates(problem, gaits):
     for risk, want in (("mean", cost.mean(1)), ("worst", cost.max(1)),
                        ("cvar", np.sort(cost, 1)[:, -2:].mean(1))):  # level .5: worst 2 of 4
         f, m = robust.RobustProblem(problem, ps, risk, level=0.5).evaluate(gaits)
-        ok = (fit < 1e3).all(1)
+        ok = (fit < INFEASIBLE).all(1)
         np.testing.assert_allclose(np.asarray(f)[ok], want[ok], rtol=1e-6)
         np.testing.assert_allclose(np.asarray(f)[~ok], fit.max(1)[~ok], rtol=1e-6)
     import types
@@ -462,7 +463,7 @@ def test_a_robust_run_says_what_it_ranked(tmp_path, capsys):
     assert "ranked over 2 perturbed robots: best robust fitness" in out
     rows = (tmp_path / "r" / "metrics.csv").read_text().splitlines()
     best = float(rows[-1].split(",")[rows[0].split(",").index("best_so_far")])
-    assert (best >= 1000.0) == ("NO GAIT feasible on all 2" in out)
+    assert (best >= INFEASIBLE) == ("NO GAIT feasible on all 2" in out)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from edagait_jax.objective.cost import INFEASIBLE
+from edagait_jax.objective.bands import INFEASIBLE
 
 __all__ = ["RISKS", "aggregate"]
 
