@@ -73,6 +73,14 @@ def _number(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
 
 
+def _open_share(text: str) -> float:
+    """A share strictly between 0 and 1 (``--min-robustness``)."""
+    v = _number(text)
+    if not 0.0 < v < 1.0:
+        raise argparse.ArgumentTypeError(f"must lie strictly between 0 and 1, got {text}")
+    return v
+
+
 def _positive_int(text: str) -> int:
     v = _integer(text)
     if v < 1:
@@ -486,6 +494,11 @@ def _search_options(o: argparse.ArgumentParser, only: tuple[str, ...] | None = N
         help="rank gaits by eq. 12 over K perturbed robots (masses, friction, servos, slope; "
              "native MuJoCo, or MJX with batched models; objective.robust_risk picks mean, "
              "cvar or worst); 0: the exact model (paper: 0)")
+    add("--min-robustness", type=_open_share, default=None, metavar="R",
+        help="hand over the cheapest gait the run can certify walks on at least a share R of "
+             "perturbed robots (0 < R < 1, e.g. 0.95): a would-be best gait must walk the long "
+             "replay and then reach a one-sided 95 %% lower confidence bound >= R on fresh "
+             "robots of its own, tested sequentially (objective.min_robustness; paper: off)")
     if only is None or "check" in only:
         _check_options(g)
     add("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -521,7 +534,7 @@ FLAG_KEYS = {
     "seed": "eda.seed", "backend": "eda.backend", "strategy": "eda.strategy",
     "checkpoint_every": "eda.checkpoint_every", "precision": "eda.precision",
     "deterministic": "eda.deterministic", "robust": "objective.robust_models",
-    "check": "objective.check_robots",
+    "check": "objective.check_robots", "min_robustness": "objective.min_robustness",
 }
 #: The option a user types for each config key that has one (``eda.population`` ->
 #: ``--population``), so that errors name what was typed.

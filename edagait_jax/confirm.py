@@ -80,6 +80,10 @@ class ConfirmedObjective:
 
                 self._replay = RobotsReplay(self._replay, confirm_robots(
                     self.problem.spec, o.confirm_robots, o.robust_seed, o.robust_push))
+            if o.min_robustness > 0:
+                self._replay = CertifiedReplay(self._replay, self.problem.spec,
+                                               o.min_robustness, o.robust_seed, o.robust_push,
+                                               o.certify_level)
         return self._replay
 
     def __call__(self, x, best_so_far=None):
@@ -93,6 +97,17 @@ class ConfirmedObjective:
             self._confirm(x, fitness, cost, walked, best_so_far)
         aux["replay_steps"] = walked
         return fitness, aux
+
+    def _replay_batch(self, x, batch, owner):
+        """The replay of the candidates ``batch`` (rows of ``x``, of runs ``owner``): one call,
+        or one per run for the certification (which stops at a run's first certified gait)."""
+        from edagait_jax.sim.replay import ReplayResult
+
+        if not isinstance(self.replay, CertifiedReplay) or len(set(owner)) == 1:
+            return self.replay(x[np.asarray(batch)])
+        batch, owner = np.asarray(batch), np.asarray(owner)
+        parts = [self.replay(x[batch[owner == r]]) for r in dict.fromkeys(owner.tolist())]
+        return ReplayResult(*(np.concatenate(f) for f in zip(*parts, strict=True)))
 
     def _confirm(self, x, fitness, cost, walked, best_so_far):
         o = self.config
@@ -120,10 +135,12 @@ class ConfirmedObjective:
                     owner += [r] * len(take)
             if not batch:
                 break
-            res = self.replay(x[np.asarray(batch)])
+            res = self._replay_batch(x, batch, owner)
             self.num_replays += len(batch)
             for i, r, steps, ok in zip(batch, owner, res.steps_walked, res.walks, strict=True):
                 walked[i] = steps
+                if steps < 0:  # not replayed (a cheaper gait of the batch was certified)
+                    continue
                 if ok:
                     passed[r] = True
                 else:
@@ -166,4 +183,120 @@ class RobotsReplay:
             ws, ok = self.exact.fewest_steps(x[on], self.robots, self.segment)
             steps[on] = np.minimum(steps[on], ws)
             walks[on] = ok
+        return ReplayResult(steps, a.distance, walks)
+
+
+def lower_bound(walked: int, tried: int, level: float = 0.95) -> float:
+    """The one-sided Clopper-Pearson lower confidence bound of a success share: with
+    probability ``level`` the share is at least this, having seen ``walked`` of ``tried``
+    (``beta.ppf(1 - level, walked, tried - walked + 1)``; 0 for none walked)."""
+    from scipy.stats import beta
+
+    if tried <= 0 or walked <= 0:
+        return 0.0
+    return float(beta.ppf(1.0 - level, walked, tried - walked + 1))
+
+
+def robots_needed(share: float, level: float = 0.95, failures: int = 0) -> int:
+    """The fewest robots on which ``failures`` falls still certify ``share`` at ``level``
+    (:func:`lower_bound`); e.g. 149 robots with none for 98 % at 95 %."""
+    n = failures + 1
+    while lower_bound(n - failures, n, level) < share:
+        n += 1
+        if n > 100_000:
+            raise ValueError(f"share {share} cannot be certified at level {level}")
+    return n
+
+
+class CertifiedReplay:
+    """The chance-constrained confirmation (``objective.min_robustness`` = R): a would-be best
+    gait must walk the whole replay on the exact model (and on the screening robots of
+    ``first``, when that is a :class:`RobotsReplay`), and then be *certified*: on fresh
+    perturbed robots, the one-sided ``level`` lower confidence bound of the share it walks on
+    (:func:`lower_bound`) must reach R.
+
+    The certification is sequential: robots are replayed in small batches and it stops as soon
+    as the bound reaches R (certified; at least :func:`robots_needed` robots) or as soon as R is
+    out of reach even if every robot left walked (rejected, typically after a few falls), within
+    at most ``max_robots`` (the count on which one fall still certifies). Each gait meets robots
+    of its own, drawn from ``(seed, CERTIFY_STREAM, crc32 of its float32 bytes)``: the search
+    cannot fit them, a resumed run draws the same, and the robustness check's robots (another
+    stream) are never among them.
+
+    ``__call__(decisions [G, D])`` (cheapest first) returns a ReplayResult whose ``walks`` is
+    True for a certified gait; once one is certified the others are skipped (``steps_walked``
+    -1: not replayed, their fitness kept). A rejected gait's ``steps_walked`` is the fewest
+    steps it walked on a robot that threw it.
+    """
+
+    def __init__(self, first, spec, share: float, seed: int = 0, push: float = 0.0,
+                 level: float = 0.95, batch: int = 16):
+        if not 0.0 < share < 1.0:
+            raise ValueError(f"min_robustness must lie in (0, 1), got {share!r}")
+        if not 0.5 <= level < 1.0:
+            raise ValueError(f"certify_level must lie in [0.5, 1), got {level!r}")
+        self.first, self.spec, self.share, self.level = first, spec, share, level
+        self.seed, self.push, self.batch = seed, push, batch
+        self.exact = first.exact if isinstance(first, RobotsReplay) else first
+        self.num_steps = self.exact.num_steps
+        self.min_robots = robots_needed(share, level)
+        self.max_robots = robots_needed(share, level, failures=1)
+        self.num_certify_replays = 0  # a cost counter
+
+    def robots(self, decision):
+        """The certification robots of one gait (``max_robots`` of them)."""
+        import zlib
+
+        from edagait_jax.robots import CERTIFY_STREAM, Perturbations, sample
+
+        tag = zlib.crc32(np.ascontiguousarray(decision, np.float32).tobytes())
+        return sample(self.spec, Perturbations(push=self.push), self.max_robots,
+                      (int(self.seed), CERTIFY_STREAM, int(tag)))
+
+    def certify(self, decision) -> dict:
+        """The certificate of one gait: ``robots`` (tried), ``walks``, ``lower_bound``,
+        ``min_robustness`` (R), ``level``, ``certified``, ``seed``, ``fewest_steps``."""
+        x = np.asarray(decision, np.float64)[None]
+        robots = self.robots(decision)
+        tried = walked = 0
+        fewest = self.num_steps
+        while True:
+            # the fewest more robots that could certify, at most a batch
+            need = self.min_robots
+            while lower_bound(walked + need - tried, need, self.level) < self.share:
+                need += 1
+            n = max(1, min(self.batch, need - tried, self.max_robots - tried))
+            res = self.exact(x, robots.rows(np.arange(tried, tried + n)))
+            self.num_certify_replays += n
+            tried += n
+            walked += int(np.sum(res.walks))
+            fewest = min(fewest, int(np.min(res.steps_walked)))
+            bound = lower_bound(walked, tried, self.level)
+            if bound >= self.share:
+                certified = True
+                break
+            best_case = lower_bound(walked + self.max_robots - tried, self.max_robots,
+                                    self.level)
+            if tried >= self.max_robots or best_case < self.share:
+                certified = False
+                break
+        return dict(robots=tried, walks=walked, lower_bound=bound, min_robustness=self.share,
+                    level=self.level, certified=certified, seed=int(self.seed),
+                    fewest_steps=fewest)
+
+    def __call__(self, decisions):
+        from edagait_jax.sim.replay import ReplayResult
+
+        a = self.first(decisions)
+        steps = np.asarray(a.steps_walked).copy()
+        walks = np.zeros(len(steps), bool)
+        done = False
+        for i in range(len(steps)):
+            if done:
+                steps[i] = -1  # a cheaper gait of the batch was certified: not replayed
+            elif a.walks[i]:
+                c = self.certify(decisions[i])
+                walks[i] = done = c["certified"]
+                if not c["certified"]:
+                    steps[i] = min(steps[i], c["fewest_steps"])
         return ReplayResult(steps, a.distance, walks)

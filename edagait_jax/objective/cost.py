@@ -97,6 +97,14 @@ class ObjectiveConfig:
     # or without robust_models: the ranking stays the objective's, what may become the best
     # so far (the gait handed over) must walk on robots other than the model.
     confirm_robots: int = 0
+    # The chance-constrained confirmation (confirm.CertifiedReplay; --min-robustness): in (0, 1),
+    # a would-be best gait must also be certified, on fresh perturbed robots of its own
+    # (default ranges, robust_push), to walk on at least this share of robots: the one-sided
+    # certify_level lower confidence bound (Clopper-Pearson) of the share it walks on must
+    # reach it, tested sequentially (it stops at the falls that make it impossible, or once
+    # the bound is reached). 0: off. Needs replay_steps > 0.
+    min_robustness: float = 0.0
+    certify_level: float = 0.95
     # The robustness check of every gait handed over (optimize, sweep, evaluate): the share of
     # check_robots fresh perturbed robots (robots.Perturbations' default ranges, drawn from
     # check_seed, never a training seed) on which the gait walks check_steps steps in the long
@@ -161,6 +169,15 @@ class ObjectiveConfig:
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
                 raise ValueError(f"ObjectiveConfig.{name} must be an int >= {low}, got {v!r}")
+        if not (math.isfinite(self.min_robustness) and 0.0 <= self.min_robustness < 1.0):
+            raise ValueError(f"ObjectiveConfig.min_robustness must lie in (0, 1) (0: off), got "
+                             f"{self.min_robustness!r}")
+        if self.min_robustness > 0 and self.replay_steps == 0:
+            raise ValueError("ObjectiveConfig.min_robustness certifies gaits in the long "
+                             "replay; it needs replay_steps > 0")
+        if not 0.5 <= self.certify_level < 1.0:
+            raise ValueError(f"ObjectiveConfig.certify_level must lie in [0.5, 1), got "
+                             f"{self.certify_level!r}")
         if not isinstance(self.robust_redraw, bool):
             raise ValueError(f"ObjectiveConfig.robust_redraw must be true or false, got "
                              f"{self.robust_redraw!r}")

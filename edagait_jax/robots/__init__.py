@@ -26,6 +26,7 @@ from edagait_jax.robots._apply import (
 from edagait_jax.robots._builtin import LINKS, NUM_JOINTS
 from edagait_jax.robots._registry import KINDS, REGISTRY, Perturbation, register, unregister
 from edagait_jax.robots._robots import (
+    CERTIFY_STREAM,
     CHECK_STREAM,
     CONFIRM_STREAM,
     REDRAW_STREAM,
@@ -38,8 +39,9 @@ from edagait_jax.robots._robots import (
 )
 
 __all__ = [
-    "CHECK_STREAM", "CONFIRM_STREAM", "KINDS", "LINKS", "NUM_JOINTS", "REDRAW_STREAM",
-    "REGISTRY", "Perturbation", "Perturbations", "Robots", "check_robots", "confirm_robots",
+    "CERTIFY_STREAM", "CHECK_STREAM", "CONFIRM_STREAM", "KINDS", "LINKS", "NUM_JOINTS",
+    "REDRAW_STREAM", "REGISTRY", "Perturbation", "Perturbations", "Robots", "check_robots",
+    "confirm_robots",
     "model_field_names", "model_fields", "perturbed_model", "push_schedule", "push_xfrc",
     "register", "sample", "servo_field_names", "servo_targets", "unregister", "zero",
 ]

@@ -13,8 +13,8 @@ import numpy as np
 from edagait_jax.biped.spec import BipedSpec
 from edagait_jax.robots._registry import REGISTRY
 
-__all__ = ["CHECK_STREAM", "CONFIRM_STREAM", "REDRAW_STREAM", "Perturbations", "Robots",
-           "check_robots", "confirm_robots", "sample", "zero"]
+__all__ = ["CERTIFY_STREAM", "CHECK_STREAM", "CONFIRM_STREAM", "REDRAW_STREAM", "Perturbations",
+           "Robots", "check_robots", "confirm_robots", "sample", "zero"]
 
 # The stream tags of the robots' seeds (numpy SeedSequence entropy): a redrawn run's training
 # robots come from (robust_seed, REDRAW_STREAM, population hash), the long-replay confirmation's
@@ -23,6 +23,7 @@ __all__ = ["CHECK_STREAM", "CONFIRM_STREAM", "REDRAW_STREAM", "Perturbations", "
 REDRAW_STREAM = 0x726F62  # "rob"
 CONFIRM_STREAM = 0x636F6E  # "con"
 CHECK_STREAM = 0x636B  # "ck"
+CERTIFY_STREAM = 0x636572  # "cer": each candidate's certification robots (confirm.CertifiedReplay)
 
 
 def _defaults() -> dict[str, Any]:

@@ -41,7 +41,13 @@ from edagait_jax.runs.files import (
     write_config,
     write_csv,
 )
-from edagait_jax.runs.gaitfile import check_line, degrees_document, gait_document, write_gait
+from edagait_jax.runs.gaitfile import (
+    certificate_line,
+    check_line,
+    degrees_document,
+    gait_document,
+    write_gait,
+)
 
 # ----------------------------------------------------------------------------------------------
 # One run, start to finish.
@@ -134,6 +140,8 @@ class RunSummary:
         files = ", ".join(self.files())
         check = (f" Robustness: the gait {check_line(self.robustness)}." if self.robustness
                  else "")
+        if self.certificate is not None:
+            check = f" The gait is {certificate_line(self.certificate)}." + check
         return (
             f"Done: {self.generations} generation{'s' * (self.generations != 1)} "
             f"({self.evaluations} evaluations, "
@@ -155,6 +163,8 @@ class RunSummary:
     robust_best: float = float("nan")
     # The robustness check of the gait handed over (edagait_jax.robust.check), or None.
     robustness: dict | None = None
+    # Its certificate (objective.min_robustness; confirm.CertifiedReplay.certify), or None.
+    certificate: dict | None = None
 
     def files(self) -> list[str]:
         """The run's files and folders that exist on disk (folders with a trailing slash)."""
@@ -343,6 +353,13 @@ def _run(cfg: RunConfig, run_dir: Path, where: dict, *, prob, resume: bool, prog
                     if steps > 0 else "evaluating the best and the nominal gait")
          + f"; writing {GAIT_FILE}")
     best_m, nom_m = evaluate_gaits(prob, np.stack([best, nominal]))
+    certificate = None
+    if cfg.objective.min_robustness > 0:
+        where["stage"] = "the certificate of the best gait"
+        _say(progress, f"certifying the best gait (>= {cfg.objective.min_robustness:g} of "
+                       f"perturbed robots, its own robots)")
+        certificate = objective.replay.certify(best)
+        _say(progress, certificate_line(certificate))
     check = None
     if cfg.objective.check_robots > 0:
         where["stage"] = "the robustness check"
@@ -353,7 +370,7 @@ def _run(cfg: RunConfig, run_dir: Path, where: dict, *, prob, resume: bool, prog
         _say(progress, f"robustness: {check_line(check)}, {check['wall_s']:.1f} s")
     doc = gait_document(cfg, best, metrics=best_m, nominal_metrics=nom_m,
                         reference=prob.reference, source=str(run_dir), degrees=degrees,
-                        robustness=check)
+                        robustness=check, certificate=certificate)
     write_gait(run_dir / GAIT_FILE, doc)
     if degrees:
         write_gait(run_dir / GAIT_DEG_FILE, degrees_document(doc))
@@ -381,7 +398,7 @@ def _run(cfg: RunConfig, run_dir: Path, where: dict, *, prob, resume: bool, prog
     where["stage"] = "the final config.json"
     write_config(run_dir, cfg, prob, command=command, status="done",
                  extra={"generations_done": len(final_rows), "wall_time_s": total,
-                        "summary": _summary_doc(best_m, nom_m, check)})
+                        "summary": _summary_doc(best_m, nom_m, check, certificate)})
     return RunSummary(run_dir=run_dir, generations=len(final_rows),
                       evaluations=len(final_rows) * cfg.eda.population, best=best_m,
                       nominal=nom_m, wall_time=result.wall_time, total_time=total,
@@ -391,14 +408,17 @@ def _run(cfg: RunConfig, run_dir: Path, where: dict, *, prob, resume: bool, prog
                       robust_models=cfg.objective.robust_models,
                       robust_best=(float(final_rows[-1]["best_so_far"]) if final_rows
                                    else float("nan")),
-                      robustness=check)
+                      robustness=check, certificate=certificate)
 
 
-def _summary_doc(best: dict, nominal: dict, check: dict | None) -> dict:
+def _summary_doc(best: dict, nominal: dict, check: dict | None,
+                 certificate: dict | None = None) -> dict:
     """``config.json``'s summary of a finished run: the handed-over gait's exact-model cost,
-    long replay and robustness check (None when the check is off), and the nominal's cost."""
+    long replay and robustness check (None when the check is off), its certificate (a run with
+    ``objective.min_robustness``), and the nominal's cost."""
     return {"best_cost": best["cost"], "nominal_cost": nominal["cost"],
             "replay_steps_walked": best.get("replay_steps_walked"),
-            "robustness": check}
+            "robustness": check,
+            **({"certificate": certificate} if certificate is not None else {})}
 
 

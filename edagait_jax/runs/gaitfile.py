@@ -36,9 +36,12 @@ def one_cycle(cfg: RunConfig, decision: np.ndarray) -> dict[str, np.ndarray]:
 def gait_document(cfg: RunConfig, decision: np.ndarray, *, metrics: dict | None = None,
                   nominal_metrics: dict | None = None, reference=None, source: str = "",
                   degrees: bool = False, robustness: dict | None = None,
-                  status: str = "complete", note: str | None = None) -> dict[str, Any]:
+                  certificate: dict | None = None, status: str = "complete",
+                  note: str | None = None) -> dict[str, Any]:
     """The ``best_gait.json`` document of ``decision [D]``: the targets of one cycle, the key
-    poses, the metrics, long replay and robustness check given, and the config.
+    poses, the metrics, long replay and robustness check given, the certificate of a run with
+    ``objective.min_robustness`` (:meth:`edagait_jax.confirm.CertifiedReplay.certify`; the key
+    is there only then), and the config.
 
     ``status`` is ``"complete"`` for the gait a run hands over at its end, ``"interrupted"``
     for the best gait so far of a run stopped early (:func:`edagait_jax.runs.driver.
@@ -80,6 +83,8 @@ def gait_document(cfg: RunConfig, decision: np.ndarray, *, metrics: dict | None 
         "nominal_metrics": nominal_metrics,
         "long_replay": _long_replay_doc(cfg, metrics),
         "robustness": _robustness_doc(robustness),
+        **({"certificate": {**certificate, "note": certificate_line(certificate)}}
+           if certificate is not None else {}),
         "reference": list(reference) if reference is not None else None,
         "config": cfg.to_dict(),
     }
@@ -247,3 +252,16 @@ def check_line(c: dict | None) -> str:
     return (f"walks on {100 * c['share']:.1f} % (95 % CI {100 * lo:.1f}-{100 * hi:.1f} %) of "
             f"{c['robots']} perturbed robot{'s' * (c['robots'] != 1)} (check seed {c['seed']}; "
             f"median {c['median_steps']:.0f} of {c['steps']} steps)")
+
+
+def certificate_line(c: dict | None) -> str:
+    """One phrase for a certificate (:meth:`edagait_jax.confirm.CertifiedReplay.certify`):
+    ``certified to walk on >= 98 % of perturbed robots: 160 of 160 fresh robots walked,
+    one-sided 95 % lower bound 98.1 %``."""
+    if not c:
+        return "not certified"
+    head = (f"certified to walk on >= {100 * c['min_robustness']:.4g} % of perturbed robots"
+            if c["certified"] else
+            f"NOT certified to walk on >= {100 * c['min_robustness']:.4g} % of perturbed robots")
+    return (f"{head}: {c['walks']} of {c['robots']} fresh robots walked, one-sided "
+            f"{100 * c['level']:.4g} % lower bound {100 * c['lower_bound']:.1f} %")
