@@ -7,6 +7,8 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: demo test lint venv clean notebooks
 
+# The dev extra brings the viz extra (figures, video, progress bar), which the demo draws with,
+# and the test tools; the core alone is `pip install .` (tests/test_install.py installs it).
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
@@ -20,6 +22,8 @@ demo: $(STAMP)
 	$(BIN)/edagait optimize --out runs/demo --overwrite
 
 ## Lint, the whole test suite, and both notebooks executed headless at a small budget (what CI runs).
+## tests/test_install.py's slow test installs the core into a fresh virtual environment (from
+## PyPI, or pip's cache); `-m "not slow"` leaves it out of a run by hand.
 ## The suite runs on every core (pytest-xdist), a test file to a worker, so that each file's
 ## module fixtures compile once: much of a test's time is one thread compiling (JAX, XLA).
 ## One test or file alone: .venv/bin/python -m pytest -q tests/test_eda.py

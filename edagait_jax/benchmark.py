@@ -227,7 +227,8 @@ def run(populations, backends=("mjx", "mujoco"), solvers=("Newton2/4",), out_dir
         check_physics: bool = True, million: bool = False, chunk_size: int = 32768,
         profile: bool = False, real_generation: bool = False, log=print) -> list[dict]:
     """Run the benchmark grid; write ``bench_throughput.csv`` and a log-log plot to ``out_dir``
-    (with ``profile``, also ``profile.md``; with ``real_generation``, ``real_generation.csv``:
+    (the plot with the viz extra; without it, one line says so; with ``profile``, also
+    ``profile.md``; with ``real_generation``, ``real_generation.csv``:
     both for MJX at the largest population)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -276,9 +277,15 @@ def run(populations, backends=("mjx", "mujoco"), solvers=("Newton2/4",), out_dir
             w = csv.DictWriter(f, fieldnames=list(checks[0]))
             w.writeheader()
             w.writerows(checks)
-    if rows:
-        plot(rows, out / "bench_throughput.png")
-    log(f"wrote {csv_path} and {out / 'bench_throughput.png'}")
+    from edagait_jax._extras import missing
+
+    png = out / "bench_throughput.png"
+    no_plot = missing("figures") if rows else None  # the table is the result; the plot: viz
+    if no_plot:
+        log(f"no {png}: {no_plot}")
+    elif rows:
+        plot(rows, png)
+    log(f"wrote {csv_path}" + ("" if no_plot else f" and {png}"))
     if (profile or real_generation) and "mjx" in backends:
         p = max(populations)
         if profile:
@@ -326,11 +333,10 @@ def format_row(r: dict) -> str:
 
 
 def plot(rows, path):
-    import matplotlib
+    """The log-log figure of the rows (needs the viz extra: ExtraMissing without it)."""
+    from edagait_jax._extras import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     series = sorted({(r["backend"], r["solver"]) for r in rows})
     for backend, solver in series:

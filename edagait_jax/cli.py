@@ -122,7 +122,9 @@ Sections: spec (robot), gait (timing), objective (eq. 12), eda (search).
 The paper's "Q=40, P=20" is read as: sample 40 gaits per generation, keep the best 20.
 
 RUN_DIR receives config.json, metrics.csv, distribution.csv, checkpoints/<gen>/, model.xml,
-best_gait.json (and best_gait_degrees.json with --degrees), figures/*.png.
+best_gait.json (and best_gait_degrees.json with --degrees), figures/*.png. The figures and
+the video need the viz extra (pip install 'edagait_jax[viz]'); without it a run writes
+everything else, as with --no-figures, and says so once.
 
 example:
   edagait optimize --preset paper --out runs/paper --seed 1
@@ -295,7 +297,8 @@ def _add_compare(sub) -> None:
     c.add_argument("run_dirs", metavar="RUN_DIR", nargs="+",
                    help="run directories (optimize) or sweep directories (sweep)")
     c.add_argument("--out", metavar="FILE.png", default=None,
-                   help="the figure (default: runs/compare-<timestamp>.png)")
+                   help="the figure (default: runs/compare-<timestamp>.png; the viz extra "
+                        "draws it)")
     c.add_argument("--x", choices=("evaluations", "generations", "seconds"),
                    default="evaluations", help="x axis of the curves")
     c.add_argument("--json", action="store_true",
@@ -319,7 +322,7 @@ def _add_render(sub) -> None:
                     "camera that follows the torso, with the stable region (green), the desired "
                     "ZMP (dark line) and the ZMP (red inside the region, yellow outside) on the "
                     "floor; .mp4 or .gif. Without --video, the strip goes next to the gait "
-                    "file.",
+                    "file. Both need the viz extra (pip install 'edagait_jax[viz]').",
         epilog="examples:\n  edagait render runs/paper/best_gait.json --out sticks.png\n"
                "  edagait render runs/paper/best_gait.json --video gait.mp4 --steps 10\n"
                "  edagait render runs/paper/best_gait.json --video gait.gif --size 400x300 "
@@ -381,7 +384,8 @@ def _add_robustness(sub) -> None:
                    help="a perturbation range, e.g. mass=0.2, friction=0.4,1.0, slope_deg=5 "
                         "(repeatable; fields of edagait_jax.robust.Perturbations)")
     q.add_argument("--out", metavar="FILE.png", default=None,
-                   help="also draw the success rates and the steps walked")
+                   help="also draw the success rates and the steps walked (needs the viz "
+                        "extra)")
     q.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
 
@@ -440,7 +444,9 @@ def _output_options(o: argparse.ArgumentParser) -> None:
     o.add_argument("--no-progress", action="store_true",
                    help="no progress bar or progress lines, and no lines for the steps after "
                         "the last generation")
-    o.add_argument("--no-figures", action="store_true", help="skip the figures (and the video)")
+    o.add_argument("--no-figures", action="store_true",
+                   help="skip the figures (and the video); without the viz extra they are "
+                        "skipped anyway, with one line that says so")
     o.add_argument("--no-video", action="store_true",
                    help="skip figures/gait.mp4, the short MuJoCo-rendered video of the gait")
 
@@ -819,6 +825,7 @@ def cmd_render(args: argparse.Namespace, argv: list[str]) -> int:
         if out.suffix.lower() != ".png":
             raise UsageError(f"--out {out}: only PNG output is supported")
         check_out_file(out, "--out" if args.out else "the stick strip")
+        _require_viz()
     clip = None
     if args.video is not None:
         clip = Path(args.video)
@@ -988,6 +995,7 @@ def cmd_robustness(args: argparse.Namespace, argv: list[str]) -> int:
         if out_path.suffix.lower() != ".png":
             raise UsageError(f"--out {out_path}: only PNG output is supported")
         check_out_file(out_path)  # before the replays: their results are not lost to it
+        _require_viz()
     loaded = [_load_gait(g) for g in args.gait]
     cfg0 = loaded[0][1]
     for g, (_, cfg, _, _) in zip(args.gait, loaded, strict=True):
@@ -1028,13 +1036,21 @@ def cmd_robustness(args: argparse.Namespace, argv: list[str]) -> int:
     return 0
 
 
+def _require_viz(what: str = "figures") -> None:
+    """UsageError (one line naming the extra, status 2) where ``what`` needs the viz extra and
+    it is not installed; called before the command's work starts."""
+    from edagait_jax._extras import missing
+
+    if why := missing(what):
+        raise UsageError(why)
+
+
 def _robustness_figure(path: Path, rows, out, args) -> None:
-    import matplotlib
     import numpy as np
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from edagait_jax._extras import pyplot
 
+    plt = pyplot()
     fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
     names = [Path(r["gait"]).parent.name or Path(r["gait"]).name for r in rows]
     rate = [r["success_rate"] for r in rows]
@@ -1109,6 +1125,13 @@ def _main(argv: list[str] | None) -> int:
     except SystemExit as e:  # --help, --version
         return e.code if isinstance(e.code, int) else 0
     except (UsageError, ConfigError) as e:
+        _error_line(f"error: {_one_line(e)}")
+        return 2
+    except ImportError as e:  # a figure or a video without the viz extra: the line names it
+        from edagait_jax._extras import ExtraMissing
+
+        if not isinstance(e, ExtraMissing):
+            raise
         _error_line(f"error: {_one_line(e)}")
         return 2
     except KeyboardInterrupt as e:  # Ctrl-C: one line, no traceback, the shell's status 130

@@ -9,7 +9,9 @@
 * sticks.png: sagittal stick figures of the learned gait at ten instants of one cycle.
 * convergence.png: best so far, generation best and mean cost per generation (log scale).
 
-Everything is drawn with matplotlib's Agg backend from numpy data; the gait is re-simulated with
+Everything is drawn with matplotlib's Agg backend from numpy data (matplotlib is imported by the
+functions that draw, so the data helpers work without it: the ``viz`` extra; a figure without it
+raises :class:`~edagait_jax._extras.ExtraMissing`, one line); the gait is re-simulated with
 the native MuJoCo backend at every control step (not only the sample poses) for Figs. 6 and the
 strip. The ZMP helpers recompute eqs. 9-11 the way :func:`edagait_jax.problem.make_metrics_fn`
 does.
@@ -20,15 +22,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from edagait_jax.biped.gait import DECISION_NAMES  # noqa: E402
-from edagait_jax.columns import distribution_value  # noqa: E402
-from edagait_jax.objective.cost import INFEASIBLE  # noqa: E402
+from edagait_jax._extras import pyplot
+from edagait_jax.biped.gait import DECISION_NAMES
+from edagait_jax.columns import distribution_value
+from edagait_jax.objective.cost import INFEASIBLE
 
 FIGURE_FILES = {
     "fig4": "fig4_q1_distribution.png",
@@ -45,7 +44,7 @@ def _save(fig, path: Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=DPI, bbox_inches="tight")
-    plt.close(fig)
+    pyplot().close(fig)
     return path
 
 
@@ -130,6 +129,7 @@ def fig_q1_distribution(dist_rows: list[dict[str, float]], path: Path, dim: int 
     lo = np.min(mean[picks] - 4 * std[picks])
     hi = np.max(mean[picks] + 4 * std[picks])
     x = np.linspace(lo, hi, 600)
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7.5, 4.5))
     cmap = plt.get_cmap("viridis")
     for j, i in enumerate(picks):
@@ -161,6 +161,7 @@ def fig_torque(history: dict[str, np.ndarray], path: Path,
     g = np.asarray(history["generation"])
     tq = np.asarray(history["aux_torque"], np.float64)
     has_cost = "best_cost" in history
+    plt = pyplot()
     fig, axes = plt.subplots(2 if has_cost else 1, 1, sharex=True, squeeze=False,
                              figsize=(7.5, 6.0 if has_cost else 4.0),
                              gridspec_kw={"height_ratios": [3, 2]} if has_cost else None)
@@ -202,6 +203,7 @@ def fig_torque(history: dict[str, np.ndarray], path: Path,
 
 def fig_zmp(cfg, decision: np.ndarray, path: Path, traj=None) -> Path:
     """Fig. 6: ZMP x of a gait over its last full two-step cycle, stable region, CoP."""
+    plt = pyplot()  # before the simulation: without matplotlib, say so at once
     traj = simulate_dense(cfg, decision) if traj is None else traj
     z = zmp_series(cfg, traj)
     idx, t0 = cycle_window(cfg, z["time"])
@@ -257,6 +259,7 @@ def stick_figure(cfg, traj, count: int = 10,
     cols = -(-count // rows)
     panel_h = 2.0  # inches
     panel_w = float(np.clip(panel_h * (x_hi - x_lo) / (height + 0.01), 0.8, 4.0))
+    plt = pyplot()
     fig, axes = plt.subplots(rows, cols, sharex=True, sharey=True, squeeze=False,
                              figsize=(panel_w * cols + 0.6, panel_h * rows + 0.7))
     hip0 = pts["hip"][0, 0]
@@ -294,12 +297,14 @@ def stick_figure(cfg, traj, count: int = 10,
 def fig_sticks(cfg, decision: np.ndarray, path: Path, traj=None, count: int = 10,
                title: str = "Learned gait: one cycle (two steps), sagittal view") -> Path:
     """Stick figures at ``count`` instants of the last full cycle (:func:`stick_figure`)."""
+    pyplot()  # before the simulation: without matplotlib, say so at once
     traj = simulate_dense(cfg, decision) if traj is None else traj
     return _save(stick_figure(cfg, traj, count, title), path)
 
 
 def fig_convergence(history: dict[str, np.ndarray], path: Path) -> Path:
     g = np.asarray(history["generation"])
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7.5, 4.0))
     ax.plot(g, history["mean_cost"], color="0.6", lw=1, label="mean cost of the generation")
     ax.plot(g, history["best_cost"], color="C0", lw=1, alpha=0.8, label="best of the generation")

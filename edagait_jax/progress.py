@@ -1,5 +1,6 @@
-"""Progress of the eager loop on a stream: a tqdm bar on a terminal (or in a notebook), a plain
-line every few seconds elsewhere (a file, a pipe, a CI log).
+"""Progress of the eager loop on a stream: a tqdm bar on a terminal (or in a notebook) where tqdm
+is installed (the ``viz`` extra), a plain line every few seconds elsewhere (a file, a pipe, a CI
+log, or a terminal without tqdm).
 
 :class:`Progress` reports one generation at a time with the best cost, the mean sigma, the
 recent evaluations per second, the time so far and an estimate of the time left;
@@ -11,6 +12,7 @@ Re-exported by :mod:`edagait_jax.optimize`, where it used to live.
 from __future__ import annotations
 
 import collections
+import importlib.util
 import math
 import sys
 import time
@@ -22,7 +24,9 @@ __all__ = ["Progress"]
 
 def _shows_bar(stream: TextIO) -> bool:
     """Whether ``stream`` shows a progress bar: a terminal, or a Jupyter kernel's stream (where
-    tqdm draws a widget); a file, a pipe or a CI log does not."""
+    tqdm draws a widget), and tqdm is installed; a file, a pipe or a CI log does not."""
+    if importlib.util.find_spec("tqdm") is None:  # not a core dependency: plain lines then
+        return False
     try:
         if stream.isatty():
             return True
@@ -53,9 +57,10 @@ def _rate_text(rate: float) -> str:
 class Progress:
     """Progress of the eager loop on a stream (stderr by default).
 
-    On a terminal (or in a notebook) a tqdm bar; elsewhere (a file, a pipe, a CI log, ``nohup``)
-    one plain line at most every ``interval_s`` seconds and every ``every`` generations,
-    whichever is rarer, and one for the last generation::
+    On a terminal (or in a notebook) a tqdm bar where tqdm is installed; elsewhere (a file, a
+    pipe, a CI log, ``nohup``, a terminal without tqdm) one plain line at most every
+    ``interval_s`` seconds and every ``every`` generations, whichever is rarer, and one for the
+    last generation::
 
         EDA: generation 37/200, best 0.4561, sigma 0.0185, 455 evals/s, 12 s, about 15 s left
 

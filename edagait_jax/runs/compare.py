@@ -454,13 +454,11 @@ def _jsonable(o: Any) -> Any:
 def fig_compare(groups: Sequence[Group], path: Path, x: str = "evaluations") -> Path:
     """Best-so-far cost against ``x``: one line per single run, the median line and its
     interquartile band per group of seeds (log y; the nominal gait at cost 1)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.ticker import MaxNLocator
-
+    from edagait_jax._extras import pyplot
     from edagait_jax.plots import DPI
+
+    plt = pyplot()
+    from matplotlib.ticker import MaxNLocator
 
     fig, ax = plt.subplots(figsize=(8.0, 4.5))
     for i, g in enumerate(groups):
@@ -497,11 +495,16 @@ def _marker(points: np.ndarray) -> str | None:
 def check_figure_path(out: Path, make_folder: bool = False) -> None:
     """Raises RunError unless ``out`` is a PNG path that can be written (in an existing,
     writable folder, or with ``make_folder`` one that can be created:
-    :func:`edagait_jax.runs.files.check_out_file`)."""
+    :func:`edagait_jax.runs.files.check_out_file`) and the viz extra, which draws it, is
+    installed."""
+    from edagait_jax._extras import missing
+
     out = Path(out)
     if out.suffix.lower() != ".png":
         raise RunError(f"--out {out}: the figure is written as PNG (FILE.png)")
     check_out_file(out, make_folder=make_folder)
+    if why := missing("figures"):
+        raise RunError(why)
 
 
 def compare(paths: Sequence[str | Path], *, out: Path | None = None, x: str = "evaluations",

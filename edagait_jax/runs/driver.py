@@ -173,10 +173,16 @@ def run_optimization(cfg: RunConfig, run_dir: Path, *, prob=None, resume: bool =
     run when ``resume``. ``prob`` may be passed when already built (with its reference).
     With ``figures`` and ``video``, the figures include ``figures/gait.mp4`` where this machine
     can render it (:func:`edagait_jax.runs.video.run_video`); where not, one line on stderr says
-    why and the run goes on.
+    why and the run goes on. Without the viz extra (matplotlib) a run writes no figures and no
+    video, as with ``figures=False``, and says so once on stderr, at the start.
     """
+    from edagait_jax._extras import missing
     from edagait_jax.optimize import CheckpointError, checkpoint_steps
 
+    if figures and (why := missing("figures")):  # everything else is written as usual
+        print(f"edagait: {why}; this run writes no figures and no video", file=sys.stderr,
+              flush=True)
+        figures = False
     run_dir = Path(run_dir)
     start = latest_checkpoint(run_dir) if resume else None
     if resume and start is None and checkpoint_steps(run_dir):

@@ -7,11 +7,12 @@ uses, :func:`edagait_jax.sim.replay.long_replay`), and renders it offscreen with
 the torso, a checkered floor, and on the floor the planned stable region (eq. 11, green), its
 middle line (the desired ZMP) and the ZMP of eq. 9 (red inside the region, yellow outside), the
 series Fig. 6 draws (:func:`edagait_jax.plots.zmp_series`). It is written as mp4 (imageio with its
-ffmpeg plugin, which bundles an ffmpeg binary) or gif (Pillow), through a temporary file in the
-same folder renamed at the end, so a crash leaves no half-written video and the file that was
-there, if any, as it was; writing removes nothing but its own temporary file. :func:`run_video`
-is the short clip of every run (``figures/gait.mp4``), which reports why instead of raising when
-it cannot be made (and drops the run's own older clip that it does not replace).
+ffmpeg plugin, which bundles an ffmpeg binary) or gif (Pillow), both of the ``viz`` extra, through
+a temporary file in the same folder renamed at the end, so a crash leaves no half-written video
+and the file that was there, if any, as it was; writing removes nothing but its own temporary
+file. :func:`run_video` is the short clip of every run (``figures/gait.mp4``), which reports why
+instead of raising when it cannot be made (and drops the run's own older clip that it does not
+replace).
 :func:`view_gait` steps the same playback in real time in the interactive ``mujoco.viewer``.
 
 OpenGL: mujoco picks its backend from ``MUJOCO_GL`` when it is imported. Where the user set none,
@@ -144,7 +145,12 @@ def gl_unavailable_reason() -> str | None:
 
 
 def mp4_unavailable_reason() -> str | None:
-    """None where imageio can write mp4 (imageio-ffmpeg and its ffmpeg binary), else why not."""
+    """None where imageio can write mp4 (imageio-ffmpeg and its ffmpeg binary), else why not
+    (without the viz extra: one line naming it)."""
+    from edagait_jax._extras import missing
+
+    if why := missing("videos", ("imageio", "imageio_ffmpeg")):
+        return why
     try:
         import imageio.v2  # noqa: F401
         import imageio_ffmpeg
@@ -518,8 +524,7 @@ def write_video(frames: Iterable[np.ndarray], path: Path, fps: float) -> Path:
     """
     path = check_video_path(path)
     mp4 = path.suffix.lower() == ".mp4"
-    if mp4 and (why := mp4_unavailable_reason()):
-        raise RenderUnavailable(f"{path}: {why}")
+    _check_encoder(path)
     tmp = path.with_name(f".{path.stem}.{os.getpid()}-{secrets.token_hex(4)}.partial"
                          f"{path.suffix.lower()}")
     try:
@@ -536,9 +541,18 @@ def _check_writable(cfg: RunConfig, path: Path, fps: float, size: tuple[int, int
                     frames: int) -> Path:
     path = check_video_path(path)
     _check_request(path, fps, *size, cfg.spec.timestep, frames)
-    if path.suffix.lower() == ".mp4" and (why := mp4_unavailable_reason()):
-        raise RenderUnavailable(f"{path}: {why}")
+    _check_encoder(path)
     return path
+
+
+def _check_encoder(path: Path) -> None:
+    """Raises RenderUnavailable where ``path``'s format cannot be written here: mp4 without
+    imageio-ffmpeg (or its binary), gif without Pillow (both: the viz extra)."""
+    from edagait_jax._extras import missing
+
+    mp4 = path.suffix.lower() == ".mp4"
+    if why := (mp4_unavailable_reason() if mp4 else missing("videos", ("PIL",))):
+        raise RenderUnavailable(f"{path}: {why}")
 
 
 def render_playback(cfg: RunConfig, play: Playback, path: Path, *, fps: float = DEFAULT_FPS,
