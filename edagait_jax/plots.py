@@ -41,11 +41,9 @@ _DENSE: dict = {}
 
 
 def _save(fig, path: Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI, bbox_inches="tight")
-    pyplot().close(fig)
-    return path
+    from edagait_jax.stats import save_figure  # it imports this module
+
+    return save_figure(fig, path, DPI)
 
 
 # ----------------------------------------------------------------------------------------------

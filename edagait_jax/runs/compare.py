@@ -33,6 +33,7 @@ from edagait_jax.runs.files import (
     read_csv,
 )
 from edagait_jax.runs.sweeps import SWEEP_RUNS_DIR, format_table, is_sweep_dir, sweep_run_dirs
+from edagait_jax.stats import median_iqr
 
 __all__ = ["GROUP_COLUMNS", "PROBLEM_SECTIONS", "RUN_COLUMNS", "X_AXES", "Comparison", "Group",
            "Run", "check_figure_path", "compare", "draw", "fig_compare", "group_curve",
@@ -330,7 +331,7 @@ def group_curve(group: Group, x: str = "evaluations"
         n = min(len(c[0]) for c in curves)
         grid = curves[0][0][:n]
         ys = np.stack([y[:n] for _, y in curves])
-    q25, med, q75 = np.percentile(ys, [25, 50, 75], axis=0)
+    med, q25, q75 = median_iqr(ys, axis=0)
     return grid, med, q25, q75
 
 
@@ -379,8 +380,7 @@ def run_row(run: Run) -> dict[str, Any]:
 
 
 def _iqr(values: Sequence[float]) -> tuple[float, float, float]:
-    q25, med, q75 = np.percentile(np.asarray(values, np.float64), [25, 50, 75])
-    return float(med), float(q25), float(q75)
+    return median_iqr(values)
 
 
 def group_row(group: Group, rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
