@@ -27,9 +27,12 @@ from pathlib import Path
 
 from edagait_jax.sim.precision import PRECISIONS
 
+MAKES = ("the agreement figures of docs/gpu.md (Agreement with native MuJoCo; with --impl warp, "
+         "those of MuJoCo Warp on a CPU: docs/data/warp_cpu/)")
+
 
 def main(argv: list[str] | None = None) -> list[dict]:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], epilog=f"Makes {MAKES}.")
     ap.add_argument("--num-gaits", type=int, default=400)
     ap.add_argument("--sigma", type=float, default=0.02, help="rad, around the nominal gait")
     ap.add_argument("--steps", type=int, default=4, help="walking steps simulated")

@@ -29,12 +29,13 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-from scipy.stats import mannwhitneyu
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from edagait_jax import eda
+from edagait_jax.optimize import run_scan
+from edagait_jax.stats import mann_whitney, markdown_table, median_iqr, pyplot, save_figure
 
-from edagait_jax import eda  # noqa: E402
-from edagait_jax.optimize import run_scan  # noqa: E402
+MAKES = ("docs/results.md section 1 (the strategies on test functions): its tables and "
+         "docs/figures/baselines_functions.png; data: docs/data/baselines_functions.csv")
 
 
 def sphere(x):
@@ -91,7 +92,7 @@ def run_method(name, f, keys, mean, sigma, p, q, g):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], epilog=f"Makes {MAKES}.")
     ap.add_argument("--out", default="runs/baselines_functions")
     ap.add_argument("--dims", type=int, default=10)
     ap.add_argument("--population", type=int, default=20)
@@ -128,11 +129,11 @@ def main(argv=None):
             first = np.where(ok, reached.argmax(axis=1), -1)
             evals = (first[ok] + 1) * p
             pval = (float("nan") if name == REFERENCE
-                    else float(mannwhitneyu(final, ref, alternative="two-sided").pvalue))
+                    else float(mann_whitney(final, ref).pvalue))
+            med, q25, q75 = median_iqr(final)
             rows.append(dict(
                 function=fname, method=name, dims=args.dims, population=p, generations=g,
-                budget=p * g, seeds=args.seeds, median_best=float(np.median(final)),
-                q25=float(np.quantile(final, 0.25)), q75=float(np.quantile(final, 0.75)),
+                budget=p * g, seeds=args.seeds, median_best=med, q25=q25, q75=q75,
                 threshold=threshold, reached_share=float(ok.mean()),
                 median_evals_to_threshold=float(np.median(evals)) if ok.any() else float("nan"),
                 mannwhitney_p_vs_paper=pval))
@@ -145,35 +146,28 @@ def main(argv=None):
              f"{jax.devices()[0].device_kind}.", ""]
     for fname in functions:
         thr = functions[fname][1]
-        lines += [f"**{fname}** (threshold {thr:g})", "",
-                  "| method | median final best | IQR | reached threshold | median evaluations "
-                  "to it | Mann-Whitney p vs paper PBILc |", "|---|---:|---:|---:|---:|---:|"]
+        cells = []
         for r in rows:
             if r["function"] != fname:
                 continue
             ev = r["median_evals_to_threshold"]
             pv = r["mannwhitney_p_vs_paper"]
-            lines.append(
-                f"| {r['method']} | {r['median_best']:.3g} | {r['q25']:.3g} to {r['q75']:.3g} | "
-                f"{r['reached_share']:.0%} | {'-' if np.isnan(ev) else f'{ev:,.0f}'} | "
-                f"{'-' if np.isnan(pv) else f'{pv:.2g}'} |")
-        lines.append("")
+            cells.append([r["method"], f"{r['median_best']:.3g}",
+                          f"{r['q25']:.3g} to {r['q75']:.3g}", f"{r['reached_share']:.0%}",
+                          "-" if np.isnan(ev) else f"{ev:,.0f}",
+                          "-" if np.isnan(pv) else f"{pv:.2g}"])
+        lines += [f"**{fname}** (threshold {thr:g})", "", *markdown_table(
+            ["method", "median final best", "IQR", "reached threshold",
+             "median evaluations to it", "Mann-Whitney p vs paper PBILc"], cells, "lrrrrr"), ""]
     (out / "baselines_functions.md").write_text("\n".join(lines))
     print("\n".join(lines))
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, len(functions), figsize=(5 * len(functions), 4), dpi=100,
-                             squeeze=False)
+    fig, axes = pyplot().subplots(1, len(functions), figsize=(5 * len(functions), 4),
+                                  squeeze=False)
     axes = axes[0]
     x = (np.arange(g) + 1) * p
     for ax, fname in zip(axes, functions, strict=True):
         for name in METHODS:
-            h = np.maximum(curves[(fname, name)], 1e-12)
-            med = np.median(h, axis=0)
-            lo, hi = np.quantile(h, 0.25, axis=0), np.quantile(h, 0.75, axis=0)
+            med, lo, hi = median_iqr(np.maximum(curves[(fname, name)], 1e-12), axis=0)
             (line,) = ax.plot(x, med, label=name, lw=1.2)
             ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.15, lw=0)
         ax.set_yscale("log")
@@ -183,7 +177,7 @@ def main(argv=None):
     axes[0].set_ylabel("best-so-far f")
     axes[-1].legend(fontsize=7, loc="lower left")
     fig.tight_layout()
-    fig.savefig(out / "baselines_functions.png")
+    save_figure(fig, out / "baselines_functions.png")
     print(f"wrote {out}/baselines_functions.{{csv,md,png}}")
     return 0
 

@@ -40,20 +40,28 @@ import csv
 import json
 import sys
 import time
-import warnings
 from pathlib import Path
 
 import jax
 import numpy as np
-from scipy.stats import mannwhitneyu
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from edagait_jax import robust, runs
+from edagait_jax.config import preset
+from edagait_jax.objective.cost import INFEASIBLE
+from edagait_jax.stats import (
+    mann_whitney,
+    markdown_table,
+    median_iqr,
+    median_iqr_text,
+    pyplot,
+    save_figure,
+)
+from edagait_jax.sweep import RunGroup, vmapped_groups
 
-from edagait_jax import robust, runs  # noqa: E402
-from edagait_jax.config import preset  # noqa: E402
-from edagait_jax.objective.cost import INFEASIBLE  # noqa: E402
-from edagait_jax.sweep import RunGroup, vmapped_groups  # noqa: E402
+MAKES = ("docs/results.md section 4 (the strategies on the gait at equal budgets): its tables, "
+         "docs/figures/baselines_gait.png (4,000 evaluations) and "
+         "docs/figures/baselines_gait_32k.png (32,000); data: docs/data/baselines_gait_4k/ and "
+         "docs/data/baselines_gait_32k/")
 
 # slug -> (label, strategy name or None for random search, config overrides)
 METHODS = {
@@ -66,14 +74,6 @@ METHODS = {
     "random": ("random search", None, {}),
 }
 REFERENCE = "pbilc_paper"
-
-
-def _quantiles(a, qs):
-    """NaN-ignoring quantiles of ``a``; NaN (no warning) where nothing was measured."""
-    a = np.asarray(a, np.float64)
-    if np.all(np.isnan(a)):
-        return np.full(len(qs), np.nan)
-    return np.nanquantile(a, qs)
 
 
 def _share(q):
@@ -216,13 +216,13 @@ def _finish(slug, ran, prob, wall, batched, milestones, args, out, results):  # 
           + (f"{wall:.0f} s for all methods" if batched
              else f"{wall:.0f} s ({p * g * n_seeds / wall:.0f} evals/s)")
           +
-          f"; robustness median {_share(_quantiles(share[-1], [0.5])[0])} "
+          f"; robustness median {_share(median_iqr(share[-1], ignore_nan=True)[0])} "
           f"({res['check_s']:.0f} s)",
           flush=True)
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], epilog=f"Makes {MAKES}.")
     ap.add_argument("--out", default="runs/baselines_gait")
     ap.add_argument("--seeds", type=int, default=30, help="seeds per method (0, 1, ...)")
     ap.add_argument("--population", type=int, default=40)
@@ -300,11 +300,11 @@ def main(argv=None):
         first = np.where(ok, reached.argmax(axis=0), -1)
         evals = (first[ok] + 1) * p
         pval = (float("nan") if slug == REFERENCE or ref is None
-                else float(mannwhitneyu(final, ref, alternative="two-sided").pvalue))
+                else float(mann_whitney(final, ref).pvalue))
+        med, q25, q75 = median_iqr(final)
         rows.append(dict(
             method=METHODS[slug][0], slug=slug, population=p, generations=g, budget=p * g,
-            seeds=n_seeds, median_best=float(np.median(final)),
-            q25=float(np.quantile(final, 0.25)), q75=float(np.quantile(final, 0.75)),
+            seeds=n_seeds, median_best=med, q25=q25, q75=q75,
             walks_share=float(np.mean(res["walks"] & res["feasible"])),
             threshold=args.threshold, reached_share=float(ok.mean()),
             median_evals_to_threshold=float(np.median(evals)) if ok.any() else float("nan"),
@@ -312,80 +312,69 @@ def main(argv=None):
             median_torque=float(np.median(res["torque"])), wall_s=float(res["wall_s"]),
             batched=bool(res.get("batched", False)),
             **dict(zip(("median_robustness", "robustness_q25", "robustness_q75"),
-                       map(float, _quantiles(res["check_share"][-1], [0.5, 0.25, 0.75])),
+                       median_iqr(res["check_share"][-1], ignore_nan=True),
                        strict=True))))
     with open(out / "baselines_gait.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
+    cells = []
+    for r in rows:
+        ev, pv = r["median_evals_to_threshold"], r["mannwhitney_p_vs_paper"]
+        cells.append([r["method"], f"{r['median_best']:.4f}",
+                      f"{r['q25']:.4f} to {r['q75']:.4f}", f"{r['walks_share']:.0%}",
+                      f"{r['reached_share']:.0%}", "-" if np.isnan(ev) else f"{ev:,.0f}",
+                      f"{r['median_zmp_dev']:.3g}", f"{r['median_torque']:.3f}",
+                      "-" if np.isnan(pv) else f"{pv:.2g}",
+                      f"{r['wall_s']:.0f}{' (all methods, one program)' if r['batched'] else ''}"])
     lines = [f"The gait, P = {p} (Q = {p // 2} where a method selects), {g} generations = "
              f"{p * g:,} evaluations a run, {n_seeds} seeds, from the nominal gait with sigma0 "
              f"{base.eda.sigma0} rad; backend {runs.make_problem(base).backend}, jax "
-             f"{jax.__version__}.", "",
-             "| method | median final best | IQR | emitted gait feasible and walks 100 steps | "
-             f"reached {args.threshold:g} | median evaluations to it | ZMP dev. median (m^2) | "
-             "torque median (N*m) | Mann-Whitney p vs paper PBILc | wall (s) |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
-    for r in rows:
-        ev, pv = r["median_evals_to_threshold"], r["mannwhitney_p_vs_paper"]
-        lines.append(
-            f"| {r['method']} | {r['median_best']:.4f} | {r['q25']:.4f} to {r['q75']:.4f} | "
-            f"{r['walks_share']:.0%} | {r['reached_share']:.0%} | "
-            f"{'-' if np.isnan(ev) else f'{ev:,.0f}'} | {r['median_zmp_dev']:.3g} | "
-            f"{r['median_torque']:.3f} | {'-' if np.isnan(pv) else f'{pv:.2g}'} | "
-            f"{r['wall_s']:.0f}{' (all methods, one program)' if r['batched'] else ''} |")
+             f"{jax.__version__}.", "", *markdown_table(
+                 ["method", "median final best", "IQR",
+                  "emitted gait feasible and walks 100 steps", f"reached {args.threshold:g}",
+                  "median evaluations to it", "ZMP dev. median (m^2)", "torque median (N*m)",
+                  "Mann-Whitney p vs paper PBILc", "wall (s)"], cells, "lrrrrrrrrr")]
     checked = args.check_num > 0
     lines += ["", (f"Cost and robustness by budget (robustness: share of the same "
                    f"{args.check_num} fresh perturbed robots, robust.check seed 12345, on which "
                    "the run's gait at that budget walks 100 steps; medians over seeds, IQR in "
                    "brackets):") if checked else
               "Cost by budget (medians over seeds, IQR in brackets; robustness not checked: "
-              "--check-num 0):", "",
-              "| method | evaluations | median best cost [IQR] | median robustness [IQR] |",
-              "|---|---:|---|---|"]
+              "--check-num 0):", ""]
+    cells = []
     for slug, res in results.items():
         for k, gen in enumerate(res["check_generations"]):
-            c, sh = res["check_cost"][k], res["check_share"][k]
-            cq, sq = np.quantile(c, [0.5, 0.25, 0.75]), _quantiles(sh, [0.5, 0.25, 0.75])
-            rob = ("-" if np.isnan(sq[0]) else
-                   f"{100 * sq[0]:.1f} % [{100 * sq[1]:.1f}, {100 * sq[2]:.1f}]")
-            lines.append(f"| {METHODS[slug][0]} | {int(gen) * p:,} | {cq[0]:.3f} [{cq[1]:.3f}, "
-                         f"{cq[2]:.3f}] | {rob} |")
+            cells.append([METHODS[slug][0], f"{int(gen) * p:,}",
+                          median_iqr_text(res["check_cost"][k], ".3f"),
+                          median_iqr_text(res["check_share"][k], ".1f", scale=100, unit=" %",
+                                          ignore_nan=True)])
+    lines += markdown_table(["method", "evaluations", "median best cost [IQR]",
+                             "median robustness [IQR]"], cells, "lrll")
     (out / "baselines_gait.md").write_text("\n".join(lines) + "\n")
     (out / "baselines_gait.json").write_text(json.dumps(rows, indent=1))
     print("\n".join(lines))
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 4.5), dpi=100)
+    fig, (ax, ax2) = pyplot().subplots(1, 2, figsize=(12, 4.5))
     x = (np.arange(g) + 1) * p
     # One budget checked: robustness against cost of the gaits handed over (a point a method);
     # several: robustness against the budget (a line a method).
     one_budget = all(len(res["check_generations"]) == 1 for res in results.values())
     for i, (slug, res) in enumerate(results.items()):
         h = np.where(res["history"] < INFEASIBLE, res["history"], np.nan)  # feasible only
-        with np.errstate(all="ignore"), warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # generations with no feasible run
-            med = np.nanmedian(h, axis=1)
-            lo, hi = np.nanquantile(h, 0.25, axis=1), np.nanquantile(h, 0.75, axis=1)
+        med, lo, hi = median_iqr(h, axis=1, ignore_nan=True)  # NaN: no feasible run yet
         (line,) = ax.plot(x, med, label=METHODS[slug][0], lw=1.3)
         ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.15, lw=0)
         xb = np.asarray(res["check_generations"]) * p
-        sh = 100 * np.asarray(res["check_share"])
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            q = np.nanquantile(sh, [0.25, 0.5, 0.75], axis=1)
+        sm, s25, s75 = median_iqr(100 * np.asarray(res["check_share"]), axis=1, ignore_nan=True)
         if one_budget:
-            c = np.quantile(np.asarray(res["check_cost"])[-1], [0.25, 0.5, 0.75])
-            ax2.errorbar(c[1], q[1, -1], xerr=[[c[1] - c[0]], [c[2] - c[1]]],
-                         yerr=[[q[1, -1] - q[0, -1]], [q[2, -1] - q[1, -1]]],
+            cm, c25, c75 = median_iqr(np.asarray(res["check_cost"])[-1])
+            ax2.errorbar(cm, sm[-1], xerr=[[cm - c25], [c75 - cm]],
+                         yerr=[[sm[-1] - s25[-1]], [s75[-1] - sm[-1]]],
                          color=line.get_color(), marker="o", ms=5, capsize=3, lw=1.2)
-            ax2.annotate(METHODS[slug][0], (c[1], q[1, -1]), fontsize=7, textcoords="offset points",
+            ax2.annotate(METHODS[slug][0], (cm, sm[-1]), fontsize=7, textcoords="offset points",
                          xytext=(4, 4 if i % 3 == 0 else -10))
         else:
-            ax2.errorbar(xb, q[1], yerr=[q[1] - q[0], q[2] - q[1]], color=line.get_color(),
+            ax2.errorbar(xb, sm, yerr=[sm - s25, s75 - sm], color=line.get_color(),
                          marker="o", ms=4, capsize=3, lw=1.2, label=METHODS[slug][0])
     ax.axhline(args.threshold, color="k", ls=":", lw=0.8)
     ax.set(xlabel="evaluations", ylabel="best-so-far cost (eq. 12)",
@@ -407,7 +396,7 @@ def main(argv=None):
         ax2.text(0.5, 0.5, "robustness not checked (--check-num 0)", ha="center", va="center",
                  transform=ax2.transAxes)
     fig.tight_layout()
-    fig.savefig(out / "baselines_gait.png")
+    save_figure(fig, out / "baselines_gait.png")
     print(f"wrote {out}/baselines_gait.{{csv,md,json,png}}")
     return 0
 

@@ -59,7 +59,9 @@ def bench_one(population_size: int, num_dims: int, repeats: int,
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0],
+        epilog="Makes the ask + tell table of docs/eda.md (Measured figures).")
     parser.add_argument("--quick", action="store_true", help="P <= 1e5 and 3 repeats")
     parser.add_argument("--out", type=Path, default=Path("runs/bench_eda"))
     parser.add_argument("--repeats", type=int, default=None)

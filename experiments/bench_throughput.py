@@ -14,5 +14,10 @@ import sys
 
 from edagait_jax.cli import main
 
+MAKES = ("Makes the throughput tables and figures of docs/benchmarks.md (docs/benchmarks/"
+         "*_bench_throughput.csv and .png); the options are those of `edagait benchmark`:")
+
 if __name__ == "__main__":
+    if {"-h", "--help"} & set(sys.argv[1:]):
+        print(MAKES, end="\n\n")
     sys.exit(main(["benchmark", *sys.argv[1:]]))

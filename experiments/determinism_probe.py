@@ -82,7 +82,10 @@ def probe(population: int = 4096, repeat: int = 3, sigma: float = 0.02, seed: in
 
 
 def main(argv=None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0],
+        epilog="Makes the stage-by-stage finding of docs/reliability.md section 4 (What makes "
+               "MJX non-deterministic on a GPU); experiments/gpu/gpu_trust.sh runs it.")
     ap.add_argument("--population", type=int, default=4096)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--precision", default="highest", choices=("highest", "default", "float64"))

@@ -7,18 +7,16 @@ code the ZMP uses), in the nominal gait's first key pose.
 """
 
 import argparse
-from pathlib import Path
 
 import jax.numpy as jnp
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from edagait_jax.biped.gait import GaitConfig, make_initial_state, nominal_decision
+from edagait_jax.biped.kinematics import make_forward_kinematics
+from edagait_jax.biped.spec import BipedSpec
+from edagait_jax.stats import pyplot, save_figure
 
-from edagait_jax.biped.gait import GaitConfig, make_initial_state, nominal_decision  # noqa: E402
-from edagait_jax.biped.kinematics import make_forward_kinematics  # noqa: E402
-from edagait_jax.biped.spec import BipedSpec  # noqa: E402
+MAKES = "docs/figures/model.png, the drawing of docs/model.md"
 
 
 def joints(spec, q):
@@ -38,7 +36,8 @@ def joints(spec, q):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__)
+    ap = argparse.ArgumentParser(description=__doc__, epilog=f"Makes {MAKES}.",
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="docs/figures/model.png")
     a = ap.parse_args(argv)
     spec, gait = BipedSpec(), GaitConfig()
@@ -46,6 +45,7 @@ def main(argv=None):
     qpos, _ = make_initial_state(spec, gait)(jnp.asarray(x))
     qpos = np.asarray(qpos)
     kin = make_forward_kinematics(spec)(jnp.asarray(qpos))
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 7))
     hip = qpos[:2]
     top = hip + np.array([np.sin(qpos[2]), np.cos(qpos[2])]) * spec.torso_length
@@ -93,9 +93,7 @@ def main(argv=None):
                  fontsize=9.5)
     ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
-    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(a.out, dpi=130)
-    print(f"wrote {a.out}")
+    print(f"wrote {save_figure(fig, a.out)}")
 
 
 if __name__ == "__main__":

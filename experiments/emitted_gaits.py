@@ -51,8 +51,10 @@ def plain_replay(run_dir: Path, num_steps: int, height_ratio: float = 0.7,
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="Makes the shares of emitted gaits that walk in docs/objective.md (Every emitted "
+               "gait keeps walking: the long-replay confirmation).")
     ap.add_argument("--seeds", type=int, default=20, help="seeds 0..N-1")
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--generations", type=int, default=200)

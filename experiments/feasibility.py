@@ -23,6 +23,10 @@ import numpy as np
 
 from edagait_jax.config import ConfigError, RunConfig
 from edagait_jax.problem import CONSTRAINT_NAMES
+from edagait_jax.stats import markdown_row, markdown_table
+
+MAKES = ("the before/after feasibility table and (--sensitivity) the tolerance sensitivity "
+         "table of docs/objective.md (Tolerances, and the measurements they are argued from)")
 
 BEFORE = {"objective.gc1_floor_slack": 0.001, "objective.zc_support": "schedule",
           "objective.w_scuff": 0.0}
@@ -57,7 +61,7 @@ def _cell(v: float) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__,
+    ap = argparse.ArgumentParser(description=__doc__, epilog=f"Makes {MAKES}.",
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--num-gaits", type=int, default=2000)
     ap.add_argument("--sigmas", type=float, nargs="+", default=[0.02, 0.05])
@@ -74,19 +78,18 @@ def main(argv: list[str] | None = None) -> int:
     cols = ["feasible", *CONSTRAINT_NAMES]
     lines = [f"{a.num_gaits} gaits per row from N(nominal, sigma^2), native MuJoCo, 4 steps; "
              "share of gaits feasible, and violating each constraint.", "",
-             "| sigma (rad) | objective | " + " | ".join(cols) + " |",
-             "|---" * (len(cols) + 2) + "|"]
+             *markdown_table(["sigma (rad)", "objective", *cols])]
     for sigma in a.sigmas:
         for label, cfg in (("before", before), ("after", after)):
             row = feasible_shares(cfg, sigma, a.num_gaits, a.seed)
             results["table"][f"{label}@{sigma}"] = row
-            lines.append(f"| {sigma} | {label} | " + " | ".join(_cell(row[c]) for c in cols)
-                         + " |")
+            lines.append(markdown_row([sigma, label, *(_cell(row[c]) for c in cols)]))
             print(lines[-1], flush=True)
     if a.sensitivity:
+        head = ["tolerance", "lower value", "feasible", "default", "feasible", "higher value",
+                "feasible"]
         lines += ["", "Sensitivity (sigma 0.02): feasible share with one tolerance changed.", "",
-                  "| tolerance | lower value | feasible | default | feasible | higher value | "
-                  "feasible |", "|---|---|---|---|---|---|---|"]
+                  *markdown_table(head)]
         base = feasible_shares(after, 0.02, a.num_gaits, a.seed)["feasible"]
         results["sensitivity"] = {}
         for name, (low, high) in SENSITIVITY.items():
@@ -100,8 +103,8 @@ def main(argv: list[str] | None = None) -> int:
                     shares.append(float("nan"))
             results["sensitivity"][name] = dict(default=v, low=low, high=high, base=base,
                                                 feasible_low=shares[0], feasible_high=shares[1])
-            lines.append(f"| {name} | {low:.4g} | {_cell(shares[0])} | {v:.4g} | {_cell(base)} "
-                         f"| {high:.4g} | {_cell(shares[1])} |")
+            lines.append(markdown_row([name, f"{low:.4g}", _cell(shares[0]), f"{v:.4g}",
+                                       _cell(base), f"{high:.4g}", _cell(shares[1])]))
             print(lines[-1], flush=True)
     (out / "feasibility.json").write_text(json.dumps(results, indent=1))
     (out / "feasibility.md").write_text("\n".join(lines) + "\n")

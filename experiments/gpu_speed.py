@@ -36,7 +36,6 @@ import dataclasses
 import hashlib
 import json
 import os
-import sys
 import time
 from pathlib import Path
 
@@ -44,11 +43,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from edagait_jax import BipedProblem, pbilc
+from edagait_jax.agreement import compare, sample_gaits, scored
+from edagait_jax.profiling import profile_evaluation, profile_table
 
-from edagait_jax import BipedProblem, pbilc  # noqa: E402
-from edagait_jax.agreement import compare, sample_gaits, scored  # noqa: E402
-from edagait_jax.profiling import profile_evaluation, profile_table  # noqa: E402
+MAKES = ("the tables of docs/benchmarks.md 'Where an evaluation spends its time, and the "
+         "segmented evaluation' and 'On one H100 (issue 15)' (experiments/gpu/gpu_speed.sh runs "
+         "it; raw records in docs/benchmarks/)")
 
 VARIANTS = {
     "baseline": ({}, None),
@@ -213,7 +214,7 @@ def part_determinism(args, out, x):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], epilog=f"Makes {MAKES}.")
     ap.add_argument("--out", default="runs/gpu_speed")
     ap.add_argument("--parts", nargs="+", default=["profile", "native", "variants",
                                                    "segmented"])

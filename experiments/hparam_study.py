@@ -33,12 +33,14 @@ from pathlib import Path
 import jax
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from edagait_jax import runs
+from edagait_jax.config import preset
+from edagait_jax.stats import markdown_table, median_iqr, pyplot, save_figure
+from edagait_jax.sweep import vmapped_runs
 
-from edagait_jax import runs  # noqa: E402
-from edagait_jax.config import preset  # noqa: E402
-from edagait_jax.sweep import vmapped_runs  # noqa: E402
+MAKES = ("docs/results.md section 6 (hyperparameters of PBILc on the gait): its tables and "
+         "docs/figures/hparam_study.png; data: docs/data/hparam_study.csv and "
+         "docs/data/hparam_cells.csv")
 
 RUN_COLUMNS = ("study", "population", "selected", "ratio", "learning_rate", "sigma0", "seed",
                "generations", "evaluations", "best_cost", "program_wall_s")
@@ -75,15 +77,14 @@ def cell_table(rows, keys):
         cells.setdefault(tuple(r[k] for k in keys), []).append(r["best_cost"])
     out = []
     for k, v in cells.items():
-        v = np.asarray(v)
-        out.append({**dict(zip(keys, k, strict=True)), "runs": len(v),
-                    "median": float(np.median(v)), "q25": float(np.quantile(v, 0.25)),
-                    "q75": float(np.quantile(v, 0.75))})
+        med, q25, q75 = median_iqr(v)
+        out.append({**dict(zip(keys, k, strict=True)), "runs": len(v), "median": med,
+                    "q25": q25, "q75": q75})
     return out
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], epilog=f"Makes {MAKES}.")
     ap.add_argument("--out", default="runs/hparam_study")
     ap.add_argument("--budget", type=int, default=4000, help="evaluations a run")
     ap.add_argument("--seeds", type=int, default=4, help="seeds a cell (0, 1, ...)")
@@ -170,12 +171,11 @@ def main(argv=None):
             continue
         a, b = heads[study]
         ka, kb = [k for k in cells[0] if k not in ("runs", "median", "q25", "q75")]
-        lines += [f"**{study}**", "", f"| {a} | {b} | median best cost | IQR | runs |",
-                  "|---:|---:|---:|---:|---:|"]
-        for c in sorted(cells, key=lambda c: (c[ka], c[kb])):
-            lines.append(f"| {c[ka]:g} | {c[kb]:g} | {c['median']:.4f} | {c['q25']:.4f} to "
-                         f"{c['q75']:.4f} | {c['runs']} |")
-        lines.append("")
+        lines += [f"**{study}**", "", *markdown_table(
+            [a, b, "median best cost", "IQR", "runs"],
+            [[f"{c[ka]:g}", f"{c[kb]:g}", f"{c['median']:.4f}",
+              f"{c['q25']:.4f} to {c['q75']:.4f}", c["runs"]]
+             for c in sorted(cells, key=lambda c: (c[ka], c[kb]))], "rrrrr"), ""]
     (out / "hparam_study.md").write_text("\n".join(lines))
     print("\n".join(lines))
     plot(tables, out)
@@ -184,12 +184,7 @@ def main(argv=None):
 
 
 def plot(tables, out):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(1, 3, figsize=(15, 4.2))
+    fig, ax = pyplot().subplots(1, 3, figsize=(15, 4.2))
     aq = tables["alpha_q"]
     if aq:
         al = sorted({c["learning_rate"] for c in aq})
@@ -227,7 +222,7 @@ def plot(tables, out):
         if a.get_legend_handles_labels()[0]:
             a.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(out / "hparam_study.png", dpi=110)
+    save_figure(fig, out / "hparam_study.png")
 
 
 if __name__ == "__main__":

@@ -28,13 +28,17 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from edagait_jax import plots, runs
+from edagait_jax.config import preset
+from edagait_jax.objective.cost import INFEASIBLE
+from edagait_jax.stats import markdown_table, pyplot, save_figure
+from edagait_jax.sweep import vmapped_runs
 
-from edagait_jax import plots, runs  # noqa: E402
-from edagait_jax.config import preset  # noqa: E402
-from edagait_jax.objective.cost import INFEASIBLE  # noqa: E402
-from edagait_jax.sweep import vmapped_runs  # noqa: E402
+MAKES = ("docs/results.md section 2 (stability against energy; --alpha 0.01: "
+         "docs/figures/pareto_front.png, data docs/data/pareto_front.json) and section 7 (the "
+         "front with a tuned alpha: docs/figures/pareto_tuned/, the front and the stick and ZMP "
+         "figures of its ends and knee; data docs/data/pareto_front_tuned.json), with their "
+         "tables")
 
 
 def nondominated(f, g) -> np.ndarray:
@@ -53,7 +57,7 @@ def knee_of(fn, gn, front) -> int:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], epilog=f"Makes {MAKES}.")
     ap.add_argument("--out", default="runs/pareto_front")
     ap.add_argument("--betas", type=int, default=11, help="beta_f values, evenly in [0, 1]")
     ap.add_argument("--seeds", type=int, default=5, help="runs per beta_f (seeds 0, 1, ...)")
@@ -122,20 +126,21 @@ def main(argv=None):
     lines = [f"PBILc, P = {cfg.eda.population}, alpha "
              f"{args.alpha:g}, {cfg.eda.generations} generations, {args.seeds} seeds per beta_f; "
              f"{len(ok)} of {len(gaits)} emitted gaits feasible and walking the long replay; "
-             f"{int(front.sum())} on the front; {time.perf_counter() - t_all:.0f} s in all.", "",
-             "| beta_f | ZMP deviation, median (m^2) | torque, median (N*m) | gaits on the front "
-             "| walk 100 steps |", "|---:|---:|---:|---:|---:|"]
+             f"{int(front.sum())} on the front; {time.perf_counter() - t_all:.0f} s in all.", ""]
+    cells = []
     for b in betas:
         mine = [x for x in gaits if x["beta_f"] == b]
         zm, tm = med.get(b, (float("nan"), float("nan")))
-        lines.append(f"| {b:.1f} | {zm:.3g} | {tm:.3f} | "
-                     f"{sum(x.get('on_front', False) for x in mine)} of {len(mine)} | "
-                     f"{sum(x['walks'] for x in mine)} of {len(mine)} |")
-    lines += ["", "| front point | beta_f | seed | ZMP deviation (m^2) | torque (N*m) |",
-              "|---|---:|---:|---:|---:|"]
-    for name, i in ends.items():
-        lines.append(f"| {name.replace('_', ' ')} | {ok[i]['beta_f']:.1f} | {ok[i]['seed']} | "
-                     f"{ok[i]['zmp_dev']:.3g} | {ok[i]['torque']:.3f} |")
+        cells.append([f"{b:.1f}", f"{zm:.3g}", f"{tm:.3f}",
+                      f"{sum(x.get('on_front', False) for x in mine)} of {len(mine)}",
+                      f"{sum(x['walks'] for x in mine)} of {len(mine)}"])
+    lines += markdown_table(["beta_f", "ZMP deviation, median (m^2)", "torque, median (N*m)",
+                             "gaits on the front", "walk 100 steps"], cells, "rrrrr")
+    lines += ["", *markdown_table(
+        ["front point", "beta_f", "seed", "ZMP deviation (m^2)", "torque (N*m)"],
+        [[name.replace("_", " "), f"{ok[i]['beta_f']:.1f}", ok[i]["seed"],
+          f"{ok[i]['zmp_dev']:.3g}", f"{ok[i]['torque']:.3f}"] for name, i in ends.items()],
+        "lrrrr")]
     lines.append(f"\nnominal gait: ZMP deviation {f0:.3g} m^2, torque {g0:.3f} N*m")
     (out / "pareto_front.md").write_text("\n".join(lines) + "\n")
     (out / "pareto_front.json").write_text(json.dumps(dict(
@@ -144,18 +149,13 @@ def main(argv=None):
         nominal=dict(zmp_dev=f0, torque=g0), alpha=args.alpha, seeds=args.seeds,
         generations=cfg.eda.generations), indent=1))
     print("\n".join(lines))
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     for name, i in ends.items():
         c = cfgs[ok[i]["beta_f"]]
         x = np.asarray(ok[i]["decision"], np.float32)
         title = f"{name.replace('_', ' ')}: beta_f {ok[i]['beta_f']:.1f}, seed {ok[i]['seed']}"
         plots.fig_sticks(c, x, out / f"sticks_{name}.png", title=title)
         plots.fig_zmp(c, x, out / f"zmp_{name}.png")
-    fig, ax = plt.subplots(figsize=(6.5, 4.8), dpi=110)
+    fig, ax = pyplot().subplots(figsize=(6.5, 4.8))
     order = fr[np.argsort(f[fr])]
     ax.plot(f[order], g[order], "-", color="0.5", lw=1, zorder=1, label="front")
     sc = ax.scatter(f, g, c=[x["beta_f"] for x in ok], cmap="viridis", s=18, alpha=0.7,
@@ -174,7 +174,7 @@ def main(argv=None):
            title=f"Emitted gaits, alpha {args.alpha:g}, {args.seeds} seeds per beta_f")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(out / "pareto_front.png")
+    save_figure(fig, out / "pareto_front.png")
     print(f"wrote {out}/pareto_front.{{md,json,png}} and the stick and ZMP figures")
     return 0
 

@@ -33,13 +33,17 @@ from pathlib import Path
 import jax
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from edagait_jax import runs
+from edagait_jax.config import preset
+from edagait_jax.optimize import optimize
+from edagait_jax.runs.sweeps import format_table
+from edagait_jax.stats import pyplot, save_figure
 
-from edagait_jax import runs  # noqa: E402
-from edagait_jax.config import preset  # noqa: E402
-from edagait_jax.optimize import optimize  # noqa: E402
-from edagait_jax.runs.sweeps import format_table  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
+MAKES = ("docs/results.md section 5 (what P is worth on a GPU): "
+         "docs/figures/h100_population_sweep.png (--replot of an MJX and a native sweep) and its "
+         "table; data: docs/data/h100_population_sweep_mjx.csv and "
+         "docs/data/h100_population_sweep_native.csv")
 
 COLUMNS = ("design", "backend", "device", "population", "selected", "learning_rate",
            "generations", "evaluations", "wall_s", "evals_per_s", "best_cost", "zmp_dev",
@@ -73,12 +77,7 @@ def one_run(base, p, generations, alpha, seed):
 
 
 def plot(rows, out):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    fig, ax = pyplot().subplots(1, 2, figsize=(11, 4))
     groups = sorted({(r["design"], r["backend"]) for r in rows})
     for design, backend in groups:
         rs = sorted((r for r in rows if (r["design"], r["backend"]) == (design, backend)),
@@ -99,11 +98,11 @@ def plot(rows, out):
         a.grid(alpha=0.3, which="both")
         a.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(out / "population_sweep.png", dpi=120)
+    save_figure(fig, out / "population_sweep.png")
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], epilog=f"Makes {MAKES}.")
     ap.add_argument("--populations", default="10,20,40,80")
     ap.add_argument("--generations", type=int, default=None,
                     help="fixed-generations design: G generations at every P")

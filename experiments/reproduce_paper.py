@@ -30,9 +30,13 @@ from pathlib import Path
 
 from edagait_jax.cli import main as edagait
 from edagait_jax.plots import FIGURE_FILES
+from edagait_jax.stats import mann_whitney, markdown_table, median_iqr_text
 
 ROOT = Path(__file__).resolve().parents[1]
 FIGS = tuple(FIGURE_FILES.values())  # the figure names, defined once in edagait_jax.plots
+MAKES = ("docs/reproduction.md: the table docs/reproduction_table.md, the figures "
+         f"docs/figures/ ({', '.join(FIGS)}), docs/data/pbilc_vs_random.json and the "
+         "README's reproduction block (a full run only)")
 
 
 def _pct(new: float, old: float) -> str:
@@ -58,17 +62,19 @@ def table(run: Path) -> str:
         f"Each evaluation simulates {steps} steps. Produced by `python "
         "experiments/reproduce_paper.py` (edagait " + cfg["edagait_version"] + ").",
         "",
-        "| gait | cost (eq. 12) | ZMP deviation (m^2, mean 1/2 dx^2) | torque (N*m, mean sum "
-        "abs tau) | steps walked | distance (m) | violation | long replay (plain MuJoCo) |",
-        "|---|---|---|---|---|---|---|---|",
     ]
     replay = cfg["config"]["objective"].get("replay_steps", 100)
+    cells = []
     for name, m in (("nominal (IK)", n), ("learned (best)", b)):
         long = (f"{m['replay_steps_walked']:.0f} of {replay} steps, {m['replay_distance']:.2f} m"
                 if "replay_steps_walked" in m else "-")
-        lines.append(f"| {name} | {m['cost']:.4f} | {m['zmp_dev']:.3e} | {m['torque']:.4f} | "
-                     f"{m['steps_walked']:.0f} of {steps} | {m['distance']:.3f} | "
-                     f"{m['violation']:.3g} | {long} |")
+        cells.append([name, f"{m['cost']:.4f}", f"{m['zmp_dev']:.3e}", f"{m['torque']:.4f}",
+                      f"{m['steps_walked']:.0f} of {steps}", f"{m['distance']:.3f}",
+                      f"{m['violation']:.3g}", long])
+    lines += markdown_table(
+        ["gait", "cost (eq. 12)", "ZMP deviation (m^2, mean 1/2 dx^2)",
+         "torque (N*m, mean sum abs tau)", "steps walked", "distance (m)", "violation",
+         "long replay (plain MuJoCo)"], cells)
     lines += [
         "",
         f"Change against the nominal gait: ZMP deviation {_pct(b['zmp_dev'], n['zmp_dev'])}, "
@@ -88,7 +94,6 @@ def compare(num_seeds: int, generations: int | None) -> tuple[str, dict]:
 
     import jax
     import numpy as np
-    from scipy.stats import mannwhitneyu
 
     from edagait_jax import runs
     from edagait_jax.config import preset
@@ -127,12 +132,7 @@ def compare(num_seeds: int, generations: int | None) -> tuple[str, dict]:
     t_random = time.perf_counter() - t0
     replay = runs.long_replay(prob)
     walk_p, walk_r = replay(pbilc_best).walks, replay(best_x).walks
-    test = mannwhitneyu(pbilc_fit, best_f, alternative="two-sided")
-
-    def stats(v):
-        q1, med, q3 = np.percentile(v, [25, 50, 75])
-        return f"{med:.4f} [{q1:.4f}, {q3:.4f}]"
-
+    test = mann_whitney(pbilc_fit, best_f)
     evals = gens * e.population
     lines = [
         f"## PBILc against random sampling, {num_seeds} seeds each, {evals} evaluations a run",
@@ -142,12 +142,12 @@ def compare(num_seeds: int, generations: int | None) -> tuple[str, dict]:
         f"Wall time: PBILc {t_pbilc:.0f} s, random {t_random:.0f} s for all seeds "
         "(native backend, vmapped seeds, one batched evaluation a generation).",
         "",
-        "| method | best cost: median [IQR] | emitted gait walks 100 steps |",
-        "|---|---|---|",
-        f"| PBILc (paper: P=40, Q=20, alpha=0.01) | {stats(pbilc_fit)} | "
-        f"{int(walk_p.sum())} of {num_seeds} |",
-        f"| random sampling around the nominal | {stats(best_f)} | {int(walk_r.sum())} of "
-        f"{num_seeds} |",
+        *markdown_table(
+            ["method", "best cost: median [IQR]", "emitted gait walks 100 steps"],
+            [["PBILc (paper: P=40, Q=20, alpha=0.01)", median_iqr_text(pbilc_fit),
+              f"{int(walk_p.sum())} of {num_seeds}"],
+             ["random sampling around the nominal", median_iqr_text(best_f),
+              f"{int(walk_r.sum())} of {num_seeds}"]]),
         "",
         f"Mann-Whitney U (two-sided) of the best costs: U = {test.statistic:.1f}, "
         f"p = {test.pvalue:.3g}.",
@@ -180,12 +180,11 @@ def readme_block(run: Path, data: dict | None) -> str:
         return (f"walks, {m['replay_distance']:.2f} m" if m.get("replay_walks") else
                 f"falls at step {m.get('replay_steps_walked', float('nan')):.0f}")
 
-    lines = [README_START,
-             "| gait | cost (eq. 12) | ZMP deviation (m^2) | torque (N*m) | 100-step replay in "
-             "plain MuJoCo |", "|---|---|---|---|---|"]
-    for name, m in (("nominal (IK)", n), ("learned", b)):
-        lines.append(f"| {name} | {m['cost']:.3f} | {m['zmp_dev']:.2e} | {m['torque']:.3f} | "
-                     f"{walk(m)} |")
+    lines = [README_START, *markdown_table(
+        ["gait", "cost (eq. 12)", "ZMP deviation (m^2)", "torque (N*m)",
+         "100-step replay in plain MuJoCo"],
+        [[name, f"{m['cost']:.3f}", f"{m['zmp_dev']:.2e}", f"{m['torque']:.3f}", walk(m)]
+         for name, m in (("nominal (IK)", n), ("learned", b))])]
     if data:
         p, r = np.median(data["pbilc_best_cost"]), np.median(data["random_best_cost"])
         verdict = "does *not* beat" if data["p_value"] >= 0.05 else (
@@ -210,7 +209,7 @@ def update_readme(path: Path, block: str) -> None:
 
 
 def run(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], epilog=f"Makes {MAKES}.")
     ap.add_argument("--out", default=str(ROOT / "runs" / "reproduce_paper"), help="run dir")
     ap.add_argument("--docs", default=str(ROOT / "docs"), help="where figures/ and the table go")
     ap.add_argument("--generations", type=int, default=None)

@@ -39,7 +39,11 @@ from pathlib import Path
 
 import numpy as np
 
+from edagait_jax.stats import markdown_table, median_iqr_text, pyplot, save_figure
+
 ROOT = Path(__file__).resolve().parents[1]
+MAKES = ("docs/results.md section 9 (a robust preset): its tables and "
+         "docs/figures/robust_preset_front.png; data: docs/data/robust_preset/")
 
 REDRAW = ["--set", "objective.robust_redraw=true"]
 #: name -> (what it is, optimize arguments on top of --preset best).
@@ -162,26 +166,25 @@ def summarize(rows: list[dict], out: Path) -> str:
     lines = [f"Robustness: share of the same {int(rows[0]['robots'])} fresh perturbed robots "
              f"(seed {rows[0].get('check_seed', 12345)}, default ranges) on which the gait walks "
              f"100 steps; cost: eq. 12 on the exact model. Medians over seeds, IQR in "
-             f"brackets.", "",
-             "| design | what | seeds | median cost [IQR] | median robustness [IQR] | "
-             "runs >= 98 % | median run wall (s) |", "|---|---|---:|---|---|---:|---:|"]
+             f"brackets.", ""]
+    cells = []
     for name, rs in by.items():
-        c = np.array([r["cost"] for r in rs])
-        s = np.array([r["share"] for r in rs])
-        w = np.array([r["run_wall_s"] for r in rs])
-        q = lambda v: np.percentile(v, [50, 25, 75])  # noqa: E731
-        cm, c25, c75 = q(c)
-        sm, s25, s75 = q(s)
-        lines.append(f"| {name} | {DESIGNS.get(name, ('?',))[0]} | {len(rs)} | {cm:.3f} "
-                     f"[{c25:.3f}, {c75:.3f}] | {100 * sm:.1f} % [{100 * s25:.1f}, "
-                     f"{100 * s75:.1f}] | {int(np.sum(s >= 0.98))} of {len(rs)} | "
-                     f"{np.median(w):.0f} |")
-    lines += ["", "Every run:", "", "| design | seed | cost | robustness (95 % CI) | "
-              "median steps | evaluations | run wall (s) |", "|---|---:|---:|---|---:|---:|---:|"]
-    for r in sorted(rows, key=lambda r: (r["design"], r["seed"])):
-        lines.append(f"| {r['design']} | {r['seed']} | {r['cost']:.3f} | {100 * r['share']:.1f} "
-                     f"% ({100 * r['lo']:.1f}-{100 * r['hi']:.1f}) | {r['median_steps']:.0f} | "
-                     f"{int(r['evaluations'])} | {r['run_wall_s']:.0f} |")
+        share = np.array([r["share"] for r in rs])
+        cells.append([name, DESIGNS.get(name, ("?",))[0], len(rs),
+                      median_iqr_text([r["cost"] for r in rs], ".3f"),
+                      median_iqr_text(share, ".1f", scale=100, unit=" %"),
+                      f"{int(np.sum(share >= 0.98))} of {len(rs)}",
+                      f"{np.median([r['run_wall_s'] for r in rs]):.0f}"])
+    lines += markdown_table(["design", "what", "seeds", "median cost [IQR]",
+                             "median robustness [IQR]", "runs >= 98 %", "median run wall (s)"],
+                            cells, "llrllrr")
+    lines += ["", "Every run:", "", *markdown_table(
+        ["design", "seed", "cost", "robustness (95 % CI)", "median steps", "evaluations",
+         "run wall (s)"],
+        [[r["design"], r["seed"], f"{r['cost']:.3f}",
+          f"{100 * r['share']:.1f} % ({100 * r['lo']:.1f}-{100 * r['hi']:.1f})",
+          f"{r['median_steps']:.0f}", int(r["evaluations"]), f"{r['run_wall_s']:.0f}"]
+         for r in sorted(rows, key=lambda r: (r["design"], r["seed"]))], "lrrlrrr")]
     text = "\n".join(lines) + "\n"
     (out / "results.md").write_text(text)
     _front(by, out / "front.png")
@@ -189,12 +192,7 @@ def summarize(rows: list[dict], out: Path) -> str:
 
 
 def _front(by: dict[str, list[dict]], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7.5, 5))
+    fig, ax = pyplot().subplots(figsize=(7.5, 5))
     for i, (name, rs) in enumerate(by.items()):
         color = f"C{i % 10}"
         c = [r["cost"] for r in rs]
@@ -210,12 +208,11 @@ def _front(by: dict[str, list[dict]], path: Path) -> None:
     ax.legend(fontsize=7, loc="lower left")
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], epilog=f"Makes {MAKES}.")
     ap.add_argument("--designs", default=f"{PRESET_DESIGN},fixed8_g100,plain",
                     help=f"comma-separated, of: {', '.join(DESIGNS)}")
     ap.add_argument("--seeds", type=_seeds, default=list(range(10)), help="e.g. 0-9 or 0,3,5")

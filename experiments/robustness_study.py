@@ -31,17 +31,18 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from edagait_jax import robust, runs
+from edagait_jax.config import preset
+from edagait_jax.objective.cost import INFEASIBLE
+from edagait_jax.runs.gaitfile import load_gait
+from edagait_jax.stats import markdown_table, median_iqr, pyplot, save_figure, wilson_interval
 
-from edagait_jax import robust, runs  # noqa: E402
-from edagait_jax.config import preset  # noqa: E402
-from edagait_jax.objective.cost import INFEASIBLE  # noqa: E402
-from edagait_jax.runs.gaitfile import load_gait  # noqa: E402
+MAKES = ("docs/results.md section 8 (robust gaits): its table (docs/data/robustness.md) and "
+         "docs/figures/robustness.png; data: docs/data/robustness.json")
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], epilog=f"Makes {MAKES}.")
     ap.add_argument("gaits", nargs="+", help="'nominal' or gait files (best_gait.json)")
     ap.add_argument("--num", type=int, default=1000, help="perturbed robots")
     ap.add_argument("--seed", type=int, default=12345)
@@ -86,41 +87,34 @@ def main(argv=None):
     rows = []
     for i, name in enumerate(names):
         walks = np.asarray(rep.walks[i], bool)
-        lo, hi = robust.wilson_interval(int(walks.sum()), args.num)
+        lo, hi = wilson_interval(int(walks.sum()), args.num)
         feas = fit[i] < INFEASIBLE
         c = cost[i][feas]
+        c_med, c25, c75 = median_iqr(c) if c.size else (float("nan"),) * 3
         rows.append(dict(
             gait=name, success_rate=float(walks.mean()), ci95=[lo, hi],
             median_steps=float(np.median(rep.steps_walked[i])),
             q10_steps=float(np.quantile(rep.steps_walked[i], 0.1)),
             feasible_share=float(feas.mean()),
-            median_cost=float(np.median(c)) if c.size else float("nan"),
-            cost_q25=float(np.quantile(c, 0.25)) if c.size else float("nan"),
-            cost_q75=float(np.quantile(c, 0.75)) if c.size else float("nan"),
+            median_cost=c_med, cost_q25=c25, cost_q75=c75,
             exact_cost=float(np.asarray(exact)[i])))
     lines = [f"{args.num} perturbed robots (seed {args.seed}; ranges: "
              f"{json.dumps(dataclasses.asdict(ranges))}), {args.steps}-step replays; "
-             f"{wall:.0f} s.", "",
-             f"| gait | walks {args.steps} steps | 95 % CI | steps walked: median, 10th pct | "
-             "feasible on (4-step evaluation) | cost on those: median | IQR | cost on the exact "
-             "model |", "|---|---:|---:|---:|---:|---:|---:|---:|"]
-    for r in rows:
-        lines.append(
-            f"| {r['gait']} | {r['success_rate']:.1%} | {r['ci95'][0]:.1%} to "
-            f"{r['ci95'][1]:.1%} | {r['median_steps']:.0f}, {r['q10_steps']:.0f} | "
-            f"{r['feasible_share']:.1%} | {r['median_cost']:.3f} | {r['cost_q25']:.3f} to "
-            f"{r['cost_q75']:.3f} | {r['exact_cost']:.3f} |")
+             f"{wall:.0f} s.", "", *markdown_table(
+                 ["gait", f"walks {args.steps} steps", "95 % CI",
+                  "steps walked: median, 10th pct", "feasible on (4-step evaluation)",
+                  "cost on those: median", "IQR", "cost on the exact model"],
+                 [[r["gait"], f"{r['success_rate']:.1%}",
+                   f"{r['ci95'][0]:.1%} to {r['ci95'][1]:.1%}",
+                   f"{r['median_steps']:.0f}, {r['q10_steps']:.0f}", f"{r['feasible_share']:.1%}",
+                   f"{r['median_cost']:.3f}", f"{r['cost_q25']:.3f} to {r['cost_q75']:.3f}",
+                   f"{r['exact_cost']:.3f}"] for r in rows], "lrrrrrrr")]
     (out / "robustness.md").write_text("\n".join(lines) + "\n")
     (out / "robustness.json").write_text(json.dumps(dict(
         num=args.num, seed=args.seed, steps=args.steps, gaits=args.gaits, rows=rows,
         steps_walked=np.asarray(rep.steps_walked).tolist()), indent=1))
     print("\n".join(lines))
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(1, 3, figsize=(15, 4))
+    fig, ax = pyplot().subplots(1, 3, figsize=(15, 4))
     rate = [r["success_rate"] for r in rows]
     err = np.array([[r["success_rate"] - r["ci95"][0], r["ci95"][1] - r["success_rate"]]
                     for r in rows]).T
@@ -141,7 +135,7 @@ def main(argv=None):
     for a in ax[1:]:
         a.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(out / "robustness.png", dpi=110)
+    save_figure(fig, out / "robustness.png")
     print(f"wrote {out}/robustness.{{md,json,png}}")
     return 0
 

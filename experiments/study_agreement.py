@@ -12,15 +12,31 @@ what the method reaches), each study's rank of the method by median, and the wal
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import sys
 from pathlib import Path
 
 import numpy as np
-from scipy.stats import mannwhitneyu, spearmanr
+from scipy.stats import spearmanr
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+from edagait_jax.stats import mann_whitney, markdown_table, median_iqr_text
 
-from baselines_gait import METHODS  # noqa: E402
+MAKES = ("the agreement table that docs/gpu.md describes (its 'Studies: many runs in one "
+         "program'): a GPU study of experiments/baselines_gait.py against the native one of "
+         "docs/data/baselines_gait_4k/; the docs hold none yet")
+
+
+def _methods() -> dict:
+    """baselines_gait.py's METHODS (slug -> label, ...; in its order), read from the script
+    beside this one."""
+    path = Path(__file__).resolve().with_name("baselines_gait.py")
+    spec = importlib.util.spec_from_file_location("_baselines_gait", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.METHODS
+
+
+METHODS = _methods()
 
 
 def load(study: Path) -> dict[str, dict]:
@@ -38,25 +54,25 @@ def table(a: dict, b: dict, names=("A", "B")) -> tuple[list[str], dict]:
     med = {k: {s: float(np.median(d[s]["history"][-1])) for s in common}
            for k, d in zip(names, (a, b), strict=True)}
     rank = {k: {s: i + 1 for i, s in enumerate(sorted(common, key=med[k].get))} for k in names}
-    lines = [f"| method | {names[0]}: median final best [IQR] | {names[1]}: median [IQR] | "
-             f"Mann-Whitney p | rank {names[0]} / {names[1]} | wall {names[0]} / {names[1]} (s) |",
-             "|---|---|---|---:|---|---|"]
+    cells = []
     for s in common:
         fa, fb = a[s]["history"][-1], b[s]["history"][-1]
-        qa, qb = np.quantile(fa, [0.5, 0.25, 0.75]), np.quantile(fb, [0.5, 0.25, 0.75])
-        p = mannwhitneyu(fa, fb, alternative="two-sided").pvalue
         wa, wb = (float(d[s]["wall_s"]) for d in (a, b))
         tag = [" (all methods)" if bool(d[s].get("batched", False)) else "" for d in (a, b)]
-        lines.append(f"| {METHODS[s][0]} | {qa[0]:.4f} [{qa[1]:.4f}, {qa[2]:.4f}] | "
-                     f"{qb[0]:.4f} [{qb[1]:.4f}, {qb[2]:.4f}] | {p:.2g} | "
-                     f"{rank[names[0]][s]} / {rank[names[1]][s]} | "
-                     f"{wa:.0f}{tag[0]} / {wb:.0f}{tag[1]} |")
+        cells.append([METHODS[s][0], median_iqr_text(fa), median_iqr_text(fb),
+                      f"{mann_whitney(fa, fb).pvalue:.2g}",
+                      f"{rank[names[0]][s]} / {rank[names[1]][s]}",
+                      f"{wa:.0f}{tag[0]} / {wb:.0f}{tag[1]}"])
+    lines = markdown_table(
+        ["method", f"{names[0]}: median final best [IQR]", f"{names[1]}: median [IQR]",
+         "Mann-Whitney p", f"rank {names[0]} / {names[1]}",
+         f"wall {names[0]} / {names[1]} (s)"], cells, "lllrll")
     rho = spearmanr([med[names[0]][s] for s in common], [med[names[1]][s] for s in common])[0]
     return lines, {"methods": len(common), "rank_spearman": float(rho)}
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], epilog=f"Makes {MAKES}.")
     ap.add_argument("a", type=Path)
     ap.add_argument("b", type=Path)
     ap.add_argument("--names", default=None, help="two comma-separated column names")

@@ -115,7 +115,10 @@ def one_run(args, out: Path, progress: bool) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0],
+        epilog="Makes the progress-overhead figures of docs/cli.md (edagait sweep); data: "
+               "docs/data/sweep_progress_overhead.csv.")
     ap.add_argument("--repeats", type=int, default=5, help="runs with progress and without")
     ap.add_argument("--mode", choices=("lines", "bar"), default="lines",
                     help="stderr of the runs with progress: a pipe (plain lines) or a "

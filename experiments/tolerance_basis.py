@@ -11,6 +11,7 @@ length at toe-off and heel strike.
 
 from __future__ import annotations
 
+import argparse
 import sys
 
 import jax
@@ -23,7 +24,11 @@ from edagait_jax.problem import BipedProblem
 from edagait_jax.sim.controls import make_controls_fn
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
+    argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="Makes the measurements of docs/objective.md (Tolerances, and the measurements "
+               "they are argued from).").parse_args(argv)
     prob = BipedProblem(backend="mujoco", gait=GaitConfig(num_steps=10, samples_per_step=0))
     x = np.asarray([prob.nominal()], np.float32)
     traj = jax.device_get(prob.native_trajectories(x))

@@ -24,6 +24,17 @@ def _main(name):
     return mod.main
 
 
+def test_the_scripts_import_the_package_and_name_what_they_make():
+    """No script puts a folder on sys.path (they import the installed package and
+    edagait_jax.stats, their shared helpers); each one's --help (its argparse epilog) names the
+    docs figure or table it makes. experiments/fingerprint.py, a structure check, makes none."""
+    for path in sorted(EXPERIMENTS.glob("*.py")):
+        text = path.read_text()
+        assert "sys.path" not in text, path.name
+        if path.name != "fingerprint.py":
+            assert "Makes " in text and "docs/" in text, path.name
+
+
 def _rows(path):
     with open(path) as fh:
         return list(csv.DictReader(fh))
