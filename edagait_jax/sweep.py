@@ -116,10 +116,12 @@ def vmapped_runs(
     Args:
       objective: host function ``x [N, D]`` (numpy) -> ``fitness [N]`` or ``(fitness, aux)``.
       strategy: a registered EDA whose runs vmap (``STRATEGY_INFO[name].vmappable``).
-      seeds, learning_rates: one entry per run (equal lengths). The learning rates reach
-        ``init`` where alpha is traced (``STRATEGY_INFO[name].traced_alpha``: pbilc, umda,
-        emna); a strategy without one (cma_es, ga) ignores them, as its lone runs do.
-      mean, std: the shared initial distribution.
+      seeds: one seed per run.
+      learning_rates: one learning rate per run (as many as ``seeds``). They reach ``init``
+        where alpha is traced (``STRATEGY_INFO[name].traced_alpha``: pbilc, umda, emna); a
+        strategy without one (cma_es, ga) ignores them, as its lone runs do.
+      mean: the shared initial mean.
+      std: the shared initial std.
       num_generations: generations of every run.
       callback: called as ``callback(generation, best_so_far [R])`` after each generation.
       on_records: called after each generation with one record per run, the dict of host

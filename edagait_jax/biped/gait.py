@@ -34,6 +34,9 @@ KEY_POSES = ("toe_off", "apex", "heel_strike")  # at 0, Ta, Ta+Tb
 ROLES = ("swing", "stance")
 LEG_JOINTS = ("hip", "knee", "ankle")
 DECISION_NAMES = tuple(f"{k}.{r}.{j}" for k in KEY_POSES for r in ROLES for j in LEG_JOINTS)
+"""The D = 18 names of the decision vector, in its order: ``x[6 k + 3 r + j]`` is
+``f"{KEY_POSES[k]}.{ROLES[r]}.{LEG_JOINTS[j]}"`` (``toe_off.swing.hip``, ...,
+``heel_strike.stance.ankle``), in radians."""
 NUM_DIMS = len(DECISION_NAMES)  # 18
 
 

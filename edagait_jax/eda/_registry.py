@@ -55,10 +55,11 @@ STRATEGY_INFO: dict[str, StrategyInfo] = {
         "evosax SimpleGA (other keywords go to evosax's constructor; no alpha)"),
 }
 
-#: Name -> factory, for callers that only build strategies.
 STRATEGIES: dict[str, Callable[..., Strategy]] = {
     name: info.factory for name, info in STRATEGY_INFO.items()
 }
+"""Name -> factory (``pbilc``, ``umda``, ``emna``, ``cma_es``, ``ga``), for callers that only
+build strategies; derived from :data:`STRATEGY_INFO`."""
 
 # The keywords a run configuration passes to whichever strategy it names; make_strategy drops
 # those a strategy does not accept (any other keyword goes through, and a wrong one raises).
