@@ -14,7 +14,7 @@ Public API::
                 lower=problem.lower, upper=problem.upper)
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 import contextlib as _contextlib
 import io as _io
