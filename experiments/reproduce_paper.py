@@ -3,7 +3,9 @@
 Runs ``edagait optimize --preset paper`` through the CLI's own code path (``edagait_jax.cli.main``),
 then copies Figs. 4-6, the stick-figure strip and the convergence curve to ``docs/figures/`` and
 writes ``docs/reproduction_table.md`` (cost, ZMP deviation, torque, steps walked, distance of the
-nominal gait and of the learned one, and the run time).
+nominal gait and of the learned one, and the run time). The full run (default arguments) also
+rewrites the results block between the ``reproduction:start``/``end`` markers of
+``docs/reproduction.md``.
 
 With ``--seeds N`` (default 10) it also runs N seeds of the paper's PBILc and N seeds of plain
 random sampling around the nominal gait (N(nominal, sigma0^2), the same 8,000 evaluations, the same
@@ -165,12 +167,13 @@ def compare(num_seeds: int, generations: int | None) -> tuple[str, dict]:
     return "\n".join(lines), data
 
 
-README_START = "<!-- reproduction:start (written by experiments/reproduce_paper.py) -->"
-README_END = "<!-- reproduction:end -->"
+BLOCK_START = "<!-- reproduction:start (written by experiments/reproduce_paper.py) -->"
+BLOCK_END = "<!-- reproduction:end -->"
 
 
-def readme_block(run: Path, data: dict | None) -> str:
-    """The README's results block: the seed-0 table and, with ``data``, PBILc against random."""
+def results_block(run: Path, data: dict | None) -> str:
+    """docs/reproduction.md's results block: the seed-0 table and, with ``data``, PBILc against
+    random sampling."""
     import numpy as np
 
     gait = json.loads((run / "best_gait.json").read_text())
@@ -180,7 +183,7 @@ def readme_block(run: Path, data: dict | None) -> str:
         return (f"walks, {m['replay_distance']:.2f} m" if m.get("replay_walks") else
                 f"falls at step {m.get('replay_steps_walked', float('nan')):.0f}")
 
-    lines = [README_START,
+    lines = [BLOCK_START,
              "| gait | cost (eq. 12) | ZMP deviation (m^2) | torque (N*m) | 100-step replay in "
              "plain MuJoCo |", "|---|---|---|---|---|"]
     for name, m in (("nominal (IK)", n), ("learned", b)):
@@ -196,16 +199,17 @@ def readme_block(run: Path, data: dict | None) -> str:
                   f"{data['p_value']:.2g}); its Gaussian moves by "
                   f"{np.median(data['mean_move_rad']):.4f} rad in {data['generations']} "
                   "generations."]
-    lines.append(README_END)
+    lines.append(BLOCK_END)
     return "\n".join(lines)
 
 
-def update_readme(path: Path, block: str) -> None:
+def update_block(path: Path, block: str) -> None:
+    """Replace the text between the reproduction markers of ``path`` by ``block``."""
     text = path.read_text()
-    if README_START not in text or README_END not in text:
+    if BLOCK_START not in text or BLOCK_END not in text:
         raise SystemExit(f"{path}: no reproduction block markers")
-    a = text.index(README_START)
-    b = text.index(README_END) + len(README_END)
+    a = text.index(BLOCK_START)
+    b = text.index(BLOCK_END) + len(BLOCK_END)
     path.write_text(text[:a] + block + text[b:])
 
 
@@ -241,8 +245,9 @@ def run(argv: list[str] | None = None) -> int:
         (docs / "data").mkdir(exist_ok=True)
         (docs / "data" / "pbilc_vs_random.json").write_text(json.dumps(data, indent=1))
     (docs / "reproduction_table.md").write_text(text)
-    if not args.generations and args.seeds:  # only the full experiment speaks for the README
-        update_readme(ROOT / "README.md", readme_block(run_dir, data))
+    page = docs / "reproduction.md"
+    if not args.generations and args.seeds and page.exists():  # only the full experiment
+        update_block(page, results_block(run_dir, data))         # speaks for the page
     print(f"reproduce_paper: run in {run_dir}; figures in {docs / 'figures'} "
           f"({', '.join(FIGS)}); table in {docs / 'reproduction_table.md'}")
     print((docs / "reproduction_table.md").read_text())

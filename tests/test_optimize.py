@@ -313,19 +313,21 @@ def test_readme_python_api_on_the_native_backend():
 
 
 def _readme_block(needle: str) -> str:
-    """The README's Python code block that contains ``needle``."""
-    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    """The Python code block that contains ``needle``, in the README or in docs/quickstart.md
+    (where the README's longer examples live)."""
+    root = Path(__file__).resolve().parents[1]
+    text = "".join((root / name).read_text() for name in ("README.md", "docs/quickstart.md"))
     blocks = [b.split("```", 1)[0] for b in text.split("```python\n")[1:]]
     (block,) = [b for b in blocks if needle in b]
     return block
 
 
 def test_readme_checkpointed_snippet_runs_twice_in_a_row(tmp_path, monkeypatch, capsys):
-    """The README's ``optimize(..., run_dir="runs/api", resume=True)`` snippet, exactly as
-    written (its ``problem`` and ``eda`` those of the snippet before it, at P = 8 and one
-    walking step), runs twice in a row in one folder: the first call runs the 50 generations,
-    the second finds them checkpointed and returns the same run at once, instead of refusing
-    the folder."""
+    """The quick start's ``optimize(..., run_dir="runs/api", resume=True)`` snippet
+    (docs/quickstart.md, linked from the README), exactly as written (its ``problem`` and
+    ``eda`` those of the snippet before it, at P = 8 and one walking step), runs twice in a row
+    in one folder: the first call runs the 50 generations, the second finds them checkpointed
+    and returns the same run at once, instead of refusing the folder."""
     from edagait_jax import BipedProblem, GaitConfig, pbilc
 
     code = _readme_block('run_dir="runs/api"')
