@@ -5,7 +5,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint venv clean notebooks
+.PHONY: demo test lint venv clean notebooks docs docs-serve
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -19,12 +19,14 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/edagait optimize --out runs/demo --overwrite
 
-## Lint, the whole test suite, and both notebooks executed headless at a small budget (what CI runs).
+## Lint, the documentation site, the whole test suite, and both notebooks executed headless at a
+## small budget (what CI runs).
 ## The suite runs on every core (pytest-xdist), a test file to a worker, so that each file's
 ## module fixtures compile once: much of a test's time is one thread compiling (JAX, XLA).
 ## One test or file alone: .venv/bin/python -m pytest -q tests/test_eda.py
 test: $(STAMP)
 	$(BIN)/ruff check .
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet
 	$(BIN)/python -m pytest -q -n auto --dist loadfile
 	EDAGAIT_NB_GENERATIONS=3 $(BIN)/python -m pytest --nbmake --nbmake-timeout=300 -q notebooks/
 
@@ -33,5 +35,13 @@ notebooks: $(STAMP)
 	$(BIN)/python -m pip install -q -e '.[notebooks]'
 	$(BIN)/jupyter lab notebooks/
 
+## The documentation site (mkdocs.yml, docs/, the docstrings) into site/, every warning an error.
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
+
+## The site at http://127.0.0.1:8000, rebuilt on every edit.
+docs-serve: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs serve
+
 clean:
-	rm -rf $(VENV) runs .pytest_cache
+	rm -rf $(VENV) runs .pytest_cache site
