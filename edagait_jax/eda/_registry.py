@@ -55,10 +55,11 @@ STRATEGY_INFO: dict[str, StrategyInfo] = {
         "evosax SimpleGA (other keywords go to evosax's constructor; no alpha)"),
 }
 
-#: Name -> factory, for callers that only build strategies.
 STRATEGIES: dict[str, Callable[..., Strategy]] = {
     name: info.factory for name, info in STRATEGY_INFO.items()
 }
+"""Name -> factory (``pbilc``, ``umda``, ``emna``, ``cma_es``, ``ga``), for callers that only
+build strategies; derived from :data:`STRATEGY_INFO`."""
 
 # The keywords some strategies take and others do not: make_strategy refuses one given to a
 # strategy that does not take it (any other keyword goes to the factory, which refuses a wrong
