@@ -31,7 +31,7 @@ import os
 import subprocess
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
@@ -63,7 +63,11 @@ def _parse() -> argparse.Namespace:
     ap.add_argument("--generations", type=int, default=None,
                     help="override every design's generations (a smoke test)")
     ap.add_argument("--population", type=int, default=None, help="override P (a smoke test)")
-    ap.add_argument("--report-only", action="store_true", help="no runs: table and figure")
+    ap.add_argument("--report-only", action="store_true",
+                    help="no runs: the table and figure of OUT/front.csv and of any --add CSV")
+    ap.add_argument("--add", action="append", default=[],
+                    help="with --report-only: another study's front.csv to report beside it "
+                         "(e.g. designs run on another machine)")
     return ap.parse_args()
 
 
@@ -184,27 +188,23 @@ def main() -> int:
         tasks = [(n, args, s) for n, args, k in _designs(a) for s in range(k)]
         print(f"{len(tasks)} runs, {a.jobs} at a time, {threads} threads each", flush=True)
         t0 = time.perf_counter()
-        with ThreadPoolExecutor(max(1, a.jobs)) as pool:
+        with ThreadPoolExecutor(max(1, a.jobs)) as pool, \
+                open(out / "front.csv", "w", newline="") as fh:
+            w = csv.DictWriter(fh, FIELDS)
+            w.writeheader()
             futures = [pool.submit(_run, a, n, args, s, env) for n, args, s in tasks]
-            for f in futures:
+            for f in as_completed(futures):  # each row as it comes: a stopped study keeps them
                 r = f.result()
                 rows.append(r)
+                w.writerow(r)
+                fh.flush()
                 print(f"{r['design']} seed {r['seed']}: cost {r['cost']:.3f}, held-out "
                       f"{100 * r['share']:.1f} %, certified {r['certified']}, "
                       f"{r['wall_s']:.0f} s ({time.perf_counter() - t0:.0f} s in all)",
                       flush=True)
-        with open(out / "front.csv", "w", newline="") as fh:
-            w = csv.DictWriter(fh, FIELDS)
-            w.writeheader()
-            w.writerows(rows)
     else:
-        with open(out / "front.csv", newline="") as fh:
-            for r in csv.DictReader(fh):
-                for k in ("cost", "share", "ci_lo", "ci_hi", "wall_s", "cert_bound"):
-                    r[k] = float(r[k]) if r[k] not in ("", "None") else None
-                r["seed"] = int(r["seed"])
-                r["certified"] = {"True": True, "False": False}.get(r["certified"])
-                rows.append(r)
+        for path in [out / "front.csv", *map(Path, a.add)]:
+            rows += _read(path)
     lines = [f"Each gait on the same {a.check_num} held-out robots (check seed 12345); "
              f"{os.cpu_count()} CPU threads, {a.jobs} run(s) at a time, {threads} thread(s) "
              f"each.", "", *_table(rows)]
@@ -213,6 +213,18 @@ def main() -> int:
     _figure(rows, out / "front.png", a.check_num)
     print(f"wrote {out / 'front.csv'}, {out / 'front.md'}, {out / 'front.png'}")
     return 0
+
+
+def _read(path: Path) -> list[dict]:
+    rows = []
+    with open(path, newline="") as fh:
+        for r in csv.DictReader(fh):
+            for k in ("cost", "share", "ci_lo", "ci_hi", "wall_s", "cert_bound"):
+                r[k] = float(r[k]) if r[k] not in ("", "None") else None
+            r["seed"] = int(r["seed"])
+            r["certified"] = {"True": True, "False": False}.get(r["certified"])
+            rows.append(r)
+    return rows
 
 
 if __name__ == "__main__":

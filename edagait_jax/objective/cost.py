@@ -26,6 +26,18 @@ from edagait_jax.objective.bands import FEASIBLE_CAP, INFEASIBLE
 UNSTABLE_VIOLATION = 1.0e3  # a simulator blow-up: worse than any fall
 ZC_SUPPORTS = ("contact", "schedule")
 ROBUST_RISKS = ("mean", "cvar", "worst")
+# The sections of ObjectiveConfig: who reads each field. The "objective" fields are the physics
+# of a gait's metrics and eq. 12 (what a simulator's compiled programs depend on); the others
+# are read only by the search around it (the long-replay confirmation and its certification,
+# the robust ranking over perturbed robots) and by the robustness check of the gait handed over,
+# so changing them rebuilds nothing (runs.make_problem keys its cache by the objective section).
+OBJECTIVE_SECTIONS = {
+    "confirmation": ("replay_steps", "confirm_batch", "confirm_rounds", "w_replay",
+                     "confirm_robots", "min_robustness", "certify_level"),
+    "robust": ("robust_models", "robust_risk", "robust_level", "robust_seed", "robust_push",
+               "robust_redraw"),
+    "check": ("check_robots", "check_seed", "check_steps"),
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -194,6 +206,23 @@ class ObjectiveConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"ObjectiveConfig.{name} must be a finite number >= 0, got {v}")
+
+    def section(self, name: str) -> dict:
+        """The fields of one section (``"objective"``, ``"confirmation"``, ``"robust"``,
+        ``"check"``; :data:`OBJECTIVE_SECTIONS`) and their values."""
+        others = {f for fields in OBJECTIVE_SECTIONS.values() for f in fields}
+        if name == "objective":
+            return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)
+                    if f.name not in others}
+        if name not in OBJECTIVE_SECTIONS:
+            raise ValueError(f"section must be objective or one of {tuple(OBJECTIVE_SECTIONS)},"
+                             f" got {name!r}")
+        return {f: getattr(self, f) for f in OBJECTIVE_SECTIONS[name]}
+
+    def physics(self) -> tuple:
+        """The objective section as a hashable key: what a problem's compiled metrics depend
+        on (two configs with the same key build the same simulation and eq. 12)."""
+        return tuple(sorted(self.section("objective").items()))
 
     def replace(self, **changes) -> ObjectiveConfig:
         return dataclasses.replace(self, **changes)

@@ -27,23 +27,27 @@ def make_problem(cfg: RunConfig, reference: tuple[float, float] | None = None,
                  backend: str | None = None):
     """The BipedProblem of a config (raises ConfigError when the robot cannot be built).
 
-    Problems are cached per (spec, gait, objective, backend, precision, segments) within the
-    process, so
-    that repeated runs (sweeps, resume, tests) reuse the compiled JAX functions; the cached one
-    keeps the reference it computed from its nominal gait. A given ``reference`` (a run's or a
+    Problems are cached per (spec, gait, the objective's physics section, backend, precision,
+    segments) within the process, so that repeated runs (sweeps, resume, tests) reuse the
+    compiled JAX functions; a config that differs only in the confirmation, robust or check
+    sections gets a shallow copy with its own ``objective`` (the same simulator and programs).
+    The cached one keeps the reference it computed from its nominal gait. A given ``reference`` (a run's or a
     gait file's) comes back on a shallow copy that shares the simulator and its compiled
     programs, so the cached problem is never changed under other callers.
     """
     with contextlib.redirect_stdout(io.StringIO()):  # mujoco.mjx prints "Failed to import warp"
         from edagait_jax.problem import BipedProblem
 
-    key = (cfg.spec, cfg.gait, cfg.objective, backend or cfg.eda.backend, cfg.eda.precision,
-           cfg.eda.segments)
+    key = (cfg.spec, cfg.gait, cfg.objective.physics(), backend or cfg.eda.backend,
+           cfg.eda.precision, cfg.eda.segments)
     if key not in _PROBLEMS:
         _PROBLEMS[key] = _build_problem(BipedProblem, cfg, backend)
         if len(_PROBLEMS) > 8:
             _PROBLEMS.pop(next(iter(_PROBLEMS)))
     prob = _PROBLEMS[key]
+    if prob.objective != cfg.objective:  # another confirmation, robust ranking or check
+        prob = copy.copy(prob)
+        prob.objective = cfg.objective
     if reference is not None:
         prob = copy.copy(prob)
         prob.reference = (float(reference[0]), float(reference[1]))

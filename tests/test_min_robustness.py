@@ -1,0 +1,131 @@
+"""``--min-robustness R``: the chance-constrained confirmation (edagait_jax.confirm).
+
+Laws checked:
+* the certificate's bound is the one-sided Clopper-Pearson bound: with every robot walked it
+  is ``(1 - level) ** (1 / n)`` (149 robots certify 98 % at 95 %, 148 do not), and it equals
+  scipy's exact binomial test's confidence interval;
+* the test is sequential: a gait that walks on every robot is certified after exactly the
+  fewest robots that can certify R; one fall moves that to the count on which one fall still
+  certifies; a second fall rejects it at the end of the batch of 16 robots that holds it;
+* each gait meets robots of its own (another gait, other robots; the same gait, the same);
+* a run with --min-robustness hands over the certificate of its gait (best_gait.json,
+  config.json, the last line) and resumes bit for bit; bad values are one line and exit 2.
+"""
+
+import json
+
+import numpy as np
+import pytest
+from scipy.stats import binomtest
+
+from edagait_jax.biped.gait import GaitConfig
+from edagait_jax.biped.spec import BipedSpec
+from edagait_jax.cli import main
+from edagait_jax.confirm import CertifiedReplay, lower_bound, robots_needed
+from edagait_jax.sim.replay import ReplayResult
+
+
+def test_the_bound_is_clopper_pearson():
+    for n in (1, 14, 149, 300):
+        assert lower_bound(n, n) == pytest.approx(0.05 ** (1 / n), rel=1e-12)
+    for k, n in ((3, 10), (97, 100), (235, 236)):
+        want = binomtest(k, n).proportion_ci(0.90, method="exact").low  # two-sided 90 %
+        assert lower_bound(k, n, 0.95) == pytest.approx(want, rel=1e-9)
+    assert lower_bound(0, 10) == 0.0
+    assert robots_needed(0.98) == 149 and lower_bound(148, 148) < 0.98 <= lower_bound(149, 149)
+    assert robots_needed(0.98, failures=1) == 236
+
+
+class _Scripted:
+    """A stand-in replay: robot i of a call walks unless i (counted over all calls) is in
+    ``falls``; it records how many robots it replayed."""
+
+    num_steps = 100
+
+    def __init__(self, falls=()):
+        self.falls, self.seen = set(falls), 0
+
+    def __call__(self, x, robots=None):
+        n = 1 if robots is None else robots.num
+        idx = np.arange(self.seen, self.seen + n) if robots is not None else np.array([0])
+        if robots is not None:
+            self.seen += n
+        walks = np.array([i not in self.falls for i in idx])[None]
+        steps = np.where(walks, 100, 37)
+        if robots is None:
+            return ReplayResult(steps[0], np.zeros(1), walks[0])
+        return ReplayResult(steps, np.zeros_like(steps, float), walks)
+
+
+@pytest.mark.parametrize("falls, tried, certified", [
+    ((), 149, True),  # every robot walks: certified at the fewest that can (149)
+    ((5,), 236, True),  # one fall: certified where one fall still certifies
+    ((5, 40), 48, False),  # a second fall makes 98 % impossible: rejected after its batch
+])
+def test_the_certification_is_sequential(falls, tried, certified):
+    replay = _Scripted(falls)
+    cert = CertifiedReplay(replay, BipedSpec(), 0.98, batch=16)
+    c = cert.certify(np.zeros(18))
+    assert (c["robots"], c["certified"]) == (tried, certified) and replay.seen == tried
+    assert c["walks"] == tried - len(falls)
+    assert c["lower_bound"] == pytest.approx(lower_bound(c["walks"], tried))
+    assert c["fewest_steps"] == (37 if falls else 100)
+
+
+def test_each_gait_meets_robots_of_its_own():
+    cert = CertifiedReplay(_Scripted(), BipedSpec(), 0.9)
+    a, b = cert.robots(np.zeros(18)), cert.robots(np.full(18, 0.01))
+    again = cert.robots(np.zeros(18))
+    assert a.num == b.num == cert.max_robots == robots_needed(0.9, failures=1)
+    assert not np.array_equal(a.mass_scale, b.mass_scale)
+    assert np.array_equal(a.mass_scale, again.mass_scale)
+
+
+RUN = ["--population", "8", "--selected", "4", "--backend", "mujoco", "--check", "5",
+       "--no-figures", "--no-progress", "--min-robustness", "0.8", "--set", "gait.num_steps=1",
+       "--set", "objective.replay_steps=20", "--set", "objective.check_steps=20",
+       "--checkpoint-every", "1"]
+
+
+def test_a_run_hands_over_its_certificate_and_resumes_bit_for_bit(tmp_path, capsys):
+    assert main(["optimize", *RUN, "--generations", "4", "--out", str(tmp_path / "a")]) == 0
+    out = capsys.readouterr().out
+    doc = json.loads((tmp_path / "a" / "best_gait.json").read_text())
+    c = doc["certificate"]
+    assert c["min_robustness"] == 0.8 and c["robots"] >= 14 and 0 <= c["walks"] <= c["robots"]
+    assert c["certified"] == (c["lower_bound"] >= 0.8)
+    assert "certified to walk on >= 80 %" in out and f"{c['walks']} of {c['robots']}" in out
+    summary = json.loads((tmp_path / "a" / "config.json").read_text())["summary"]
+    assert summary["certificate"] == {k: v for k, v in c.items() if k != "note"}
+    # the same run stopped after 2 generations and resumed to 4
+    assert main(["optimize", *RUN, "--generations", "2", "--out", str(tmp_path / "b")]) == 0
+    assert main(["resume", str(tmp_path / "b"), "--generations", "4", "--no-progress",
+                 "--no-figures"]) == 0
+    resumed = json.loads((tmp_path / "b" / "best_gait.json").read_text())
+    assert resumed["decision"] == doc["decision"] and resumed["certificate"] == c
+    rows = [(tmp_path / r / "metrics.csv").read_text().splitlines() for r in ("a", "b")]
+    drop = rows[0][0].split(",").index("elapsed_s")
+    strip = lambda lines: [",".join(v for i, v in enumerate(r.split(",")) if i != drop)
+                           for r in lines]
+    assert strip(rows[0]) == strip(rows[1])
+
+
+@pytest.mark.parametrize("value, why", [("1.5", "strictly between 0 and 1"),
+                                        ("0", "strictly between 0 and 1"),
+                                        ("-0.2", "strictly between 0 and 1")])
+def test_bad_values_are_one_line_and_exit_2(value, why, tmp_path, capsys):
+    rc = main(["optimize", "--min-robustness", value, "--out", str(tmp_path / "x")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and why in err[0], err
+
+
+def test_without_the_long_replay_it_is_refused(tmp_path, capsys):
+    rc = main(["optimize", "--min-robustness", "0.9", "--set", "objective.replay_steps=0",
+               "--out", str(tmp_path / "x")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "replay_steps > 0" in err[0], err
+    assert not (tmp_path / "x").exists()
+
+
+def test_gait_config_default_is_unaffected():
+    assert GaitConfig().num_steps == 4  # the runs above shorten it; the default stays
