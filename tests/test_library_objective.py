@@ -47,3 +47,23 @@ def test_the_library_objective_ranks_as_edagait_optimize(tmp_path):
                                   np.asarray(cli_best, np.float32))
     np.testing.assert_array_equal(np.asarray(result.state.best_solution, np.float64),
                                   np.asarray(gait["decision"], np.float64))
+
+
+def test_the_problem_cache_keys_on_the_physics_section():
+    """Only the objective section (what the compiled metrics read) keys the problem cache: a
+    config that differs in its confirmation, robust or check sections reuses the simulator and
+    its programs, under its own objective config; a physics field builds another problem."""
+    from edagait_jax import runs
+
+    cfg = preset("paper").with_overrides({"eda.backend": "mujoco", "gait.num_steps": "1"})
+    a = runs.make_problem(cfg)
+    b = runs.make_problem(cfg.with_overrides({"objective.check_seed": "7",
+                                              "objective.confirm_robots": "4",
+                                              "objective.min_robustness": "0.9"}))
+    assert b.simulator is a.simulator and b.gait_metrics is a.gait_metrics
+    assert (b.objective.check_seed, a.objective.check_seed) == (7, cfg.objective.check_seed)
+    assert b.objective.min_robustness == 0.9 and a.objective.min_robustness == 0.0
+    c = runs.make_problem(cfg.with_overrides({"objective.w_fall": "11"}))
+    assert c.simulator is not a.simulator
+    assert cfg.objective.section("objective")["w_fall"] == 10.0
+    assert "check_seed" in cfg.objective.section("check")
