@@ -144,13 +144,18 @@ def _table(rows: list[dict]) -> list[str]:
         rs = [r for r in rows if r["design"] == n]
         c, s, w = (median_iqr([r[k] for r in rs]) for k in ("cost", "share", "wall_s"))
         cert = [r for r in rs if r["certified"] is not None]
+        held = "-"
+        if n.startswith("R=") and cert:  # a certified gait's held-out share >= R - CI width
+            level = float(n[2:])
+            ok = [r["share"] >= level - (r["ci_hi"] - r["ci_lo"]) for r in cert if r["certified"]]
+            held = f"{sum(ok)} of {len(ok)}"
         body.append([n, len(rs), f"{c[0]:.3f} [{c[1]:.3f}, {c[2]:.3f}]",
                      f"{100 * s[0]:.1f} % [{100 * s[1]:.1f}, {100 * s[2]:.1f}]",
                      f"{sum(bool(r['certified']) for r in cert)} of {len(cert)}" if cert else "-",
-                     f"{w[0]:.0f} [{w[1]:.0f}, {w[2]:.0f}]"])
+                     held, f"{w[0]:.0f} [{w[1]:.0f}, {w[2]:.0f}]"])
     return markdown_table(["design", "seeds", "exact-model cost, median [IQR]",
                            "held-out robustness, median [IQR]", "certified",
-                           "wall s, median [IQR]"], body, "lrrrrr")
+                           "held-out >= R - CI width", "wall s, median [IQR]"], body, "lrrrrrr")
 
 
 def _figure(rows: list[dict], path: Path, check_num: int) -> None:
