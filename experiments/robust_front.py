@@ -15,7 +15,8 @@ stream, seed 12345, ``--check-num`` robots, never a training or certification ro
 * ``best`` and ``robust``: the two presets as they ship;
 * ``nominal``: the nominal gait (one check; cost 1 by construction).
 
-Each run's exact-model cost, held-out share, certificate and wall time go to
+Each run's exact-model cost, held-out share, certificate and wall time (the whole process:
+start-up, search, certificate and the held-out check) go to
 ``OUT/front.csv``; ``OUT/front.md`` is the table of medians with IQRs over seeds, and
 ``OUT/front.png`` the figure (exact-model cost against held-out robustness, a median cross with
 IQR arms per design). A run whose ``best_gait.json`` is complete is not run again, so the study
@@ -117,14 +118,18 @@ def _run(a: argparse.Namespace, name: str, args: list[str], seed: int, env: dict
         cmd = [sys.executable, "-m", "edagait_jax.cli", "optimize", *args, *extra,
                "--seed", str(seed), "--check", str(a.check_num), "--no-figures",
                "--no-progress", "--out", str(out), "--overwrite"]
+        t0 = time.perf_counter()
         res = subprocess.run(cmd, env=env, capture_output=True, text=True)
         (out / "log.txt").write_text(res.stdout + res.stderr)
         if res.returncode:
             raise SystemExit(f"{name} seed {seed}: exit {res.returncode}; see {out}/log.txt")
+        (out / "wall_s.txt").write_text(f"{time.perf_counter() - t0:.1f}\n")
     doc = json.loads(gait_file.read_text())
-    summary = json.loads((out / "config.json").read_text()).get("wall_time_s")
+    wall = out / "wall_s.txt"  # the whole process: start-up, search, certificate, check
+    wall = (float(wall.read_text()) if wall.is_file() else
+            json.loads((out / "config.json").read_text()).get("wall_time_s"))
     return _row(name, seed, doc["metrics"], doc["robustness"], doc.get("certificate"),
-                summary, out)
+                wall, out)
 
 
 def _row(name, seed, metrics, check, cert, wall, out) -> dict:
