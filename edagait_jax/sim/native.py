@@ -18,6 +18,7 @@ counters are no use here: the rollout resets each ``MjData`` before every rollou
 from __future__ import annotations
 
 import os
+import weakref
 from collections.abc import Callable
 
 import jax
@@ -70,6 +71,11 @@ class NativeRollout:
         self.stride = gait.sample_stride(self.dt)
         self.num_threads = num_threads or default_threads()
         self.datas = [mujoco.MjData(self.model) for _ in range(self.num_threads)]
+        # A thread pool kept for this instance's life (mujoco.rollout.Rollout): the same
+        # rollouts, bit for bit, as a pool made per call, 5-18 % faster on the 2-core CPU
+        # (experiments/bench_native_rollout.py, docs/benchmarks.md).
+        self._pool = mj_rollout.Rollout(nthread=self.num_threads)
+        weakref.finalize(self, self._pool.close)
         self.nstate = mujoco.mj_stateSize(self.model, STATE_SPEC)
         d = mujoco.MjData(self.model)
         self._qpos_adr = self._field_offset(d, "qpos")
@@ -111,8 +117,8 @@ class NativeRollout:
         ``ctrl [R, n, nctrl]`` on this model (or one ``MjModel`` per rollout, ``models``), on
         the rollout threads: ``(state [R, n, nstate], sensordata [R, n, nsensordata])``."""
         kw = {} if control_spec is None else dict(control_spec=control_spec)
-        return mj_rollout.rollout(self.model if models is None else list(models), self.datas,
-                                  state0, ctrl, persistent_pool=False, **kw)
+        return self._pool.rollout(self.model if models is None else list(models), self.datas,
+                                  state0, ctrl, **kw)
 
     def __call__(self, ctrl, qpos0, qvel0, models=None, xfrc=None) -> Samples:
         """Roll out ``ctrl [P, N, 6]`` from ``qpos0, qvel0 [P, 9]``; return batched Samples.
