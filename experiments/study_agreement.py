@@ -23,7 +23,8 @@ from edagait_jax.stats import mann_whitney, markdown_table, median_iqr_text
 
 MAKES = ("the agreement table that docs/gpu.md describes (its 'Studies: many runs in one "
          "program'): a GPU study of experiments/baselines_gait.py against the native one of "
-         "docs/data/baselines_gait_4k/; the docs hold none yet")
+         "docs/data/baselines_gait_4k/ (one H200's: "
+         "docs/data/h200_baselines_gait_4k_mjx/agreement_with_native.md)")
 
 
 def _methods() -> dict:
