@@ -10,7 +10,8 @@
 # robust_run: `edagait optimize --preset robust` on MJX, seed 0 alone (its wall time).
 # robust_b: the same preset on native MuJoCo on this host's threads, seed 0 alone (the
 #           16-thread wall time), then MJX seeds 1-4 as four processes side by side on the one
-#           card (their gaits; wall times shared, not reported as a run's).
+#           card (their gaits; wall times shared, not reported as a run's), each with a share of
+#           the card's memory (side_by_side; SIDE_MEM_FRACTION overrides the share).
 # table:    experiments/gpu/impl_table.py for MJX-Warp, MJX-JAX as shipped (with native MuJoCo
 #           in the same process) and MJX-JAX tuned (XLA command buffers around loops, float64;
 #           then float32 `highest` with them), one process each.
@@ -56,8 +57,19 @@ opt() {  # opt BACKEND SEED: one robust-preset run, its wall time in OUT/runs/<b
 export -f opt
 export ED G R
 side_by_side() {  # side_by_side BACKEND SEED...: one process per seed, all at once
+    # Each process gets its share of the card's memory: by default JAX preallocates 75 % of it
+    # in every process, so four at once ran out of memory (2026-12-20, H200: seeds 1 and 3 died
+    # of CUDA_ERROR_OUT_OF_MEMORY). No preallocation, and a cap of SIDE_MEM_FRACTION (default
+    # 0.9 / the number of processes) under the variable's current name (jaxlib refuses it set
+    # under both names, so the deprecated XLA_PYTHON_CLIENT_MEM_FRACTION is unset here).
     local b=$1; shift
-    for s in "$@"; do opt "$b" "$s" & done
+    local frac=${SIDE_MEM_FRACTION:-$(awk -v n=$# 'BEGIN{printf "%.3f", 0.9 / n}')}
+    echo "side by side: $# processes, each XLA_PYTHON_CLIENT_PREALLOCATE=false XLA_CLIENT_MEM_FRACTION=$frac"
+    for s in "$@"; do
+        ( unset XLA_PYTHON_CLIENT_MEM_FRACTION
+          export XLA_PYTHON_CLIENT_PREALLOCATE=false XLA_CLIENT_MEM_FRACTION="$frac"
+          opt "$b" "$s" ) &
+    done
     wait
 }
 export -f side_by_side
