@@ -121,6 +121,7 @@ nav:
   - API reference:
       - Overview: api/index.md
       - edagait_jax.problem: api/problem.md
+      - edagait_jax.loop: api/loop.md
       - edagait_jax.optimize: api/optimize.md
       - edagait_jax.eda: api/eda.md
       - edagait_jax.biped.spec: api/biped.spec.md
@@ -131,9 +132,13 @@ nav:
       - edagait_jax.objective.zmp: api/objective.zmp.md
       - edagait_jax.objective.constraints: api/objective.constraints.md
       - edagait_jax.objective.metrics: api/objective.metrics.md
+      - edagait_jax.objective.bands: api/objective.bands.md
+      - edagait_jax.objective.risk: api/objective.risk.md
       - edagait_jax.sim.base: api/sim.base.md
       - edagait_jax.sim.trajectory: api/sim.trajectory.md
       - edagait_jax.sim.precision: api/sim.precision.md
+      - edagait_jax.sim.replay: api/sim.replay.md
+      - edagait_jax.robots: api/robots.md
       - edagait_jax.robust: api/robust.md
       - edagait_jax.confirm: api/confirm.md
       - edagait_jax.sweep: api/sweep.md
@@ -141,6 +146,7 @@ nav:
       - edagait_jax.config: api/config.md
       - edagait_jax.device: api/device.md
       - edagait_jax.runs: api/runs.md
+      - edagait_jax.stats: api/stats.md
   - About:
       - About these docs: about.md
       - Changelog: changelog.md
