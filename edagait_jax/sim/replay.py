@@ -44,10 +44,12 @@ class Replay:
     """Replays gaits for ``num_steps`` steps in native MuJoCo, as their gait files play.
 
     Args:
-      spec, gait: the robot and the gait timing (the model is compiled once here).
+      spec: the robot (its model is compiled once here).
+      gait: the gait timing.
       num_steps: steps to replay (the product's check: 100).
-      height_ratio, max_pitch: the fall thresholds (ObjectiveConfig's ``fall_height_ratio`` and
-        ``fall_pitch``).
+      height_ratio: a fall: the hip below this share of its start height (ObjectiveConfig's
+        ``fall_height_ratio``).
+      max_pitch: a fall: the torso pitch beyond this (rad; ``fall_pitch``).
       num_threads: rollout threads (default: every CPU core).
       chunk: on robots, at most this many rollouts at once (a 100-step replay records about
         3 MB of states per rollout; 16 at most with pushes, whose external forces take 48
