@@ -54,7 +54,7 @@ class ObjectiveConfig:
     beta_g: float = 0.5
     # ZC (eq. 11): metres the ZMP may leave the support region before ZC counts. The support
     # region is that of the feet actually on the floor (contact sensors: ``zc_support =
-    # "contact"``) or, as before, the one the phase schedule plans (``"schedule"``).
+    # "contact"``) or the one the phase schedule plans (``"schedule"``).
     zc_margin: float = 0.0
     zc_support: str = "contact"
     # Falls: hip height below this fraction of its start height, or |torso pitch| above this.

@@ -93,7 +93,7 @@ class MjxParts(NamedTuple):
         leading ``[k]``. ``push``: optionally ``(start, stop, force)`` (scalars, the
         :data:`PUSH_FIELDS`): each step whose ``data.time`` lies strictly between start and
         stop has ``xfrc_applied`` the force along x on the torso (zeros elsewhere); ``None``
-        leaves ``xfrc_applied`` alone (the program of before).
+        leaves ``xfrc_applied`` alone (the program without pushes).
       model: the spec's ``mjx.Model``.
       n_samples, stride: sample poses per rollout, physics steps per sample interval.
       carried, rebuild: ``carried(data) -> state`` keeps the leaves of ``mjx.Data`` that the
