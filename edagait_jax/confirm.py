@@ -125,12 +125,16 @@ class ConfirmedObjective:
             cand = rows[(f < FEASIBLE_CAP) & (f < best[r])]
             pending.append(list(cand[np.argsort(fitness[cand], kind="stable")]))
         passed = [False] * runs  # some replayed gait of run r walked the whole replay
-        for _ in range(o.confirm_rounds):
+        # The certification (min_robustness) is the costly part: at most certify_attempts
+        # candidates a generation per run are certified, in one round; the rest are deferred.
+        rounds, size = ((1, o.certify_attempts) if isinstance(self.replay, CertifiedReplay)
+                        else (o.confirm_rounds, o.confirm_batch))
+        for _ in range(rounds):
             batch, owner = [], []
             for r in range(runs):
                 if not passed[r] and pending[r]:
-                    take = pending[r][:o.confirm_batch]
-                    pending[r] = pending[r][o.confirm_batch:]
+                    take = pending[r][:size]
+                    pending[r] = pending[r][size:]
                     batch += take
                     owner += [r] * len(take)
             if not batch:

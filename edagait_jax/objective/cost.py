@@ -33,7 +33,7 @@ ROBUST_RISKS = ("mean", "cvar", "worst")
 # so changing them rebuilds nothing (runs.make_problem keys its cache by the objective section).
 OBJECTIVE_SECTIONS = {
     "confirmation": ("replay_steps", "confirm_batch", "confirm_rounds", "w_replay",
-                     "confirm_robots", "min_robustness", "certify_level"),
+                     "confirm_robots", "min_robustness", "certify_level", "certify_attempts"),
     "robust": ("robust_models", "robust_risk", "robust_level", "robust_seed", "robust_push",
                "robust_redraw"),
     "check": ("check_robots", "check_seed", "check_steps"),
@@ -117,6 +117,9 @@ class ObjectiveConfig:
     # the bound is reached). 0: off. Needs replay_steps > 0.
     min_robustness: float = 0.0
     certify_level: float = 0.95
+    # The most candidates a generation the certification tries, cheapest first (the others are
+    # deferred: they keep their rank but cannot become the best so far that generation).
+    certify_attempts: int = 2
     # The robustness check of every gait handed over (optimize, sweep, evaluate): the share of
     # check_robots fresh perturbed robots (robots.Perturbations' default ranges, drawn from
     # check_seed, never a training seed) on which the gait walks check_steps steps in the long
@@ -160,7 +163,7 @@ class ObjectiveConfig:
         if not (isinstance(self.replay_steps, int) and self.replay_steps >= 0):
             raise ValueError(f"ObjectiveConfig.replay_steps must be an int >= 0, got "
                              f"{self.replay_steps!r}")
-        for name in ("confirm_batch", "confirm_rounds"):
+        for name in ("confirm_batch", "confirm_rounds", "certify_attempts"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"ObjectiveConfig.{name} must be an int >= 1, got {v!r}")

@@ -31,9 +31,10 @@ def make_problem(cfg: RunConfig, reference: tuple[float, float] | None = None,
     segments) within the process, so that repeated runs (sweeps, resume, tests) reuse the
     compiled JAX functions; a config that differs only in the confirmation, robust or check
     sections gets a shallow copy with its own ``objective`` (the same simulator and programs).
-    The cached one keeps the reference it computed from its nominal gait. A given ``reference`` (a run's or a
-    gait file's) comes back on a shallow copy that shares the simulator and its compiled
-    programs, so the cached problem is never changed under other callers.
+    The cached one keeps the reference it computed from its nominal gait. A given
+    ``reference`` (a run's or a gait file's) comes back on a shallow copy that shares the
+    simulator and its compiled programs, so the cached problem is never changed under other
+    callers.
     """
     with contextlib.redirect_stdout(io.StringIO()):  # mujoco.mjx prints "Failed to import warp"
         from edagait_jax.problem import BipedProblem
