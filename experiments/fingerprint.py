@@ -1,14 +1,44 @@
-"""Fingerprint of a fixed-seed run on each backend: did a change alter any result bit?
+"""Fingerprint of fixed-seed runs on each backend: did a change alter any result bit?
 
     python experiments/fingerprint.py                      # prints one JSON line
     python experiments/fingerprint.py --check FILE.json    # exit 1 if anything differs
+    python experiments/fingerprint.py --only native,native_robust_preset   # a subset
+    python experiments/fingerprint.py --skip-mjx           # the native runs only
 
-Runs ``edagait optimize`` twice through the CLI code path (seed 0): the native backend with the
-paper preset for 10 generations, and MJX on this machine's default device with P = 16 for 3
-generations and 1 step, then hashes (sha256) what a run leaves: ``metrics.csv`` without its
-wall-clock column, ``distribution.csv``, the ``best_gait.json`` decision, metrics, long replay
-and targets, and the arrays of the final checkpoint (strategy state, key, generation). A
-refactoring that keeps behaviour unchanged keeps every hash.
+Runs ``edagait optimize`` through the CLI code path (seed 0, a checkpoint every 5 generations),
+one run per key of :data:`RUNS`, and hashes (sha256) what each run leaves: ``metrics.csv``
+without its wall-clock column, ``distribution.csv``, the ``best_gait.json`` decision, metrics,
+long replay and targets, the arrays of the final checkpoint (strategy state, key, generation),
+and, where the run ends with a robustness check, the check's result as ``best_gait.json``
+(``robustness``) and ``config.json`` (``summary.robustness``) record it, without its seconds
+(``wall_s``, the only field left out: a wall-clock time). A file a run does not write leaves its
+keys out (``--check`` then reports them). A refactoring that keeps behaviour unchanged keeps
+every hash.
+
+The runs (the three ``mjx*`` ones on this machine's default device; ``--skip-mjx`` skips them):
+
+* ``native``: the paper preset (PBILc, P = 40) for 10 generations, native MuJoCo.
+* ``mjx``: the paper preset on MJX with P = 16 for 3 generations, 1 step and a 20-step replay.
+  Both end with the default robustness check (200 robots).
+* ``native_robust_preset``: ``--preset robust`` (CMA-ES, P = 40, over 8 robots redrawn every
+  generation, the robust long-replay confirmation) for 3 generations, with 4 confirmation
+  robots instead of 32 and a 4-robot check.
+* ``native_robust_fixed_push``: the paper preset with ``--robust 3`` (3 robots drawn once from
+  ``robust_seed`` 6, the same every generation) and pushes of up to 3 N
+  (``objective.robust_push``), 2 confirmation robots (pushed too: the confirmation's
+  whole-replay path) and a 4-robot check, 3 generations.
+* ``mjx_robust_preset``, ``mjx_robust_fixed_push``: the same two on MJX with 2 robots
+  (``--robust 2``), P = 8, 2 generations, 1 step, 20-step replays, 2 confirmation robots and a
+  4-robot check (the check and the confirmation replay in native MuJoCo on either backend).
+
+The two native robust runs set ``objective.zc_margin`` to 2 cm: with the default 0 the nominal
+gait and its neighbours are infeasible on almost every perturbed robot (the ZMP leaves the
+support by a few millimetres), so a few generations would never reach a candidate and the
+confirmation would go untested; at 2 cm both confirm gaits from the first generation on. The
+MJX robust runs keep the objective of the ``mjx`` run (their 1-step objective reaches candidates
+without it), so they reuse its compiled 16-row program and add three programs of their own: an
+MJX compilation takes about 35 s of CPU here, most of a cold run's time. The check's size comes
+from the arguments, never from ``$EDAGAIT_CHECK_ROBOTS`` (cleared here).
 """
 
 from __future__ import annotations
@@ -17,9 +47,34 @@ import argparse
 import csv
 import hashlib
 import json
+import os
 import sys
 import tempfile
+import time
 from pathlib import Path
+
+_NATIVE_ROBUST = ["--backend", "mujoco", "--generations", "3", "--check", "4",
+                  "--set", "objective.zc_margin=0.02"]
+_MJX_ROBUST = ["--backend", "mjx", "--generations", "2", "--population", "8", "--check", "4",
+               "--set", "gait.num_steps=1", "--set", "objective.replay_steps=20"]
+_FIXED_PUSH = ["--set", "objective.robust_seed=6", "--set", "objective.robust_push=3",
+               "--set", "objective.confirm_robots=2"]
+
+#: The runs, by name (the module docstring says what each covers): the arguments of ``edagait
+#: optimize`` before the common ones (seed 0, ``--checkpoint-every 5``, no progress, no figures,
+#: ``--out``). A name starting with ``mjx`` is an MJX run.
+RUNS: dict[str, list[str]] = {
+    "native": ["--preset", "paper", "--generations", "10", "--backend", "mujoco"],
+    "mjx": ["--preset", "paper", "--generations", "3", "--population", "16", "--selected", "8",
+            "--backend", "mjx", "--set", "gait.num_steps=1", "--set", "objective.replay_steps=20"],
+    "native_robust_preset": ["--preset", "robust", *_NATIVE_ROBUST,
+                             "--set", "objective.confirm_robots=4"],
+    "native_robust_fixed_push": ["--preset", "paper", "--robust", "3", *_NATIVE_ROBUST,
+                                 *_FIXED_PUSH],
+    "mjx_robust_preset": ["--preset", "robust", "--robust", "2", *_MJX_ROBUST,
+                          "--set", "objective.confirm_robots=2"],
+    "mjx_robust_fixed_push": ["--preset", "paper", "--robust", "2", *_MJX_ROBUST, *_FIXED_PUSH],
+}
 
 
 def _h(obj) -> str:
@@ -38,50 +93,75 @@ def _restore_arrays(path: Path) -> dict[str, str]:
             for k, v in leaves}
 
 
+def _json(path: Path) -> dict | None:
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def _without_wall(check: dict | None) -> dict | None:
+    return None if check is None else {k: v for k, v in check.items() if k != "wall_s"}
+
+
 def fingerprint(run: Path) -> dict[str, str]:
-    with open(run / "metrics.csv", newline="") as f:
-        metrics = [{k: v for k, v in r.items() if k != "elapsed_s"} for r in csv.DictReader(f)]
-    dist = (run / "distribution.csv").read_text()
-    gait = json.loads((run / "best_gait.json").read_text())
-    steps = sorted(int(p.name) for p in (run / "checkpoints").iterdir() if p.name.isdigit())
-    state = _restore_arrays(run / "checkpoints" / str(steps[-1]) / "state")
-    return {
-        "metrics_csv": _h(metrics),
-        "distribution_csv": _h(dist),
-        "best_decision": _h(gait["decision"]),
-        "best_metrics": _h(gait["metrics"]),
-        "long_replay": _h(gait.get("long_replay")),
-        "targets": _h(gait["targets"]),
-        "checkpoint_state": _h(state),
-    }
+    out = {}
+    if (run / "metrics.csv").is_file():
+        with open(run / "metrics.csv", newline="") as f:
+            metrics = [{k: v for k, v in r.items() if k != "elapsed_s"}
+                       for r in csv.DictReader(f)]
+        out["metrics_csv"] = _h(metrics)
+    if (run / "distribution.csv").is_file():
+        out["distribution_csv"] = _h((run / "distribution.csv").read_text())
+    gait = _json(run / "best_gait.json")
+    if gait is not None:
+        out.update(best_decision=_h(gait["decision"]), best_metrics=_h(gait["metrics"]),
+                   long_replay=_h(gait.get("long_replay")), targets=_h(gait["targets"]))
+    ckpt = run / "checkpoints"
+    steps = sorted(int(p.name) for p in ckpt.iterdir() if p.name.isdigit()) \
+        if ckpt.is_dir() else []
+    if steps:
+        out["checkpoint_state"] = _h(_restore_arrays(ckpt / str(steps[-1]) / "state"))
+    config = _json(run / "config.json") or {}
+    checks = {"best_gait": _without_wall((gait or {}).get("robustness")),
+              "config": _without_wall((config.get("summary") or {}).get("robustness"))}
+    if any(v is not None for v in checks.values()):
+        out["check"] = _h(checks)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--check", help="a JSON file printed by an earlier run")
-    ap.add_argument("--skip-mjx", action="store_true")
+    ap.add_argument("--skip-mjx", action="store_true", help="skip every MJX run")
+    ap.add_argument("--only", metavar="NAME[,NAME]",
+                    help=f"run only these (of {', '.join(RUNS)})")
     a = ap.parse_args(argv)
+    names = list(RUNS)
+    if a.only:
+        names = [n.strip() for n in a.only.split(",") if n.strip()]
+        unknown = [n for n in names if n not in RUNS]
+        if unknown:
+            ap.error(f"--only: unknown run(s) {', '.join(unknown)}; runs: {', '.join(RUNS)}")
+    if a.skip_mjx:
+        names = [n for n in names if not n.startswith("mjx")]
+    os.environ.pop("EDAGAIT_CHECK_ROBOTS", None)  # the check's size is the runs' own
     from edagait_jax.cli import main as edagait
 
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
-        runs = {"native": ["--preset", "paper", "--generations", "10", "--backend", "mujoco"]}
-        if not a.skip_mjx:
-            runs["mjx"] = ["--preset", "paper", "--generations", "3", "--population", "16",
-                           "--selected", "8", "--backend", "mjx", "--set", "gait.num_steps=1",
-                           "--set", "objective.replay_steps=20"]
-        for name, args in runs.items():
-            run = Path(tmp) / name
-            rc = edagait(["optimize", *args, "--seed", "0", "--checkpoint-every", "5",
+        for name in names:
+            run, t0 = Path(tmp) / name, time.perf_counter()
+            rc = edagait(["optimize", *RUNS[name], "--seed", "0", "--checkpoint-every", "5",
                           "--no-progress", "--no-figures", "--out", str(run)])
             if rc:
                 return rc
             out[name] = fingerprint(run)
+            print(f"fingerprint: {name} took {time.perf_counter() - t0:.0f} s", file=sys.stderr,
+                  flush=True)
     print(json.dumps(out, sort_keys=True))
     if a.check:
         ref = json.loads(Path(a.check).read_text())
-        diff = [f"{b}.{k}" for b in out for k in out[b] if ref.get(b, {}).get(k) != out[b][k]]
+        diff = [f"{b}.{k}" for b in out for k in sorted(set(out[b]) | set(ref.get(b, {})))
+                if ref.get(b, {}).get(k) != out[b].get(k)]
         print("IDENTICAL" if not diff else f"DIFFERENT: {', '.join(diff)}")
         return 1 if diff else 0
     return 0
