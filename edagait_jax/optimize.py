@@ -278,7 +278,8 @@ def optimize(
       run_dir: directory for checkpoints (``RUN_DIR/checkpoints/<generation>/``); None for none.
       checkpoint_every: save every this many generations (and always at the end).
       progress: report progress on stderr (:class:`Progress`: a tqdm bar on a terminal, a
-        plain line every few seconds elsewhere; best cost, mean sigma, recent evaluations/s).
+        plain line every few seconds elsewhere; best cost, mean sigma, recent evaluations/s;
+        with its heartbeat, a line at least every 5 s, also in a generation that compiles).
       jit_objective: True: a JAX function, jitted with ask and tell; False: a host function,
         called between them; ``"auto"`` (default): as the objective declares
         (:class:`DeclaredObjective`'s ``host``: a native-backend problem, a confirmed
@@ -324,7 +325,8 @@ def optimize(
                                                         std, kwargs)
     step = _generation_step(strategy, objective, jit_objective)
 
-    bar = Progress(num_generations, start, strategy.population_size) if progress else None
+    bar = (Progress(num_generations, start, strategy.population_size, heartbeat=True)
+           if progress else None)
     try:
         for g in range(start, num_generations):
             # A Ctrl-C inside the step drops this generation whole: carry and records are

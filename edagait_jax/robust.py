@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import time
 import zlib
+from collections.abc import Callable
 
 import numpy as np
 
@@ -125,15 +126,19 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
 
 
 def robustness(spec: BipedSpec, gait: GaitConfig, decisions, perturbations: Perturbations,
-               num: int, seed: int, num_steps: int = 100, **thresholds) -> dict:
+               num: int, seed: int, num_steps: int = 100, *,
+               on_progress: Callable[[int, int], None] | None = None, **thresholds) -> dict:
     """Success (walks ``num_steps``) of each gait over ``num`` fresh robots drawn from
-    ``perturbations`` with ``seed``.
+    ``perturbations`` with ``seed``. ``on_progress(done, total)``, if given, is called with
+    the replays done of the ``G x num`` as they start (0) and after each chunk of them
+    (:class:`~edagait_jax.progress.Phase` reports it).
 
     Returns a dict: ``steps_walked``, ``distance``, ``walks`` as ``[G, M]`` arrays,
     ``success_rate [G]``, ``interval [G, 2]`` (95 % Wilson), ``robots`` (the set drawn).
     """
     robots = sample(spec, perturbations, num, seed)
-    res = Replay(spec, gait, num_steps, **thresholds)(decisions, robots)
+    res = Replay(spec, gait, num_steps, **thresholds)(decisions, robots,
+                                                      on_progress=on_progress)
     ok = np.asarray(res.walks, bool)
     k = ok.sum(axis=1)
     return dict(steps_walked=res.steps_walked, distance=res.distance, walks=ok,
@@ -143,11 +148,14 @@ def robustness(spec: BipedSpec, gait: GaitConfig, decisions, perturbations: Pert
 
 
 def check(spec: BipedSpec, gait: GaitConfig, decisions, num: int = 200, seed: int = 12345,
-          num_steps: int = 100, **thresholds) -> list[dict]:
+          num_steps: int = 100, *, on_progress: Callable[[int, int], None] | None = None,
+          **thresholds) -> list[dict]:
     """The robustness check of the gaits handed over: each of ``decisions [G, D]`` replayed
     as its gait file plays (:class:`~edagait_jax.sim.replay.Replay`, native MuJoCo on the
     host's threads) on the same ``num`` fresh robots (:func:`~edagait_jax.robots.check_robots`)
-    for ``num_steps`` steps.
+    for ``num_steps`` steps. ``on_progress(done, total)``, if given, is called with the
+    replays done of the ``G x num`` as they start (0) and after each chunk of them
+    (:class:`~edagait_jax.progress.Phase` reports it).
 
     Returns one JSON-ready dict per gait: ``robots``, ``seed``, ``steps``, ``walks`` (robots
     walked on), ``share``, ``interval`` (95 % Wilson), ``median_steps`` and ``p10_steps``
@@ -155,7 +163,8 @@ def check(spec: BipedSpec, gait: GaitConfig, decisions, num: int = 200, seed: in
     """
     t0 = time.perf_counter()
     x = np.atleast_2d(np.asarray(decisions, np.float64))
-    res = Replay(spec, gait, num_steps, **thresholds)(x, check_robots(spec, num, seed))
+    res = Replay(spec, gait, num_steps, **thresholds)(x, check_robots(spec, num, seed),
+                                                      on_progress=on_progress)
     wall = time.perf_counter() - t0
     out = []
     for i in range(x.shape[0]):

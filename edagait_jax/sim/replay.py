@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -85,15 +86,19 @@ class Replay:
         return (np.resize(targets, (self.horizon, targets.shape[1])),
                 self.native.initial_states(qpos[None], qvel[None])[0])
 
-    def __call__(self, decisions, robots: Robots | None = None) -> ReplayResult:
+    def __call__(self, decisions, robots: Robots | None = None, *,
+                 on_progress: Callable[[int, int], None] | None = None) -> ReplayResult:
         """Replay ``decisions [G, D]``: a :class:`ReplayResult` of ``[G]`` arrays, or of
         ``[G, M]`` on each of M ``robots`` (one ``MjModel`` per rollout, their servos' targets,
-        their pushes as ``xfrc_applied``; the all-identity robots give the plain replay)."""
+        their pushes as ``xfrc_applied``; the all-identity robots give the plain replay).
+
+        On robots, ``on_progress(done, total)`` is called with the rollouts done of the
+        ``G x M`` as the replay starts (0) and after each chunk of them."""
         x = np.asarray(decisions, np.float64)
         if x.ndim != 2:
             raise ValueError(f"decisions must have shape [G, D], got {x.shape}")
         if robots is not None:
-            return self._on_robots(x, robots)
+            return self._on_robots(x, robots, on_progress)
         if x.shape[0] == 0:
             empty = np.zeros(0)
             return ReplayResult(empty.astype(int), empty, empty.astype(bool))
@@ -109,12 +114,15 @@ class Replay:
                                      for i in range(robots.num)])
         return self._robots[1]
 
-    def _on_robots(self, x: np.ndarray, robots: Robots) -> ReplayResult:
+    def _on_robots(self, x: np.ndarray, robots: Robots,
+                   on_progress: Callable[[int, int], None] | None = None) -> ReplayResult:
         g, m, n = x.shape[0], robots.num, self.horizon
         models = self._models(robots)
         pushed = robots.pushes
         chunk = min(self.chunk, 16) if pushed else self.chunk
         out = [np.zeros((g, m), int), np.zeros((g, m)), np.zeros((g, m), bool)]
+        if on_progress is not None:
+            on_progress(0, g * m)
         for a, xi in enumerate(x):
             cycle_n, s0 = self.start(xi)
             for i0 in range(0, m, chunk):
@@ -129,6 +137,8 @@ class Replay:
                 for k, v in enumerate(self._judge(state, state0)):
                     out[k][a, idx] = v
                 del state, ctrl
+                if on_progress is not None:
+                    on_progress(a * m + idx[-1] + 1, g * m)
         return ReplayResult(*out)
 
     def fewest_steps(self, decisions, robots: Robots, segment: int = 10

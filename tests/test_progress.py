@@ -1,0 +1,81 @@
+"""Progress of the long phases (edagait_jax.progress), with a fake clock and a captured
+stream (no timed test): a counted :class:`~edagait_jax.progress.Phase` writes a line at most
+every interval and one at its end, a short phase says nothing, the heartbeat speaks for a phase
+whose work reports nothing (a compilation, a figure).
+"""
+
+from __future__ import annotations
+
+import io
+
+from edagait_jax.progress import Phase, Progress
+
+
+class _Clock:
+    """A clock that moves only when told, or by ``step`` at every reading."""
+
+    def __init__(self, step: float = 0.0):
+        self.t, self.step = 0.0, step
+
+    def __call__(self) -> float:
+        self.t += self.step
+        return self.t
+
+
+def test_a_counted_phase_says_where_it_is_at_most_every_interval():
+    """800 replays in chunks of 64, one chunk every 4.7 s: a line each time 5 s have passed
+    (every second chunk), the count, the rate, the time and what is left, and one at the end;
+    the line for 0 done never comes."""
+    clock, out = _Clock(), io.StringIO()
+    with Phase("robustness check", "replays", stream=out, clock=clock, heartbeat=False) as ph:
+        ph(0, 800)
+        for k in range(1, 14):
+            clock.t += 4.7
+            ph(min(800, 64 * k), 800)
+    lines = out.getvalue().splitlines()
+    assert [line.split()[2] for line in lines] == [f"{n}/800" for n in (128, 256, 384, 512,
+                                                                         640, 768, 800)]
+    assert lines[0] == "robustness check: 128/800 replays, 13.6 replays/s, 9 s, about 49 s left"
+    assert lines[-1].startswith("robustness check: 800/800 replays, ") and "left" not in lines[-1]
+    assert ph.lines == 7
+
+
+def test_a_short_phase_says_nothing():
+    """A phase done within its interval writes no line, counted or not."""
+    clock, out = _Clock(), io.StringIO()
+    with Phase("quick", "replays", stream=out, clock=clock, heartbeat=False) as ph:
+        ph(0, 8)
+        clock.t += 4.9
+        ph(8, 8)
+        ph.beat()
+    assert out.getvalue() == ""
+
+
+def test_the_heartbeat_speaks_for_a_phase_whose_work_reports_nothing():
+    """A phase without a count (the figures): a heartbeat writes its time once an interval has
+    passed without a line; a counted phase's heartbeat says the count; the loop's heartbeat
+    names the generation under way (a first generation that compiles)."""
+    clock, out = _Clock(), io.StringIO()
+    ph = Phase("figures", stream=out, clock=clock, heartbeat=False)
+    for dt in (3.0, 3.0, 3.0, 6.0):
+        clock.t += dt
+        ph.beat()
+    ph.close()
+    assert out.getvalue().splitlines() == ["figures: 6 s", "figures: 15 s"]
+
+    clock, out = _Clock(), io.StringIO()
+    ph = Phase("robustness check", "replays", stream=out, clock=clock, heartbeat=False)
+    ph(0, 200)
+    clock.t += 4.0
+    ph(64, 200)
+    clock.t += 6.0
+    ph.beat()
+    ph.close()
+    assert out.getvalue().splitlines() == ["robustness check: 64/200 replays, 10 s"]
+
+    clock, out = _Clock(), io.StringIO()
+    bar = Progress(200, 0, 40, stream=out, clock=clock)
+    clock.t += 12.0
+    bar.beat()
+    bar.close()
+    assert out.getvalue() == "EDA: generation 1/200 under way, 12 s\n"
