@@ -129,7 +129,7 @@ class RunSummary:
                       f"{self.replay_steps} steps, {b['replay_distance']:.2f} m (nominal "
                       f"{n.get('replay_steps_walked', float('nan')):.0f} steps, "
                       f"{n.get('replay_distance', float('nan')):.2f} m); {self.num_replays} "
-                      f"long replay{'s' * (self.num_replays != 1)} confirmed the best so far")
+                      f"long replay{'s' * (self.num_replays != 1)} run to confirm the best so far")
         robust = ""
         if self.robust_models > 0:  # the costs above are the exact model's; say what was ranked
             robust = (f" (ranked over {self.robust_models} perturbed robots: best robust fitness "
