@@ -7,9 +7,10 @@ turns a Ctrl-C into one line and status 130) exists, or would be lost where the 
 lands in swallows it (JAX's garbage-collection callback, a library's ``except:`` around an
 optional import) and the command would run anyway. This module stands outside the package and
 imports nothing heavy itself, so that the import runs under a Ctrl-C handling of its own:
-one line, status 130, nothing done. ``python -m edagait`` runs it as the console script does
-(``python -m edagait_jax.cli`` works too, without this guard: Python imports the package
-before the module).
+one line, status 130, nothing done. ``python -m edagait`` runs it as the console script does.
+``python -m edagait_jax.cli`` has Python import the package before any module of ours could
+guard it: there the package's ``__init__`` runs its imports under :func:`package_imports`,
+the same guard, which acts only in a process started that way.
 """
 
 from __future__ import annotations
@@ -42,9 +43,51 @@ def run(argv: list[str] | None = None) -> int:
     :func:`edagait_jax.cli.main`, or 130 with one line on stderr for a Ctrl-C during the
     imports (also one that the imported code swallowed, or turned into another error)."""
     noted: list[int] = []
+    with _starting(noted):
+        from edagait_jax.cli import main as cli_main
+    if noted:
+        return INTERRUPTED
+    return cli_main(argv)
+
+
+@contextlib.contextmanager
+def package_imports():
+    """The guard of :mod:`edagait_jax`'s own imports in a process started as ``python -m
+    edagait_jax.cli``: a Ctrl-C in them is one line on stderr and the end of the process with
+    status 130. Elsewhere (a library's import, the console script, which guards the import
+    itself) it does nothing."""
+    if not _started_as_cli_module():
+        yield
+        return
+    noted: list[int] = []
+    with _starting(noted):
+        yield
+    if noted:
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(OSError, AttributeError, ValueError):
+                stream.flush()
+        os._exit(INTERRUPTED)
+
+
+def _started_as_cli_module() -> bool:
+    """Whether the process is ``python [OPTIONS] -m edagait_jax.cli ...``."""
+    argv = list(getattr(sys, "orig_argv", []))
+    for i, word in enumerate(argv[1:-1], start=1):
+        if word == "-m":
+            return argv[i + 1] == "edagait_jax.cli"
+        if not word.startswith("-"):  # a script or the end of the interpreter's options
+            return False
+    return False
+
+
+@contextlib.contextmanager
+def _starting(noted: list[int]):
+    """The block (the imports) under :func:`_interrupts_noted`; a Ctrl-C in it, also one
+    that the imported code swallowed or turned into another error, ends the block with one
+    line on stderr and a note in ``noted`` instead of an exception."""
     try:
         with _interrupts_noted(noted):
-            from edagait_jax.cli import main as cli_main
+            yield
     except KeyboardInterrupt:
         noted.append(signal.SIGINT)
     except Exception:  # an import that failed because the Ctrl-C landed in it (numpy turns
@@ -54,8 +97,6 @@ def run(argv: list[str] | None = None) -> int:
         with contextlib.suppress(OSError, AttributeError):  # stderr closed: nowhere to say it
             print(f"{PROG}: interrupted while starting (nothing was done)", file=sys.stderr,
                   flush=True)
-        return INTERRUPTED
-    return cli_main(argv)
 
 
 @contextlib.contextmanager

@@ -19,21 +19,24 @@ __version__ = "0.2.0"
 import contextlib as _contextlib
 import io as _io
 
-from edagait_jax import _mujoco_gl
+import edagait as _entry  # standard library only: the Ctrl-C guard of the imports below
 
-with _contextlib.redirect_stdout(_io.StringIO()):  # mujoco.mjx prints "Failed to import warp"
-    _mujoco_gl.drop_invalid()  # first: a MUJOCO_GL that mujoco refuses would stop its import
-    import mujoco.mjx as _mjx  # noqa: F401
+with _entry.package_imports():  # acts only in `python -m edagait_jax.cli`
+    from edagait_jax import _mujoco_gl
 
-from edagait_jax.biped.gait import DECISION_NAMES, GaitConfig, nominal_decision
-from edagait_jax.biped.model import build_mjcf, load_model
-from edagait_jax.biped.spec import BipedSpec
-from edagait_jax.eda import STRATEGIES, emna, make_strategy, pbilc, umda
-from edagait_jax.loop import make_step, run_scan
-from edagait_jax.objective.cost import ObjectiveConfig
-from edagait_jax.optimize import OptimizeResult, optimize, resume
-from edagait_jax.problem import BipedProblem
-from edagait_jax.sim.trajectory import Samples, Trajectory
+    with _contextlib.redirect_stdout(_io.StringIO()):  # mujoco.mjx prints "Failed to import
+        _mujoco_gl.drop_invalid()  # warp"; first: a MUJOCO_GL that mujoco refuses stops it
+        import mujoco.mjx as _mjx  # noqa: F401
+
+    from edagait_jax.biped.gait import DECISION_NAMES, GaitConfig, nominal_decision
+    from edagait_jax.biped.model import build_mjcf, load_model
+    from edagait_jax.biped.spec import BipedSpec
+    from edagait_jax.eda import STRATEGIES, emna, make_strategy, pbilc, umda
+    from edagait_jax.loop import make_step, run_scan
+    from edagait_jax.objective.cost import ObjectiveConfig
+    from edagait_jax.optimize import OptimizeResult, optimize, resume
+    from edagait_jax.problem import BipedProblem
+    from edagait_jax.sim.trajectory import Samples, Trajectory
 
 __all__ = [
     "DECISION_NAMES",

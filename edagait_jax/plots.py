@@ -336,3 +336,30 @@ def run_figures(run_dir: Path, cfg, prob, history: dict[str, Any],
     if history:
         paths.append(fig_convergence(history, out / FIGURE_FILES["convergence"]))
     return paths
+
+
+def fig_robustness(report, path: Path) -> Path:
+    """``edagait robustness --out``: per gait file, the share of the robots it walks with its
+    95 % Wilson interval, and the histogram of the steps walked before a fall (a
+    :class:`~edagait_jax.runs.robustness.RobustnessReport`)."""
+    plt = pyplot()
+    rows = report.gaits
+    fig, ax = plt.subplots(1, 2, figsize=(11, 3.8))
+    names = [Path(r["gait"]).parent.name or Path(r["gait"]).name for r in rows]
+    rate = [r["success_rate"] for r in rows]
+    err = np.array([[r["success_rate"] - r["ci95"][0], r["ci95"][1] - r["success_rate"]]
+                    for r in rows]).T
+    ax[0].bar(range(len(rows)), rate, yerr=err, capsize=4, color="C0")
+    ax[0].set_xticks(range(len(rows)), names, rotation=15, fontsize=8)
+    ax[0].set(ylim=(0, 1), ylabel=f"share walking {report.steps} steps",
+              title=f"{report.num} perturbed robots, 95 % Wilson intervals")
+    bins = np.arange(0, report.steps + 2) - 0.5
+    for i, name in enumerate(names):
+        ax[1].hist(report.steps_walked[i], bins=bins, histtype="step", label=name, lw=1.3)
+    ax[1].set(xlabel="steps walked before a fall", ylabel="robots", yscale="log",
+              title="steps walked")
+    ax[1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -155,7 +155,7 @@ def _group(slug, base, prob, seeds):
     e = cfg.eda
     if strategy_name is None:
         return RandomSearch(prob, seeds, nominal, e.sigma0, e.population)
-    return RunGroup(runs.make_strategy(cfg, prob), seeds, [e.learning_rate] * len(seeds),
+    return RunGroup(runs.strategy_from_config(cfg, prob), seeds, [e.learning_rate] * len(seeds),
                     nominal, np.float32(e.sigma0))
 
 

@@ -56,7 +56,7 @@ def program(base, p, q, generations, cells, seeds):
                                "eda.generations": generations})
     prob = runs.make_problem(cfg)
     prob.ensure_reference()
-    strategy = runs.make_strategy(cfg, prob)
+    strategy = runs.strategy_from_config(cfg, prob)
     nominal = np.asarray(prob.nominal(), np.float32)
     plan = [(a, s, seed) for a, s in cells for seed in seeds]
     t0 = time.perf_counter()

@@ -90,7 +90,7 @@ def main(argv=None):
         cfgs[beta] = cfg
         prob = runs.make_problem(cfg)
         prob.ensure_reference()
-        strategy = runs.make_strategy(cfg, prob)
+        strategy = runs.strategy_from_config(cfg, prob)
         t0 = time.perf_counter()
         states, _ = vmapped_runs(runs.host_objective(prob), strategy, seeds,
                                  [args.alpha] * len(seeds), np.asarray(prob.nominal(),

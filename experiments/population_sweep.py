@@ -57,7 +57,7 @@ def one_run(base, p, generations, alpha, seed):
     prob = runs.make_problem(cfg)
     prob.ensure_reference()
     nominal = np.asarray(prob.nominal(), np.float32)
-    strategy = runs.make_strategy(cfg, prob)
+    strategy = runs.strategy_from_config(cfg, prob)
     warm = runs.host_objective(prob)
     optimize(warm, strategy, jax.random.key(0), nominal, cfg.eda.sigma0, 1, progress=False,
              jit_objective=False)  # compile every program of this P

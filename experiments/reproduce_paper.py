@@ -109,7 +109,7 @@ def compare(num_seeds: int, generations: int | None) -> tuple[str, dict]:
     nominal = np.asarray(prob.nominal(), np.float32)
     seeds = list(range(num_seeds))
     t0 = time.perf_counter()
-    states, _ = vmapped_runs(objective, runs.make_strategy(cfg, prob), seeds,
+    states, _ = vmapped_runs(objective, runs.strategy_from_config(cfg, prob), seeds,
                              [e.learning_rate] * num_seeds, nominal, e.sigma0, gens)
     t_pbilc = time.perf_counter() - t0
     pbilc_best = np.asarray(states.best_solution)

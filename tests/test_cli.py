@@ -132,7 +132,7 @@ def test_every_preset_builds_its_strategy():
             args = build_parser().parse_args(["optimize", "--preset", name, *extra])
             cfg = config_from_args(args)
             lower, upper = decision_bounds(cfg.spec)  # the problem's (the strategy cache's key)
-            strategy = runs.make_strategy(cfg, SimpleNamespace(lower=lower, upper=upper))
+            strategy = runs.strategy_from_config(cfg, SimpleNamespace(lower=lower, upper=upper))
             assert (strategy.name, strategy.population_size) == (cfg.eda.strategy,
                                                                  cfg.eda.population)
 

@@ -4,14 +4,12 @@
   ``sim`` module, reaches into a simulator's or replay's private members, or branches on a
   simulator's class (``isinstance(sim, NativeSimulator)``); they use the one seam
   (``Simulator.evaluate(decisions, per_gait, robots)``, ``Replay(...)(decisions, robots)``).
-* The command line draws nothing: no module of ``cli`` imports matplotlib.
+* The command line draws nothing: no module of ``cli`` imports matplotlib (or ``pyplot``).
 * No package file is over 600 lines.
 """
 
 import ast
 from pathlib import Path
-
-import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "edagait_jax"
 SIM_CLASSES = {"Simulator", "MjxSimulator", "NativeSimulator", "SegmentedMjxSimulator",
@@ -63,11 +61,12 @@ def test_the_command_line_imports_no_matplotlib():
     for rel, tree in cli:
         for node in ast.walk(tree):
             names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
-                     [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
-            assert not any(n.split(".")[0] == "matplotlib" for n in names), (rel, node.lineno)
+                     [node.module or "", *(a.name for a in node.names)]
+                     if isinstance(node, ast.ImportFrom) else [])
+            assert not any(n.split(".")[0] == "matplotlib" or n == "pyplot" for n in names), (
+                rel, node.lineno)
 
 
-@pytest.mark.xfail(reason="cli.py is being split into a package (issue 28)", strict=False)
 def test_no_package_file_is_over_600_lines():
     long = {str(p.relative_to(PKG)): n for p in PKG.rglob("*.py")
             if (n := len(p.read_text().splitlines())) > 600}

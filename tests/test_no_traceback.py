@@ -199,7 +199,7 @@ def _command_lines(run: Path, tmp: Path) -> dict[str, list[str]]:
 
 
 def _viewer_that_opens(cfg, decision, steps=100, *, on_start=None):
-    """video.view_gait as on a display: the window opens (the command prints its line)."""
+    """viewer.view_gait as on a display: the window opens (the command prints its line)."""
     on_start(None)
 
 
@@ -208,9 +208,9 @@ def test_a_reader_that_left_ends_quietly(command, run1, tmp_path, capsys, monkey
     """stdout a pipe whose reader has left (``edagait ... | head``): status 141, nothing on
     stderr, no traceback; a command that prints before its work (optimize, sweep, benchmark)
     stops there."""
-    from edagait_jax.runs import video
+    from edagait_jax.runs import viewer
 
-    monkeypatch.setattr(video, "view_gait", _viewer_that_opens)
+    monkeypatch.setattr(viewer, "view_gait", _viewer_that_opens)
     argv = _command_lines(run1, tmp_path)[command]
     capsys.readouterr()
     monkeypatch.setattr(sys, "stdout", _LeftPipe())
@@ -278,6 +278,38 @@ def test_ctrl_c_during_the_imports_is_one_line(command, run1, tmp_path):
     assert out == "" and [p.name for p in tmp_path.iterdir()] == ["resume"]  # ours only
 
 
+@pytest.mark.parametrize("delay_s", [0.1, 0.6])
+def test_ctrl_c_during_the_imports_of_python_m_edagait_jax_cli(delay_s, tmp_path):
+    """The same for ``python -m edagait_jax.cli``, where Python imports the package (JAX,
+    MuJoCo) before any module of the command line runs: SIGINT ``delay_s`` after the
+    interpreter started (a ``sitecustomize`` says when, before the package's imports) is one
+    line and status 130, no traceback, nothing done."""
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "sitecustomize.py").write_text(
+        f"import sys; sys.stderr.write({STARTED!r} + '\\n'); sys.stderr.flush()\n")
+    env = dict(_env(), PYTHONPATH=f"{site}{os.pathsep}{REPO}")
+    work = tmp_path / "work"
+    work.mkdir()
+    proc = subprocess.Popen([sys.executable, "-m", "edagait_jax.cli", "evaluate", "--nominal",
+                             "--no-check"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=env, cwd=work)
+    try:
+        assert proc.stderr.readline().strip() == STARTED
+        time.sleep(delay_s)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, err
+    lines = [ln for ln in _lines(err) if ln != STARTED]  # a child the imports ran says it too
+    assert lines in (["edagait: interrupted while starting (nothing was done)"],
+                     ["edagait: interrupted"]), err  # in the imports, or just after them
+    assert "Traceback" not in err and list(work.iterdir()) == []
+
+
 def _sigint(*args, **kwargs):
     """Sends this process a SIGINT, as a Ctrl-C during the work would (the default handler
     raises KeyboardInterrupt at once)."""
@@ -299,8 +331,8 @@ def test_ctrl_c_during_the_work_is_one_line_after_the_results(command, run1, tmp
     the viewer, the native benchmark): status 130, one last line ``edagait: interrupted...``,
     no traceback; what was computed before (compare's tables, robustness's results,
     benchmark's device line) is printed first."""
-    from edagait_jax import benchmark, cli, plots, runs, sweep
-    from edagait_jax.runs import compare, driver, video
+    from edagait_jax import benchmark, plots, runs, sweep
+    from edagait_jax.runs import compare, driver, viewer
 
     where = {"optimize": (driver, "host_objective", _interrupting_objective),
              "resume": (driver, "host_objective", _interrupting_objective),
@@ -308,8 +340,8 @@ def test_ctrl_c_during_the_work_is_one_line_after_the_results(command, run1, tmp
              "sweep": (sweep, "vmapped_runs", _sigint),
              "compare": (compare, "fig_compare", _sigint),
              "render": (plots, "fig_sticks", _sigint),
-             "view": (video, "view_gait", _sigint),
-             "robustness": (cli, "_robustness_figure", _sigint),
+             "view": (viewer, "view_gait", _sigint),
+             "robustness": (plots, "fig_robustness", _sigint),
              "benchmark": (benchmark, "bench_native", _sigint)}
     module, name, replacement = where[command]
     monkeypatch.setattr(module, name, replacement)

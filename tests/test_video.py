@@ -29,7 +29,7 @@ from edagait_jax.biped.gait import nominal_decision
 from edagait_jax.biped.model import build_mjcf, load_model
 from edagait_jax.cli import main
 from edagait_jax.config import RunConfig
-from edagait_jax.runs import video
+from edagait_jax.runs import video, viewer
 from edagait_jax.runs.gaitfile import gait_document, one_cycle, write_gait
 
 iio = pytest.importorskip("imageio.v3")
@@ -406,8 +406,8 @@ def test_view_without_a_display_exits_2_in_one_line(gait_file: Path, monkeypatch
     assert "DISPLAY" in lines[0] and "render" in lines[0] and "Traceback" not in err
 
 
-@pytest.mark.skipif(video.display_unavailable_reason() is not None,
-                    reason=f"no display for the viewer: {video.display_unavailable_reason()}")
+@pytest.mark.skipif(viewer.display_unavailable_reason() is not None,
+                    reason=f"no display for the viewer: {viewer.display_unavailable_reason()}")
 def test_view_plays_in_real_time(gait_file: Path):
     """On a display, view_gait opens the viewer, steps the gait in about real time and draws
     the ZMP overlay, until the window is closed."""
@@ -424,7 +424,7 @@ def test_view_plays_in_real_time(gait_file: Path):
 
         threading.Thread(target=later, daemon=True).start()
 
-    video.view_gait(cfg, nominal_decision(cfg.spec, cfg.gait), steps=100, on_start=close_soon)
+    viewer.view_gait(cfg, nominal_decision(cfg.spec, cfg.gait), steps=100, on_start=close_soon)
     assert seen["ngeom"] == video.OVERLAY_GEOMS
     assert 0.5 < seen["time"] < 2.0
 

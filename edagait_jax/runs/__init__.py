@@ -27,7 +27,7 @@ from edagait_jax.runs.build import (  # noqa: F401
     host_objective,
     long_replay,
     make_problem,
-    make_strategy,
+    strategy_from_config,
 )
 from edagait_jax.runs.driver import RunSummary, run_optimization  # noqa: F401
 from edagait_jax.runs.files import *  # noqa: F401,F403

@@ -84,7 +84,7 @@ def check_robust(cfg: RunConfig) -> None:
                           "batched models)")
 
 
-def make_strategy(cfg: RunConfig, prob) -> Strategy:
+def strategy_from_config(cfg: RunConfig, prob) -> Strategy:
     """The strategy of a config (cached per spec and search settings within the process).
 
     Raises:

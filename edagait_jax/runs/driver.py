@@ -18,7 +18,7 @@ from edagait_jax.runs.build import (
     evaluate_gaits,
     host_objective,
     make_problem,
-    make_strategy,
+    strategy_from_config,
 )
 from edagait_jax.runs.files import (
     CHECKPOINTS_DIR,
@@ -297,7 +297,7 @@ def _run(cfg: RunConfig, run_dir: Path, where: dict, *, prob, resume: bool, prog
     if prob is None:
         prob = make_problem(cfg)
     where["prob"] = prob
-    strategy = make_strategy(cfg, prob)
+    strategy = strategy_from_config(cfg, prob)
     nominal = prob.nominal()
     prob.ensure_reference(cfg.eda.population)
     (run_dir / MODEL_FILE).write_text(prob.mjcf)

@@ -42,7 +42,7 @@ from edagait_jax.runs.build import (
     evaluate_gaits,
     host_objective,
     make_problem,
-    make_strategy,
+    strategy_from_config,
 )
 from edagait_jax.runs.files import (
     CONFIG_FILE,
@@ -236,7 +236,7 @@ def run_sweep(base: RunConfig, populations: Sequence[int], learning_rates: Seque
     groups: dict[int, list] = {}
     for cfg in grid:  # runs of one population size share shapes: vmapped together
         groups.setdefault(cfg.eda.population if vmappable else id(cfg), []).append(cfg)
-    strategies = [make_strategy(group[0], prob) for group in groups.values()]
+    strategies = [strategy_from_config(group[0], prob) for group in groups.values()]
     names = [run_name(c.eda.population, c.eda.learning_rate, c.eda.seed) for c in grid]
     _prepare_sweep_dir(out, overwrite)
     doc = {"format": SWEEP_FORMAT, "edagait_version": edagait_jax.__version__,

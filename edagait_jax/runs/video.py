@@ -12,8 +12,7 @@ a temporary file in the same folder renamed at the end, so a crash leaves no hal
 and the file that was there, if any, as it was; writing removes nothing but its own temporary
 file. :func:`run_video` is the short clip of every run (``figures/gait.mp4``), which reports why
 instead of raising when it cannot be made (and drops the run's own older clip that it does not
-replace).
-:func:`view_gait` steps the same playback in real time in the interactive ``mujoco.viewer``.
+replace). :mod:`edagait_jax.runs.viewer` plays the same playback in the interactive viewer.
 
 OpenGL: mujoco picks its backend from ``MUJOCO_GL`` when it is imported. Where the user set none,
 :func:`select_gl_backend` sets ``MUJOCO_GL=egl`` (headless; Mesa provides EGL on a machine
@@ -30,8 +29,6 @@ import importlib
 import math
 import os
 import secrets
-import sys
-import time
 import warnings
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -50,9 +47,10 @@ __all__ = [
     "VIDEO_SUFFIXES", "DEFAULT_STEPS", "DEFAULT_FPS", "DEFAULT_SIZE", "RUN_VIDEO_FILE",
     "RUN_VIDEO_FALLBACK", "RUN_VIDEO_STEPS", "RUN_VIDEO_SIZE", "VideoError",
     "RenderUnavailable", "Playback", "select_gl_backend", "gl_unavailable_reason",
-    "mp4_unavailable_reason", "display_unavailable_reason", "check_video_path", "frame_count",
-    "play_gait", "playback", "draw_zmp", "scene_model", "SceneRenderer", "gif_delays_ms",
-    "write_video", "render_playback", "check_render", "render_video", "run_video", "view_gait",
+    "mp4_unavailable_reason", "check_video_path", "frame_count", "play_gait", "playback",
+    "trajectory_at", "zmp_of", "draw_zmp", "scene_model", "follow_camera", "SceneRenderer",
+    "gif_delays_ms", "write_video", "render_playback", "check_render", "render_video",
+    "run_video",
 ]
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
@@ -164,30 +162,6 @@ def mp4_unavailable_reason() -> str | None:
     return None
 
 
-def display_unavailable_reason() -> str | None:
-    """None where ``mujoco.viewer`` can open a window, else one line saying why not.
-
-    The viewer ends the whole process when GLFW cannot start (no exception to catch), so on
-    Linux and the BSDs this looks for DISPLAY or WAYLAND_DISPLAY and asks GLFW to start first.
-    """
-    if sys.platform in ("darwin", "win32"):
-        return None  # the viewer itself raises there (macOS: run under mjpython)
-    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        return "view needs a display and neither DISPLAY nor WAYLAND_DISPLAY is set"
-    try:
-        import glfw
-    except ImportError as e:
-        return f"view needs the glfw package ({_one_line(e)})"
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        ok = glfw.init()
-    if not ok:
-        why = "; ".join(" ".join(str(w.message).split()) for w in caught) or "glfw.init() failed"
-        return f"view cannot open a window on this display ({why})"
-    glfw.terminate()
-    return None
-
-
 # ----------------------------------------------------------------------------------------------
 # Checking the request.
 
@@ -260,7 +234,7 @@ def _trajectory_fn(spec: BipedSpec):
     return jax.jit(make_trajectory_fn(spec, load_model(spec)))
 
 
-def _trajectory(spec: BipedSpec, time_, qpos, qvel, qacc, sensordata):
+def trajectory_at(spec: BipedSpec, time_, qpos, qvel, qacc, sensordata):
     """A Trajectory ``[S]`` of raw MuJoCo samples, through the simulators' own function."""
     from edagait_jax.sim.trajectory import Samples
 
@@ -270,7 +244,7 @@ def _trajectory(spec: BipedSpec, time_, qpos, qvel, qacc, sensordata):
     return _trajectory_fn(spec)(samples)
 
 
-def _zmp_of(cfg: RunConfig, traj) -> dict[str, np.ndarray]:
+def zmp_of(cfg: RunConfig, traj) -> dict[str, np.ndarray]:
     """The ZMP series of a Trajectory ``[S]`` (:func:`edagait_jax.plots.zmp_series`, what the
     metrics and Fig. 6 use), and where the floor bears the robot."""
     from edagait_jax import plots
@@ -306,7 +280,7 @@ def play_gait(cfg: RunConfig, decision: np.ndarray, steps: int):
         data.ctrl[:] = targets[k % len(targets)]
         mujoco.mj_step(model, data)  # computes the sensors at the state before the step
         qpos[k + 1], qvel[k + 1], sensors[k] = data.qpos, data.qvel, data.sensordata
-    return _trajectory(cfg.spec, np.arange(n) * dt, qpos[:-1], qvel[:-1],
+    return trajectory_at(cfg.spec, np.arange(n) * dt, qpos[:-1], qvel[:-1],
                        np.diff(qvel, axis=0) / dt, sensors)
 
 
@@ -320,7 +294,7 @@ def playback(cfg: RunConfig, traj, fps: float) -> Playback:
         raise ValueError("playback needs a trajectory recorded at every control step")
     frames = _frames_in(time_.size * dt, fps)
     idx = np.minimum(np.round(np.arange(frames) / (fps * dt)).astype(int), time_.size - 1)
-    z = _zmp_of(cfg, traj)
+    z = zmp_of(cfg, traj)
     f64 = lambda k: np.asarray(z[k], np.float64)[idx]
     return Playback(time=time_[idx], qpos=np.asarray(traj.qpos, np.float64)[idx],
                     zmp=f64("zmp"), lo=f64("lo"), hi=f64("hi"), desired=f64("desired"),
@@ -397,7 +371,7 @@ def draw_zmp(scene: mujoco.MjvScene, spec: BipedSpec, zmp: float, lo: float, hi:
                   ZMP_IN_RGBA if lo <= zmp <= hi else ZMP_OUT_RGBA)
 
 
-def _camera(spec: BipedSpec) -> mujoco.MjvCamera:
+def follow_camera(spec: BipedSpec) -> mujoco.MjvCamera:
     """A free camera beside the robot (on -y, looking along +y: the walk goes left to right)."""
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
@@ -457,7 +431,7 @@ class SceneRenderer:
 
 
 def _frames(renderer: SceneRenderer, spec: BipedSpec, play: Playback) -> Iterator[np.ndarray]:
-    cam = _camera(spec)
+    cam = follow_camera(spec)
     for f in range(len(play.time)):
         cam.lookat[0] = play.qpos[f, 0]  # follow the torso along the walk
         yield renderer.frame(play.qpos[f], cam, functools.partial(
@@ -624,78 +598,3 @@ def run_video(run_dir: Path, cfg: RunConfig, decision: np.ndarray,
         if stale != written and stale.is_file():
             stale.unlink()
     return written, why
-
-
-# ----------------------------------------------------------------------------------------------
-# The interactive viewer.
-
-
-def view_gait(cfg: RunConfig, decision: np.ndarray, steps: int = 100, *,
-              on_start=None) -> None:
-    """Plays ``decision [D]`` in the interactive ``mujoco.viewer`` in real time, as its gait file
-    plays, with the ZMP and the stable region drawn on the floor; after ``steps`` steps it starts
-    again from the initial state, until the window is closed. ``on_start(viewer)`` is called
-    once the window is open (the command line prints a line there; tests close the window).
-
-    Raises RenderUnavailable (one line) where no window can be opened.
-    """
-    if not (isinstance(steps, int) and steps >= 1):
-        raise VideoError(f"steps must be an integer >= 1, got {steps!r}")
-    if why := display_unavailable_reason():
-        raise RenderUnavailable(why)
-    import mujoco.viewer
-
-    model = scene_model(cfg.spec)  # the display model: the same physics (tests/test_video.py)
-    data = mujoco.MjData(model)
-    cyc = one_cycle(cfg, decision)
-    targets, dt = cyc["targets"], cfg.spec.timestep
-    n = steps * cfg.gait.control_steps_per_step(dt)
-    torso = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "torso")
-    zeros = [np.zeros((1, m)) for m in (model.nq, model.nv, model.nv, model.nsensordata)]
-    _zmp_of(cfg, _trajectory(cfg.spec, np.zeros(1), *zeros))  # compiled before the window opens
-
-    def restart():
-        mujoco.mj_resetData(model, data)
-        data.qpos[:], data.qvel[:] = cyc["qpos"], cyc["qvel"]
-        mujoco.mj_forward(model, data)
-
-    restart()
-    try:
-        viewer = mujoco.viewer.launch_passive(model, data, show_left_ui=False,
-                                              show_right_ui=False)
-    except Exception as e:  # macOS outside mjpython, a display that refuses the window
-        raise RenderUnavailable(f"view cannot open the MuJoCo viewer: {_one_line(e)}") from None
-    with viewer:
-        with viewer.lock():
-            viewer.cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
-            viewer.cam.trackbodyid = torso
-            free = _camera(cfg.spec)
-            viewer.cam.azimuth, viewer.cam.elevation = free.azimuth, free.elevation
-            viewer.cam.distance = free.distance
-        if on_start is not None:
-            on_start(viewer)
-        k, wall0 = 0, time.perf_counter()
-        while viewer.is_running():
-            tick = time.perf_counter()
-            due = min(n, int((tick - wall0) / dt))
-            with viewer.lock():
-                before = None
-                while k < due:
-                    before = (data.time, data.qpos.copy(), data.qvel.copy())
-                    data.ctrl[:] = targets[k % len(targets)]
-                    mujoco.mj_step(model, data)
-                    k += 1
-                if before is not None:
-                    t, q, v = before
-                    z = _zmp_of(cfg, _trajectory(cfg.spec, [t], q[None], v[None],
-                                                 ((data.qvel - v) / dt)[None],
-                                                 data.sensordata[None]))
-                    viewer.user_scn.ngeom = 0
-                    draw_zmp(viewer.user_scn, cfg.spec, float(z["zmp"][0]), float(z["lo"][0]),
-                             float(z["hi"][0]), float(z["desired"][0]),
-                             bool(z["supported"][0]))
-                if k >= n:
-                    restart()
-                    k, wall0 = 0, time.perf_counter()
-            viewer.sync()
-            time.sleep(max(0.0, tick + 1 / 60 - time.perf_counter()))  # about 60 syncs a second
