@@ -318,7 +318,8 @@ def test_sweep_progress_bar_on_a_terminal():
             return True
 
     t, out = [0.0], Terminal()
-    bar = SweepProgress(5, 3, 10, stream=out, desc="sweep P=10", clock=lambda: t[0])
+    bar = SweepProgress(5, 3, 10, stream=out, desc="sweep P=10", clock=lambda: t[0],
+                        heartbeat=False)
     for g in range(1, 6):
         t[0] = float(g)  # 1 generation/s of 3 runs x 10 gaits: 30 evaluations/s
         bar.update({"generation": g, "best_so_far": np.array([3.0, 1.0, 2.0]) / g})

@@ -8,6 +8,9 @@ from __future__ import annotations
 
 import io
 
+import pytest
+
+from edagait_jax import progress
 from edagait_jax.progress import Phase, Progress
 
 
@@ -79,3 +82,63 @@ def test_the_heartbeat_speaks_for_a_phase_whose_work_reports_nothing():
     bar.beat()
     bar.close()
     assert out.getvalue() == "EDA: generation 1/200 under way, 12 s\n"
+
+
+# ----------------------------------------------------------------------------------------------
+# Every long phase of the commands reports through Phase.
+
+SMALL = ["--backend", "mujoco", "--generations", "2", "--population", "8", "--check", "3",
+         "--set", "gait.num_steps=1"]
+
+
+@pytest.fixture
+def phases(monkeypatch):
+    """Every :class:`Phase` a command opens, recorded with the counts its work reported (no
+    heartbeat, so what is recorded is what the work itself said)."""
+    seen: list = []
+
+    class Recording(Phase):
+        def __init__(self, desc, unit="items", **kw):
+            super().__init__(desc, unit, **{**kw, "heartbeat": False})
+            self.calls: list[tuple[int, int]] = []
+            seen.append(self)
+
+        def __call__(self, done: int, total: int) -> None:
+            self.calls.append((done, total))
+            super().__call__(done, total)
+
+    monkeypatch.setattr(progress, "Phase", Recording)
+    return seen
+
+
+def _counted(phase) -> bool:
+    """Reported from 0 to its total, in order."""
+    done = [d for d, _ in phase.calls]
+    return (bool(phase.calls) and done[0] == 0 and done == sorted(done)
+            and phase.calls[-1][0] == phase.calls[-1][1] > 0)
+
+
+def test_the_long_phases_of_optimize_sweep_and_robustness_report_through_phase(phases,
+                                                                               tmp_path,
+                                                                               capsys):
+    """optimize's steps after the loop (long replay, robustness check, figures), a sweep's
+    long replays and robustness check, and the robustness command's replays each open a
+    Phase (the code that writes a line at least every 5 s, or a bar on a terminal), and the
+    counted ones are fed their count from 0 to the end by the replays themselves."""
+    from edagait_jax.cli import main
+
+    run = tmp_path / "run"
+    assert main(["optimize", *SMALL, "--selected", "4", "--no-video", "--out", str(run)]) == 0
+    assert [p.desc for p in phases] == ["long replay", "robustness check", "figures"]
+    assert _counted(phases[1]) and phases[1].calls[-1][1] == 3  # 3 robots, one gait
+    phases.clear()
+    assert main(["sweep", *SMALL, "--seeds", "0,1", "--learning-rates", "0.05",
+                 "--out", str(tmp_path / "sweep")]) == 0
+    assert [p.desc for p in phases] == ["long replays", "robustness check"]
+    assert _counted(phases[1]) and phases[1].calls[-1][1] == 6  # 3 robots, two gaits
+    phases.clear()
+    gait = str(run / "best_gait.json")
+    assert main(["robustness", gait, gait, "--num", "5", "--steps", "3"]) == 0
+    assert [p.desc for p in phases] == ["robustness"]
+    assert _counted(phases[0]) and phases[0].calls[-1][1] == 10
+    capsys.readouterr()

@@ -144,7 +144,11 @@ def cmd_evaluate(args: argparse.Namespace, argv: list[str]) -> int:
                 from None
     check = None
     if cfg.objective.check_robots > 0:
-        (check,) = runs.check_gaits(prob, decision[None], cfg.objective)
+        from edagait_jax import progress
+
+        with progress.Phase("robustness check", "replays") as report:
+            (check,) = runs.check_gaits(prob, decision[None], cfg.objective,
+                                        on_progress=report)
     if args.json:
         _print(json.dumps({"gait": "nominal" if args.nominal else str(args.gait),
                            "backend": prob.backend,

@@ -145,10 +145,13 @@ def evaluate_gaits(prob, decisions: np.ndarray, *, replay: bool = True) -> list[
     return out
 
 
-def check_gaits(prob, decisions: np.ndarray, objective=None) -> list[dict | None]:
+def check_gaits(prob, decisions: np.ndarray, objective=None, *,
+                on_progress=None) -> list[dict | None]:
     """The robustness check of gaits handed over (:func:`edagait_jax.robust.check` with the
     ``check_*`` settings and fall thresholds of ``objective``, by default the problem's): one
-    dict per row of ``decisions [G, D]``, or Nones when ``check_robots`` is 0."""
+    dict per row of ``decisions [G, D]``, or Nones when ``check_robots`` is 0.
+    ``on_progress(done, total)`` as :func:`~edagait_jax.robust.check` calls it (a
+    :class:`~edagait_jax.progress.Phase`)."""
     from edagait_jax import robust
 
     o = objective or prob.objective
@@ -156,7 +159,8 @@ def check_gaits(prob, decisions: np.ndarray, objective=None) -> list[dict | None
     if o.check_robots <= 0:
         return [None] * x.shape[0]
     return robust.check(prob.spec, prob.gait, x, o.check_robots, o.check_seed, o.check_steps,
-                        height_ratio=o.fall_height_ratio, max_pitch=o.fall_pitch)
+                        height_ratio=o.fall_height_ratio, max_pitch=o.fall_pitch,
+                        on_progress=on_progress)
 
 
 def long_replay(prob):

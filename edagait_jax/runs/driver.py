@@ -12,6 +12,7 @@ import numpy as np
 
 from edagait_jax.config import RunConfig
 from edagait_jax.objective.bands import Band, classify
+from edagait_jax.progress import optional_phase
 from edagait_jax.runs.build import (
     check_gaits,
     check_robust,
@@ -94,6 +95,13 @@ def _say(progress: bool, text: str) -> None:
     """One line on stderr (the progress stream) for a step after the loop, if progress is on."""
     if progress:
         print(f"edagait: {text}", file=sys.stderr, flush=True)
+
+
+def _phase(progress: bool, desc: str, unit: str = "items"):
+    """The report of a step after the loop: a :class:`~edagait_jax.progress.Phase` on stderr
+    (a line at least every 5 s while it runs, counted in ``unit`` where the step reports a
+    count; a bar on a terminal), or nothing with progress off."""
+    return optional_phase(sys.stderr if progress else None, desc, unit)
 
 
 @dataclasses.dataclass
@@ -358,13 +366,15 @@ def _run(cfg: RunConfig, run_dir: Path, where: dict, *, prob, resume: bool, prog
     _say(progress, (f"replaying the best and the nominal gait for {steps} steps in plain MuJoCo"
                     if steps > 0 else "evaluating the best and the nominal gait")
          + f"; writing {GAIT_FILE}")
-    best_m, nom_m = evaluate_gaits(prob, np.stack([best, nominal]))
+    with _phase(progress, "long replay"):
+        best_m, nom_m = evaluate_gaits(prob, np.stack([best, nominal]))
     certificate = None
     if cfg.objective.min_robustness > 0:
         where["stage"] = "the certificate of the best gait"
         _say(progress, f"certifying the best gait (>= {cfg.objective.min_robustness:g} of "
                        f"perturbed robots, its own robots)")
-        certificate = objective.replay.certify(best)
+        with _phase(progress, "certificate"):
+            certificate = objective.replay.certify(best)
         _say(progress, certificate_line(certificate))
     check = None
     if cfg.objective.check_robots > 0:
@@ -372,7 +382,8 @@ def _run(cfg: RunConfig, run_dir: Path, where: dict, *, prob, resume: bool, prog
         o = cfg.objective
         _say(progress, f"robustness check: replaying the best gait on {o.check_robots} fresh "
                        f"perturbed robots for {o.check_steps} steps (--no-check skips it)")
-        check = check_gaits(prob, best[None])[0]
+        with _phase(progress, "robustness check", "replays") as report:
+            check = check_gaits(prob, best[None], on_progress=report)[0]
         _say(progress, f"robustness: {check_line(check)}, {check['wall_s']:.1f} s")
     doc = gait_document(cfg, best, metrics=best_m, nominal_metrics=nom_m,
                         reference=prob.reference, source=str(run_dir), degrees=degrees,
@@ -387,15 +398,17 @@ def _run(cfg: RunConfig, run_dir: Path, where: dict, *, prob, resume: bool, prog
 
         where["stage"] = "the figures"
         _say(progress, f"drawing the figures into {run_dir / FIGURES_DIR}")
-        figs = plots.run_figures(run_dir, cfg, prob, result.history, read_csv(dist_path), best,
-                                 nominal)
+        with _phase(progress, "figures"):
+            figs = plots.run_figures(run_dir, cfg, prob, result.history, read_csv(dist_path),
+                                     best, nominal)
         if video:
             from edagait_jax.runs.video import RUN_VIDEO_FILE, run_video
 
             where["stage"] = "the video"
             _say(progress, f"rendering the video of the gait ({FIGURES_DIR}/{RUN_VIDEO_FILE}) "
                            f"with MuJoCo")
-            clip, why = run_video(run_dir, cfg, best)
+            with _phase(progress, "video"):
+                clip, why = run_video(run_dir, cfg, best)
             if clip is not None:
                 figs.append(clip)
             else:

@@ -36,7 +36,7 @@ import numpy as np
 
 import edagait_jax
 from edagait_jax.config import RunConfig
-from edagait_jax.progress import Progress
+from edagait_jax.progress import Progress, optional_phase
 from edagait_jax.runs.build import (
     check_gaits,
     evaluate_gaits,
@@ -97,9 +97,10 @@ class SweepProgress(Progress):
 
     def __init__(self, total: int, runs: int, population_size: int, *,
                  stream: TextIO | None = None, interval_s: float = 5.0, desc: str = "sweep",
-                 clock: Callable[[], float] = time.monotonic):
+                 clock: Callable[[], float] = time.monotonic, heartbeat: bool = True):
         super().__init__(total, 0, runs * population_size, stream=stream,
-                         interval_s=interval_s, every=1, clock=clock, desc=desc)
+                         interval_s=interval_s, every=1, clock=clock, desc=desc,
+                         heartbeat=heartbeat)
 
     def summary(self, record: dict[str, Any]) -> tuple[dict[str, str], str]:
         best = np.asarray(record["best_so_far"], np.float64).reshape(-1)
@@ -286,11 +287,14 @@ def run_sweep(base: RunConfig, populations: Sequence[int], learning_rates: Seque
                 meter.close()
         wall = time.perf_counter() - t0
         best = np.asarray(states.best_solution)
-        *scored, nominal_m = evaluate_gaits(prob, np.concatenate([best, nominal[None]]))
+        with optional_phase(progress_stream, "long replays", interval_s=progress_interval_s):
+            *scored, nominal_m = evaluate_gaits(prob, np.concatenate([best, nominal[None]]))
         if progress is not None and base.objective.check_robots > 0:
             progress(f"  robustness check of {len(group)} gait{'s' * (len(group) > 1)} on "
                      f"{base.objective.check_robots} fresh perturbed robots")
-        checks = check_gaits(prob, best)
+        with optional_phase(progress_stream, "robustness check", "replays",
+                            interval_s=progress_interval_s) as report:
+            checks = check_gaits(prob, best, on_progress=report)
         for i, (cfg, m) in enumerate(zip(group, scored, strict=True)):
             name = run_name(cfg.eda.population, cfg.eda.learning_rate, cfg.eda.seed)
             _write_run(out / SWEEP_RUNS_DIR / name, cfg, prob, best[i], m, nominal_m,
