@@ -28,6 +28,7 @@ from edagait_jax._extras import pyplot
 from edagait_jax.biped.gait import DECISION_NAMES
 from edagait_jax.columns import distribution_value
 from edagait_jax.objective.bands import FEASIBLE_CAP, INFEASIBLE
+from edagait_jax.stats import DPI, save_figure
 
 FIGURE_FILES = {
     "fig4": "fig4_q1_distribution.png",
@@ -36,13 +37,10 @@ FIGURE_FILES = {
     "sticks": "sticks.png",
     "convergence": "convergence.png",
 }
-DPI = 120
 _DENSE: dict = {}
 
 
 def _save(fig, path: Path) -> Path:
-    from edagait_jax.stats import save_figure  # it imports this module
-
     return save_figure(fig, path, DPI)
 
 

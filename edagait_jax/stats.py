@@ -26,10 +26,12 @@ from typing import Any
 import numpy as np
 
 from edagait_jax._extras import pyplot
-from edagait_jax.plots import DPI
 from edagait_jax.robust import wilson_interval
 
-__all__ = ["median_iqr", "median_iqr_text", "mann_whitney", "wilson_interval",
+#: Dots per inch of every figure the package and the experiments write (the run figures too).
+DPI = 120
+
+__all__ = ["DPI", "median_iqr", "median_iqr_text", "mann_whitney", "wilson_interval",
            "markdown_table", "markdown_row", "pyplot", "save_figure"]
 
 
@@ -92,8 +94,8 @@ def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]] = (),
 
 
 def save_figure(fig, path: str | Path, dpi: int = DPI) -> Path:
-    """Writes ``fig`` to ``path`` (its folder created) at ``dpi`` (that of the run figures,
-    :data:`edagait_jax.plots.DPI`) with a tight bounding box, and closes it; returns the
+    """Writes ``fig`` to ``path`` (its folder created) at ``dpi`` (:data:`DPI`, that of the
+    run figures) with a tight bounding box, and closes it; returns the
     path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

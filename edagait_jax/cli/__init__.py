@@ -16,13 +16,13 @@ The package: :mod:`~edagait_jax.cli.parser` (options and their value types),
 
 from __future__ import annotations
 
+import _thread
 import argparse
 import contextlib
 import os
 import sys
 from typing import NoReturn
 
-from edagait import redeliver_soon
 from edagait_jax.cli.commands import COMMANDS
 from edagait_jax.cli.config_args import apply_compile_cache, config_from_args
 from edagait_jax.cli.parser import PROG, SWEEP_SEARCH, UsageError, build_parser
@@ -142,7 +142,11 @@ def _interrupts_delivered():
     def hook(unraisable) -> None:
         if unraisable.exc_type is not None and issubclass(unraisable.exc_type,
                                                           KeyboardInterrupt):
-            timers.append(redeliver_soon())  # raised from the callback, it would be lost again
+            # From another thread: raised from the callback itself, it would be lost again.
+            timer = threading.Timer(0.005, _thread.interrupt_main)
+            timer.daemon = True
+            timer.start()
+            timers.append(timer)
         else:
             previous(unraisable)
 

@@ -455,7 +455,7 @@ def fig_compare(groups: Sequence[Group], path: Path, x: str = "evaluations") -> 
     """Best-so-far cost against ``x``: one line per single run, the median line and its
     interquartile band per group of seeds (log y; the nominal gait at cost 1)."""
     from edagait_jax._extras import pyplot
-    from edagait_jax.plots import DPI
+    from edagait_jax.stats import DPI
 
     plt = pyplot()
     from matplotlib.ticker import MaxNLocator
