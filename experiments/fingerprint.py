@@ -11,9 +11,13 @@ without its wall-clock column, ``distribution.csv``, the ``best_gait.json`` deci
 long replay and targets, the arrays of the final checkpoint (strategy state, key, generation),
 and, where the run ends with a robustness check, the check's result as ``best_gait.json``
 (``robustness``) and ``config.json`` (``summary.robustness``) record it, without its seconds
-(``wall_s``, the only field left out: a wall-clock time). A file a run does not write leaves its
-keys out (``--check`` then reports them). A refactoring that keeps behaviour unchanged keeps
-every hash.
+(``wall_s``, a wall-clock time) and its ``note`` (a sentence for the reader). A file a run does
+not write leaves its keys out (``--check`` then reports them). A refactoring that keeps
+behaviour unchanged keeps every hash. The hashes are those of one machine and one set of
+package versions: floating-point results move with the CPU's instruction set and the MuJoCo,
+JAX and numpy builds, so a reference is made, and checked against, on the same machine
+(``git stash; python experiments/fingerprint.py > ref.json; git stash pop``, then ``--check
+ref.json``).
 
 The runs (the three ``mjx*`` ones on this machine's default device; ``--skip-mjx`` skips them):
 
@@ -98,7 +102,10 @@ def _json(path: Path) -> dict | None:
 
 
 def _without_wall(check: dict | None) -> dict | None:
-    return None if check is None else {k: v for k, v in check.items() if k != "wall_s"}
+    """The check's results: without its wall time and its ``note`` (a sentence for the reader,
+    which names modules and may be reworded without any result moving)."""
+    return None if check is None else {k: v for k, v in check.items()
+                                       if k not in ("wall_s", "note")}
 
 
 def fingerprint(run: Path) -> dict[str, str]:
