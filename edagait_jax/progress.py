@@ -86,11 +86,13 @@ class Progress:
     generations since the previous line in a log; the first generation of the call, whose time
     includes compilation, is left out as soon as a later one exists.
 
-    With ``heartbeat``, a line comes at least every ``interval_s`` seconds (at least 1 s; plus
-    half of it) while the report is open, also where the work reports nothing for longer (a first
-    generation that compiles, a step slower than the interval): a thread writes the line of
+    With ``heartbeat``, a line comes at least every ``interval_s`` seconds (at least 1 s) plus
+    a quarter of it where the work reports nothing for longer (a first generation that
+    compiles, a step slower than the interval), and at least every 1.75 intervals where the
+    work reports but its lines wait for a count of generations: a thread writes the line of
     :meth:`beat_text` (``EDA: generation 1/200 under way, 12 s``); on a terminal it redraws
-    the bar's time. :meth:`close` ends it.
+    the bar's time. Where the work reports often, its own lines (with the best cost and the
+    rate) come every interval and the heartbeat says nothing. :meth:`close` ends it.
 
     Args:
       total: the planned number of generations.
@@ -137,6 +139,7 @@ class Progress:
         self._first: tuple[float, int] | None = None  # the end of the call's first generation
         self._line = start  # the mark of the previous counted line: rates start there
         self._said = start[0]  # the time of the previous line of any kind: cadence
+        self._heard = start[0]  # the time of the work's previous report
 
     def _open_bar(self):
         from tqdm.auto import tqdm
@@ -183,6 +186,7 @@ class Progress:
     def _update(self, record: dict[str, Any]) -> None:
         mark = (self.clock(), int(record["generation"]))
         self._done = mark[1]
+        self._heard = mark[0]
         if self._first is None:
             self._first = mark
         self._recent.append(mark)
@@ -218,23 +222,27 @@ class Progress:
         self.lines += 1
 
     def _beat(self, stop: threading.Event) -> None:
-        """The heartbeat thread: :meth:`beat` every half interval (of at least 1 s) until
+        """The heartbeat thread: :meth:`beat` every quarter interval (of at least 1 s) until
         ``stop``."""
-        while not stop.wait(max(self.interval_s, 1.0) / 2):
+        while not stop.wait(max(self.interval_s, 1.0) / 4):
             with self._lock:
                 if stop.is_set() or not self.beat():
                     return
 
     def beat(self) -> bool:
         """One heartbeat (the thread's, holding the lock): a line where none came for an
-        interval (of at least 1 s), on a terminal the bar redrawn; False where the stream
-        closed under it (nothing more to say)."""
+        interval (of at least 1 s) and the work has reported nothing for half of one, or
+        where none came for one and a half (the work reports, but its lines wait for a count
+        of generations); on a terminal the bar redrawn. False where the stream closed under
+        it (nothing more to say)."""
         try:
             t = self.clock()
+            interval = max(self.interval_s, 1.0)
             if self._bar is not None:
                 if t - self._start[0] >= self.interval_s:  # a Phase's bar shows then
                     self._bar.refresh()
-            elif t - self._said >= max(self.interval_s, 1.0):
+            elif (t - self._said >= interval and t - self._heard >= interval / 2
+                  or t - self._said >= 1.5 * interval):
                 self._write(self.beat_text(self._done, t - self._start[0]), t)
         except (OSError, ValueError):
             return False
@@ -262,8 +270,8 @@ class Phase(Progress):
         with Phase("robustness check", "replays") as report:
             robust.check(spec, gait, decisions, on_progress=report)
 
-    In a log: a line at least every ``interval_s`` seconds (plus half of it), from the
-    callback or the heartbeat::
+    In a log: a line at least every ``interval_s`` seconds (plus a quarter of it where the
+    work reports nothing meanwhile), from the callback or the heartbeat::
 
         robustness check: 320/800 replays, 13.1 replays/s, 25 s, about 37 s left
         figures: 12 s                                    (a phase without a count)

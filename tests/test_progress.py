@@ -84,6 +84,32 @@ def test_the_heartbeat_speaks_for_a_phase_whose_work_reports_nothing():
     assert out.getvalue() == "EDA: generation 1/200 under way, 12 s\n"
 
 
+def test_the_heartbeat_leaves_the_lines_to_work_that_reports():
+    """Generations every 0.5 s and a heartbeat between them: the lines are the loop's own
+    (best cost, rate), one every 5 s, and the heartbeat writes none; where the lines wait for
+    a count of generations (one every 20 here, each taking 0.5 s), the heartbeat speaks after
+    1.5 intervals without a line."""
+    clock, out = _Clock(), io.StringIO()
+    bar = Progress(200, 0, 40, stream=out, clock=clock, every=1)
+    for g in range(1, 41):
+        clock.t += 0.5
+        bar.update({"generation": g, "best_so_far": 0.5, "mean_sigma": 0.02})
+        if g % 2 == 0:  # the heartbeat wakes between the reports
+            bar.beat()
+    bar.close()
+    lines = out.getvalue().splitlines()
+    assert len(lines) == 4 and all("best 0.5" in ln for ln in lines), lines  # at 5, ..., 20 s
+
+    clock, out = _Clock(), io.StringIO()
+    bar = Progress(200, 0, 40, stream=out, clock=clock, every=20)
+    for g in range(1, 17):  # 8 s, no count of 20 reached
+        clock.t += 0.5
+        bar.update({"generation": g, "best_so_far": 0.5, "mean_sigma": 0.02})
+        bar.beat()
+    bar.close()
+    assert out.getvalue().splitlines() == ["EDA: generation 16/200 under way, 8 s"]  # at 7.5 s
+
+
 # ----------------------------------------------------------------------------------------------
 # Every long phase of the commands reports through Phase.
 
@@ -123,9 +149,10 @@ def test_the_long_phases_of_optimize_sweep_and_robustness_report_through_phase(p
                                                                                tmp_path,
                                                                                capsys):
     """optimize's set-up and its steps after the loop (long replay, robustness check,
-    figures), a sweep's set-up, long replays and robustness check, and the robustness command's replays each open a
-    Phase (the code that writes a line at least every 5 s, or a bar on a terminal), and the
-    counted ones are fed their count from 0 to the end by the replays themselves."""
+    figures), a sweep's set-up, long replays and robustness check, and the robustness
+    command's replays each open a Phase (the code that writes a line at least every 5 s, or a
+    bar on a terminal), and the counted ones are fed their count from 0 to the end by the
+    replays themselves."""
     from edagait_jax.cli import main
 
     run = tmp_path / "run"
