@@ -85,8 +85,9 @@ def run_method(name, f, keys, mean, sigma, p, q, g):
     strategy_name, kw = METHODS[name]
     if strategy_name is None:
         return np.asarray(random_search(f, keys, mean, sigma, p, g))
-    s = eda.make_strategy(strategy_name, num_dims=mean.shape[0], population_size=p,
-                          num_selected=q, **kw)
+    if "num_selected" in eda.STRATEGY_INFO[strategy_name].kwargs:  # not CMA-ES, the GA
+        kw = {"num_selected": q, **kw}
+    s = eda.make_strategy(strategy_name, num_dims=mean.shape[0], population_size=p, **kw)
     fn = jax.jit(jax.vmap(lambda k: run_scan(s, f, k, mean, sigma, g)[1]["best_so_far"]))
     return np.asarray(fn(keys))
 

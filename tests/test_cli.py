@@ -285,7 +285,8 @@ class _Log(io.StringIO):
 
 def test_sweep_reports_while_its_program_runs(tmp_path: Path):
     """With lines at most every 0 s, a 3-generation program of 2 vmapped runs writes one plain
-    line per generation, each before any run directory exists (while the program runs): the
+    line per generation (besides the heartbeat's while it compiles), each before any run
+    directory exists (while the program runs): the
     generation, the median and the best of the runs' best-so-far costs (those of their
     metrics.csv), the evaluations/s of the program, an ETA but on the last."""
     from edagait_jax.config import preset
@@ -297,8 +298,10 @@ def test_sweep_reports_while_its_program_runs(tmp_path: Path):
     log = _Log(out / "runs")
     rows = sweeps.run_sweep(base, [8], [0.01], [0, 1], out, progress_stream=log,
                             progress_interval_s=0.0)
-    lines = log.getvalue().splitlines()
-    assert len(lines) == 3 and log.dirs_then == [0, 0, 0], (lines, log.dirs_then)
+    said = [(ln, d) for ln, d in zip(log.getvalue().splitlines(), log.dirs_then, strict=True)
+            if "under way" not in ln and ln.startswith("sweep ")]  # not the heartbeat's
+    lines = [ln for ln, _ in said]
+    assert len(lines) == 3 and [d for _, d in said] == [0, 0, 0], (lines, log.dirs_then)
     curves = [[float(m["best_so_far"]) for m in _metrics(Path(r["run_dir"]))] for r in rows]
     for g, line in enumerate(lines, 1):
         best = np.array([c[g - 1] for c in curves])

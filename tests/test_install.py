@@ -93,7 +93,7 @@ def test_the_core_requires_no_viz_package():
     extras = project["optional-dependencies"]
     assert names(extras["viz"]) == viz
     assert "edagait_jax[viz]" in extras["dev"] and "edagait_jax[viz]" in extras["notebooks"]
-    assert "evosax>=0.3" in project["dependencies"]
+    assert "evosax>=0.3.1" in project["dependencies"]
 
 
 def test_a_figure_or_a_video_without_viz_is_one_line_naming_the_extra(

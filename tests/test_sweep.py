@@ -76,10 +76,13 @@ class _CountingSphere:
     """The sphere objective, recording the batch size of every call and the ``best_so_far`` it
     was handed (the confirmation's per-run split needs one entry per run of every group)."""
 
-    takes_best_so_far = True
+    host, takes_best_so_far = True, True  # the contract it declares (loop.DeclaredObjective)
 
     def __init__(self):
         self.calls = []
+
+    def prepare(self, population_size: int) -> None:
+        pass
 
     def __call__(self, x, best_so_far=None):
         self.calls.append((len(x), np.asarray(best_so_far).shape))
