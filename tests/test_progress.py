@@ -113,7 +113,6 @@ def test_the_heartbeat_leaves_the_lines_to_work_that_reports():
 # ----------------------------------------------------------------------------------------------
 # Every long phase of the commands reports through Phase.
 
-SETUP = "setting up (the robot, its nominal gait)"
 SMALL = ["--backend", "mujoco", "--generations", "2", "--population", "8", "--check", "3",
          "--set", "gait.num_steps=1"]
 
@@ -148,8 +147,8 @@ def _counted(phase) -> bool:
 def test_the_long_phases_of_optimize_sweep_and_robustness_report_through_phase(phases,
                                                                                tmp_path,
                                                                                capsys):
-    """optimize's set-up and its steps after the loop (long replay, robustness check,
-    figures), a sweep's set-up, long replays and robustness check, and the robustness
+    """optimize's steps after the loop (long replay, robustness check, figures), a sweep's
+    long replays and robustness check, and the robustness
     command's replays each open a Phase (the code that writes a line at least every 5 s, or a
     bar on a terminal), and the counted ones are fed their count from 0 to the end by the
     replays themselves."""
@@ -157,13 +156,13 @@ def test_the_long_phases_of_optimize_sweep_and_robustness_report_through_phase(p
 
     run = tmp_path / "run"
     assert main(["optimize", *SMALL, "--selected", "4", "--no-video", "--out", str(run)]) == 0
-    assert [p.desc for p in phases] == [SETUP, "long replay", "robustness check", "figures"]
-    assert _counted(phases[2]) and phases[2].calls[-1][1] == 3  # 3 robots, one gait
+    assert [p.desc for p in phases] == ["long replay", "robustness check", "figures"]
+    assert _counted(phases[1]) and phases[1].calls[-1][1] == 3  # 3 robots, one gait
     phases.clear()
     assert main(["sweep", *SMALL, "--seeds", "0,1", "--learning-rates", "0.05",
                  "--out", str(tmp_path / "sweep")]) == 0
-    assert [p.desc for p in phases] == [SETUP, "long replays", "robustness check"]
-    assert _counted(phases[2]) and phases[2].calls[-1][1] == 6  # 3 robots, two gaits
+    assert [p.desc for p in phases] == ["long replays", "robustness check"]
+    assert _counted(phases[1]) and phases[1].calls[-1][1] == 6  # 3 robots, two gaits
     phases.clear()
     gait = str(run / "best_gait.json")
     assert main(["robustness", gait, gait, "--num", "5", "--steps", "3"]) == 0

@@ -39,12 +39,8 @@ def cmd_optimize(args: argparse.Namespace, argv: list[str]) -> int:
     except runs.RunError as e:
         raise UsageError(str(e)) from None
     runs.check_robust(cfg)
-    from edagait_jax import progress
-
-    with progress.optional_phase(None if args.no_progress else sys.stderr,
-                                 "setting up (the robot, its nominal gait)"):
-        prob = runs.make_problem(cfg)  # validates the robot before anything is written
-        runs.strategy_from_config(cfg, prob)
+    prob = runs.make_problem(cfg)  # validates the robot before anything is written
+    runs.strategy_from_config(cfg, prob)
     out = runs.prepare_out_dir(out, args.overwrite)
     _print(f"edagait: optimizing into {out} ({search_settings(cfg)}, "
            f"{cfg.eda.generations} generation{'s' * (cfg.eda.generations != 1)}, backend "

@@ -231,10 +231,8 @@ def run_sweep(base: RunConfig, populations: Sequence[int], learning_rates: Seque
     grid = [base.with_overrides({"eda.population": p, "eda.selected": max(2, p // 2),
                                  "eda.learning_rate": a, "eda.seed": s})
             for p, a, s in itertools.product(populations, learning_rates, seeds)]
-    with optional_phase(progress_stream, "setting up (the robot, its nominal gait)",
-                        interval_s=progress_interval_s):
-        prob = make_problem(base)
-        prob.ensure_reference()
+    prob = make_problem(base)  # validates the robot: an error here is the command's one line
+    prob.ensure_reference()
     vmappable = STRATEGY_INFO[base.eda.strategy].vmappable
     groups: dict[int, list] = {}
     for cfg in grid:  # runs of one population size share shapes: vmapped together
