@@ -256,24 +256,32 @@ ENTRY = (f"import sys; sys.stderr.write({STARTED!r} + '\\n'); sys.stderr.flush()
          "import edagait; sys.exit(edagait.main())")
 
 
-@pytest.mark.parametrize("command", COMMANDS)
-def test_ctrl_c_during_the_imports_is_one_line(command, run1, tmp_path):
-    """SIGINT 0.1 s after the console script's entry started, while it imports JAX and MuJoCo:
-    status 130 and one line after the start, no traceback, nothing done (the subcommand does
-    not matter yet; each is tried, as a user would)."""
-    argv = _command_lines(run1, tmp_path)[command]
-    proc = subprocess.Popen([sys.executable, "-c", ENTRY, *argv], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=_env(), cwd=tmp_path)
+def _interrupted_after_start(cmd: list[str], delay_s: float, env: dict, cwd: Path):
+    """Runs ``cmd``, waits for its :data:`STARTED` line on stderr, sends SIGINT ``delay_s``
+    later; ``(status, stdout, the rest of stderr)``."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=env, cwd=cwd)
     try:
         assert proc.stderr.readline().strip() == STARTED
-        time.sleep(0.1)
+        time.sleep(delay_s)
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert proc.returncode == 130, err
+    return proc.returncode, out, err
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_ctrl_c_during_the_imports_is_one_line(command, run1, tmp_path):
+    """SIGINT 0.1 s after the console script's entry started, while it imports JAX and MuJoCo:
+    status 130 and one line after the start, no traceback, nothing done (the subcommand does
+    not matter yet; each is tried, as a user would)."""
+    argv = _command_lines(run1, tmp_path)[command]
+    rc, out, err = _interrupted_after_start([sys.executable, "-c", ENTRY, *argv], 0.1, _env(),
+                                            tmp_path)
+    assert rc == 130, err
     assert _lines(err) == ["edagait: interrupted while starting (nothing was done)"], err
     assert out == "" and [p.name for p in tmp_path.iterdir()] == ["resume"]  # ours only
 
@@ -291,19 +299,10 @@ def test_ctrl_c_during_the_imports_of_python_m_edagait_jax_cli(delay_s, tmp_path
     env = dict(_env(), PYTHONPATH=f"{site}{os.pathsep}{REPO}")
     work = tmp_path / "work"
     work.mkdir()
-    proc = subprocess.Popen([sys.executable, "-m", "edagait_jax.cli", "evaluate", "--nominal",
-                             "--no-check"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=env, cwd=work)
-    try:
-        assert proc.stderr.readline().strip() == STARTED
-        time.sleep(delay_s)
-        proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == 130, err
+    rc, out, err = _interrupted_after_start(
+        [sys.executable, "-m", "edagait_jax.cli", "evaluate", "--nominal", "--no-check"],
+        delay_s, env, work)
+    assert rc == 130, err
     lines = [ln for ln in _lines(err) if ln != STARTED]  # a child the imports ran says it too
     assert lines in (["edagait: interrupted while starting (nothing was done)"],
                      ["edagait: interrupted"]), err  # in the imports, or just after them
