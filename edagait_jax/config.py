@@ -442,6 +442,11 @@ PRESETS: dict[str, RunConfig] = {
     # 16: on the same 6 seeds, 32 robots raised every seed's robustness on the 1,000-robot check
     # (median 99.6 % against 96.7 %) at the same median cost (0.371 against 0.369), for about
     # 15 % more wall time; a gait at 95 % passes 16 robots with probability 44 %, 32 with 19 %.
+    # Kept after the cost-robustness front (docs/results.md section 10, 2 seeds a level): the
+    # best preset's search with --min-robustness R buys 94 % at 0.313 (R=0.8), but at R=0.9 and
+    # 0.95 it costs more than this preset (0.51, 0.35) for less robustness (98.0 %, 79.8 %; one
+    # R=0.95 run certified no gait at all), so this preset stays the high-robustness point and
+    # --min-robustness 0.8 the cheaper one ("pick your point" in the README).
     "robust": RunConfig(objective=ObjectiveConfig(robust_models=8, robust_redraw=True,
                                                   confirm_robots=32),
                         eda=EDAConfig(strategy="cma_es", generations=200, backend="mujoco")),

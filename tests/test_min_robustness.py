@@ -9,10 +9,15 @@ Laws checked:
   certifies; a second fall rejects it at the end of the batch of 16 robots that holds it;
 * each gait meets robots of its own (another gait, other robots; the same gait, the same);
 * a run with --min-robustness hands over the certificate of its gait (best_gait.json,
-  config.json, the last line) and resumes bit for bit; bad values are one line and exit 2.
+  config.json, the last line) and resumes bit for bit; bad values are one line and exit 2;
+* in the study of docs/results.md section 10 (docs/data/robust_front/front.csv), every gait
+  certified at R walks on at least a share R minus its 95 % interval's width of the 1,000
+  held-out robots (the promise the certificate makes, checked on robots it never met).
 """
 
+import csv
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -129,3 +134,16 @@ def test_without_the_long_replay_it_is_refused(tmp_path, capsys):
 
 def test_gait_config_default_is_unaffected():
     assert GaitConfig().num_steps == 4  # the runs above shorten it; the default stays
+
+
+FRONT = Path(__file__).resolve().parents[1] / "docs" / "data" / "robust_front" / "front.csv"
+
+
+def test_the_studys_certified_gaits_walk_on_held_out_robots():
+    rows = [r for r in csv.DictReader(FRONT.open()) if r["design"].startswith("R=")
+            and r["certified"] == "True"]
+    assert rows, "the study has no certified gait"
+    for r in rows:
+        level, share = float(r["design"][2:]), float(r["share"])
+        width = float(r["ci_hi"]) - float(r["ci_lo"])
+        assert int(r["robots"]) == 1000 and share >= level - width, r
