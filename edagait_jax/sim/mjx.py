@@ -220,6 +220,12 @@ def _put_warp(mjm, device, worlds: int):
     return m, d0
 
 
+# How many control steps of one sample interval ``lax.scan`` unrolls (``unroll=``; 1: none, the
+# shipped setting). A benchmark knob (experiments/gpu/impl_table.py --unroll), read when a
+# rollout is traced: set it before the first evaluation of a simulator.
+SCAN_UNROLL = 1
+
+
 def make_mjx_parts(spec: BipedSpec, gait: GaitConfig, precision: str = "highest",
                    worlds: int | None = None) -> MjxParts:
     """The start and advance functions of an MJX rollout (see :func:`make_mjx_rollout`).
@@ -282,7 +288,8 @@ def make_mjx_parts(spec: BipedSpec, gait: GaitConfig, precision: str = "highest"
             return (d1, rec), None
 
         blank = (d.time, d.qpos, d.qvel, d.qvel, d.sensordata)
-        (d2, rec), _ = jax.lax.scan(body, (d, blank), (jnp.arange(stride), ctrl_k))
+        (d2, rec), _ = jax.lax.scan(body, (d, blank), (jnp.arange(stride), ctrl_k),
+                                    unroll=SCAN_UNROLL)
         return d2, rec
 
     def advance(d, ctrl, model=None, push=None):

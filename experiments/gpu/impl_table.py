@@ -4,10 +4,14 @@
     XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL \\
         python experiments/gpu/impl_table.py --out OUT --impl jax --tag cmdbuf
     python experiments/gpu/impl_table.py --out OUT --impl warp --tag warp
+    python experiments/gpu/impl_table.py --out OUT --tag iter1 --iterations 1 --ls-iterations 2
+    python experiments/gpu/impl_table.py --out OUT --tag unroll4 --unroll 4
     python experiments/gpu/impl_table.py --out /tmp/t --small --native    # CPU smoke test
 
 One process measures one setting (``--impl`` jax or warp = ``BipedSpec.mjx_impl``, ``--precision``,
-and the process's ``XLA_FLAGS``, named by ``--tag``), in this order, each record one JSON line of
+``--iterations``/``--ls-iterations`` of MJX's solver (native MuJoCo keeps the shipped 2 and 4:
+the agreement is with the shipped physics), ``--unroll`` of the rollout's inner scan, and the
+process's ``XLA_FLAGS``, named by ``--tag``), in this order, each record one JSON line of
 ``OUT/impl_table.jsonl`` as soon as it is taken (device, XLA flags and tag included):
 
 * ``agreement``: 400 gaits from N(nominal, 0.02 rad) (4 steps) by this setting and by native
@@ -46,6 +50,7 @@ from edagait_jax import robots as rb  # noqa: E402
 from edagait_jax.agreement import backend_agreement, sample_gaits  # noqa: E402
 from edagait_jax.biped.gait import GaitConfig  # noqa: E402
 from edagait_jax.biped.spec import BipedSpec  # noqa: E402
+from edagait_jax.sim import mjx as mjx_sim  # noqa: E402
 
 
 def main(argv=None):
@@ -62,7 +67,14 @@ def main(argv=None):
     ap.add_argument("--no-agreement", action="store_true")
     ap.add_argument("--budget", type=float, default=float("inf"), help="seconds for the rows")
     ap.add_argument("--small", action="store_true", help="tiny sizes (CPU smoke test)")
+    ap.add_argument("--iterations", type=int, default=None,
+                    help="MJX's solver iterations (default: BipedSpec's 2; native keeps 2)")
+    ap.add_argument("--ls-iterations", type=int, default=None,
+                    help="MJX's line-search iterations (default: BipedSpec's 4; native keeps 4)")
+    ap.add_argument("--unroll", type=int, default=1,
+                    help="lax.scan unroll of each sample interval's control steps (1: none)")
     args = ap.parse_args(argv)
+    mjx_sim.SCAN_UNROLL = args.unroll  # before any rollout is traced
     pops = [int(p) for p in args.populations.split(",")]
     agree_n, chunk = 400, max(pops)
     if args.small:
@@ -72,7 +84,9 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     gait = GaitConfig(num_steps=args.steps)
-    spec = BipedSpec(mjx_impl=args.impl)
+    tuned = {k: v for k, v in (("iterations", args.iterations),
+                               ("ls_iterations", args.ls_iterations)) if v is not None}
+    spec = BipedSpec(mjx_impl=args.impl, **tuned)  # native MuJoCo keeps BipedSpec's own
     nat = BipedProblem(gait=gait, backend="mujoco")
     ref = nat.ensure_reference()
     prob = BipedProblem(spec=spec, gait=gait, backend="mjx", reference=ref,
@@ -80,7 +94,8 @@ def main(argv=None):
     tag = args.tag or f"{args.impl}_{prob.precision}"
     n = gpu_speed.steps_per_gait(prob)
     base = dict(tag=tag, impl=args.impl, precision=prob.precision, steps=args.steps,
-                steps_per_gait=n, threads=os.cpu_count())
+                steps_per_gait=n, threads=os.cpu_count(), iterations=spec.iterations,
+                ls_iterations=spec.ls_iterations, unroll=args.unroll)
 
     def log(rec):
         gpu_speed.log(out, dict(base, **rec), "impl_table.jsonl")

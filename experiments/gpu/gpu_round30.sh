@@ -1,0 +1,79 @@
+#!/usr/bin/env bash
+# GPU calls of issue 30, at most ~9.5 minutes each, on one card:
+#
+#     OUT=/path/to/results bash experiments/gpu/gpu_round30.sh table    # MJX tuned, one table
+#     OUT=/path/to/results bash experiments/gpu/gpu_round30.sh robust   # the robust preset
+#
+# table:  experiments/gpu/impl_table.py, one process per setting, every row with its agreement
+#         with native MuJoCo (400 gaits): MJX-JAX as shipped (with native MuJoCo on this host's
+#         threads in the same process, P = 1,024 and 32,768 and robust P x K = 16), then the
+#         settings of issue 30 item 3 at the same P: the XLA command-buffer set
+#         (+WHILE,+CONDITIONAL, graph_min_graph_size=1, command_buffer_unroll_loops), one solver
+#         iteration with 2 line-search steps, 2 line-search steps alone, lax.scan unrolled 4,
+#         one solver iteration alone. `impl_summary.py OUT/impl_table.jsonl` makes the table.
+# robust: `edagait optimize --preset robust` on MJX, seed 0 alone on the card (its wall time),
+#         on native MuJoCo on this host's threads, seed 0 (the same machine's wall time), then
+#         MJX seeds 1 and 2 side by side (gaits for the 1,000-robot check; wall times shared).
+# SMALL=1: tiny sizes, a smoke test on a CPU.
+set -u -o pipefail
+OUT=${OUT:-runs/gpu_round30}
+mkdir -p "$OUT"
+PY=${PYTHON:-python3}
+TOTAL=${TOTAL_BUDGET:-555}
+START=$(date +%s)
+LOG="$OUT/log.txt"
+WHAT=${1:-table}
+SMALL=${SMALL:-0}
+. "$(dirname "$0")/_blocks.sh"
+{ nvidia-smi --query-gpu=name,driver_version --format=csv,noheader 2>/dev/null
+  echo "CPU threads: $(nproc)"; $PY -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"; } 2>&1 | tee -a "$LOG"
+IT="$PY experiments/gpu/impl_table.py --out $OUT"
+if [ "$SMALL" = 1 ]; then T="--small"; P="--populations 16,32"; else T=""; P="--populations 1024,32768"; fi
+CMDBUF="--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL --xla_gpu_graph_min_graph_size=1 --xla_gpu_command_buffer_unroll_loops=true"
+if [ "$WHAT" = table ]; then
+    block shipped 170 $IT --tag shipped --native $P --budget 140 $T
+    block cmdbuf_set 85 env XLA_FLAGS="$CMDBUF" $IT --tag cmdbuf_set --robots 0 $P $T
+    block iter1_ls2 75 $IT --tag iter1_ls2 --iterations 1 --ls-iterations 2 --robots 0 $P $T
+    block ls2 75 $IT --tag ls2 --ls-iterations 2 --robots 0 $P $T
+    block unroll4 75 $IT --tag unroll4 --unroll 4 --robots 0 $P $T
+    block iter1 75 $IT --tag iter1 --iterations 1 --robots 0 $P $T
+    $PY experiments/gpu/impl_summary.py "$OUT/impl_table.jsonl" > "$OUT/impl_table.md" 2>&1
+fi
+ED="$PY -m edagait_jax.cli"
+R="$OUT/runs"
+mkdir -p "$R"
+if [ "$SMALL" = 1 ]; then
+    G="--generations 2 --population 8 --set objective.confirm_robots=2 --set objective.robust_models=2"
+else
+    G=""
+fi
+opt() {  # opt BACKEND SEED: one robust-preset run, its wall time in OUT/runs/<b>_s<seed>.wall_s
+    local d="$R/$1_s$2"
+    local t0; t0=$(date +%s.%N)
+    $ED optimize --preset robust --backend "$1" --seed "$2" $G --no-check --no-figures \
+        --no-progress --out "$d" > "$d.log" 2>&1
+    local rc=$?
+    awk -v t0="$t0" -v t1="$(date +%s.%N)" 'BEGIN{printf "%.1f\n", t1 - t0}' > "$d.wall_s"
+    echo "$1 seed $2: rc=$rc wall $(cat "$d.wall_s") s; $(tail -n 2 "$d.log" | tr '\n' ' ')"
+}
+export -f opt
+export ED G R
+side_by_side() {  # side_by_side BACKEND SEED...: one process per seed, each its share of memory
+    local b=$1; shift
+    local frac=${SIDE_MEM_FRACTION:-$(awk -v n=$# 'BEGIN{printf "%.3f", 0.9 / n}')}
+    echo "side by side: $# processes, each XLA_PYTHON_CLIENT_PREALLOCATE=false XLA_CLIENT_MEM_FRACTION=$frac"
+    for s in "$@"; do
+        ( unset XLA_PYTHON_CLIENT_MEM_FRACTION
+          export XLA_PYTHON_CLIENT_PREALLOCATE=false XLA_CLIENT_MEM_FRACTION="$frac"
+          opt "$b" "$s" ) &
+    done
+    wait
+}
+export -f side_by_side
+if [ "$WHAT" = robust ]; then
+    block mjx_seed0 190 bash -c "opt mjx 0"
+    block native_seed0 150 bash -c "opt mujoco 0"
+    block mjx_seeds12 200 bash -c "side_by_side mjx 1 2"
+    tar czf "$OUT/runs_robust.tgz" -C "$R" . 2>/dev/null
+fi
+echo "## done in $(( $(date +%s) - START )) s" | tee -a "$LOG"
