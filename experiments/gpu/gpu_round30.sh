@@ -13,7 +13,8 @@
 #         one solver iteration alone. `impl_summary.py OUT/impl_table.jsonl` makes the table.
 # robust: `edagait optimize --preset robust` on MJX, seed 0 alone on the card (its wall time),
 #         on native MuJoCo on this host's threads, seed 0 (the same machine's wall time), then
-#         MJX seeds 1 and 2 side by side (gaits for the 1,000-robot check; wall times shared).
+#         the same preset at GPU scale on MJX, P x K = 64 x 64 = 4,096 rollouts a generation
+#         (seed 0). Every gait is checked on the 1,000 robots afterwards, on any CPU.
 # SMALL=1: tiny sizes, a smoke test on a CPU.
 set -u -o pipefail
 OUT=${OUT:-runs/gpu_round30}
@@ -47,14 +48,16 @@ if [ "$SMALL" = 1 ]; then
 else
     G=""
 fi
-opt() {  # opt BACKEND SEED: one robust-preset run, its wall time in OUT/runs/<b>_s<seed>.wall_s
-    local d="$R/$1_s$2"
+opt() {  # opt BACKEND SEED [NAME ARGS...]: one robust-preset run (with ARGS), its wall time in
+    # OUT/runs/<b>_s<seed>[_NAME].wall_s
+    local b=$1 s=$2 name=${3:-}; shift 2; [ $# -gt 0 ] && shift
+    local d="$R/${b}_s${s}${name:+_$name}"
     local t0; t0=$(date +%s.%N)
-    $ED optimize --preset robust --backend "$1" --seed "$2" $G --no-check --no-figures \
+    $ED optimize --preset robust --backend "$b" --seed "$s" $G "$@" --no-check --no-figures \
         --no-progress --out "$d" > "$d.log" 2>&1
     local rc=$?
     awk -v t0="$t0" -v t1="$(date +%s.%N)" 'BEGIN{printf "%.1f\n", t1 - t0}' > "$d.wall_s"
-    echo "$1 seed $2: rc=$rc wall $(cat "$d.wall_s") s; $(tail -n 2 "$d.log" | tr '\n' ' ')"
+    echo "$b seed $s ${name}: rc=$rc wall $(cat "$d.wall_s") s; $(tail -n 2 "$d.log" | tr '\n' ' ')"
 }
 export -f opt
 export ED G R
@@ -73,7 +76,8 @@ export -f side_by_side
 if [ "$WHAT" = robust ]; then
     block mjx_seed0 190 bash -c "opt mjx 0"
     block native_seed0 150 bash -c "opt mujoco 0"
-    block mjx_seeds12 200 bash -c "side_by_side mjx 1 2"
+    # GPU scale (issue 30 item 1): P x K = 64 x 64 = 4,096 rollouts a generation on the card
+    block mjx_seed0_p64k64 200 bash -c "opt mjx 0 p64k64 --population 64 --robust 64"
     tar czf "$OUT/runs_robust.tgz" -C "$R" . 2>/dev/null
 fi
 echo "## done in $(( $(date +%s) - START )) s" | tee -a "$LOG"
