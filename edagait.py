@@ -94,27 +94,42 @@ def _starting(noted: list[int]):
         if not noted:  # one inside its C extensions into an ImportError)
             raise
     if noted:
-        with contextlib.suppress(OSError, AttributeError):  # stderr closed: nowhere to say it
-            print(f"{PROG}: interrupted while starting (nothing was done)", file=sys.stderr,
-                  flush=True)
+        _say_interrupted()
+
+
+def _say_interrupted() -> None:
+    with contextlib.suppress(OSError, AttributeError, ValueError):  # stderr closed: nowhere
+        print(f"{PROG}: interrupted while starting (nothing was done)", file=sys.stderr,
+              flush=True)
 
 
 @contextlib.contextmanager
 def _interrupts_noted(noted: list[int]):
-    """Within the block, every Ctrl-C is noted in ``noted`` and raised as usual; one that lands
-    in a callback whose exceptions are only reported (JAX's garbage-collection callback) is
-    noted too, and raised again in the main thread a moment later, once it has left the
-    callback, instead of being printed as "Exception ignored". Where SIGINT has a handler of
-    the program's own or is ignored (a background job), or outside the main thread, SIGINT is
-    left as it is."""
+    """Within the block, a Ctrl-C ends the process at once with the one line and status 130
+    (where SIGINT has Python's default handler, below). A KeyboardInterrupt raised in the block
+    all the same is noted in ``noted``; one that lands in a callback whose exceptions are only
+    reported (JAX's garbage-collection callback) is noted too, and delivered again in the main
+    thread a moment later, instead of being printed as "Exception ignored". Where SIGINT has a
+    handler of the program's own or is ignored (a background job), or outside the main thread,
+    SIGINT is left as it is."""
     ours = (signal.getsignal(signal.SIGINT) is signal.default_int_handler
             and threading.current_thread() is threading.main_thread())
     previous_hook = sys.unraisablehook
     timers: list[threading.Timer] = []
 
     def on_sigint(signum, frame):
+        # The process ends here, at the first bytecode after the signal, with its one line:
+        # a KeyboardInterrupt raised into the imports can leave a C extension half set up, and
+        # the process then crashed (SIGSEGV or SIGABRT) instead of ending with status 130
+        # (measured on a 2-core machine under load, `python -m edagait_jax.cli evaluate`
+        # interrupted 0.3 to 1.0 s after its start: 3 of 32 runs crashed when the handler
+        # raised, 0 of 40 with this one). Nothing was done yet: nothing is lost by not unwinding.
         noted.append(signum)
-        raise KeyboardInterrupt
+        _say_interrupted()
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(OSError, AttributeError, ValueError):
+                stream.flush()
+        os._exit(INTERRUPTED)
 
     def hook(unraisable) -> None:
         if unraisable.exc_type is not None and issubclass(unraisable.exc_type,
