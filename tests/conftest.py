@@ -1,16 +1,40 @@
 """Test-session settings shared by every test file.
 
 The command line turns on JAX's persistent compilation cache by default (under the user's cache
-directory). Tests that run the command line in-process or in subprocesses should neither write to
-the user's cache nor depend on what an earlier run left there, so the cache is off for the test
-session unless a test asks for it (tests/test_start.py builds its own environment for that).
+directory). Tests should neither write to the user's cache nor depend on what an earlier run left
+there, so the test session has a compilation cache of its own: a fresh temporary directory made
+by the first process of the session (pytest-xdist's workers and the command lines the tests
+start inherit it through ``JAX_COMPILATION_CACHE_DIR``), removed at the session's end. Every
+program is written to it (device.enable_compile_cache), so a program that several test files
+compile (the same model, gait and batch shape) is compiled once a session: most of the suite's
+time is XLA compiling. A test of the cache itself builds its own environment
+(tests/test_start.py, tests/test_reliability.py).
 Ctrl-C is handled as in a terminal even when the suite was started with SIGINT ignored.
 """
 
 import os
+import shutil
 import signal
+import tempfile
 
-os.environ.setdefault("EDAGAIT_COMPILE_CACHE", "0")
+_CACHE_ENV = "EDAGAIT_TEST_COMPILE_CACHE"  # the session's cache directory, set by its first process
+if _CACHE_ENV not in os.environ:
+    os.environ[_CACHE_ENV] = tempfile.mkdtemp(prefix="edagait-test-jax-cache-")
+    _OWN_CACHE = os.environ[_CACHE_ENV]  # made here: removed here at the session's end
+else:
+    _OWN_CACHE = None
+os.environ["JAX_COMPILATION_CACHE_DIR"] = os.environ[_CACHE_ENV]
+os.environ.pop("EDAGAIT_COMPILE_CACHE", None)  # the command line caches there too
+
+from edagait_jax import device  # noqa: E402  (after the environment: JAX reads it once)
+
+device.enable_compile_cache(os.environ[_CACHE_ENV])
+
+
+def pytest_unconfigure(config):
+    if _OWN_CACHE is not None:
+        shutil.rmtree(_OWN_CACHE, ignore_errors=True)
+
 # The robustness check that ends every run replays the gait on 200 robots (about 8 s on two
 # cores); the suite's many small runs check on 4 (the same code), tests of the check itself
 # name their size with --check.

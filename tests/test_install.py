@@ -216,7 +216,9 @@ def test_the_core_alone_installs_and_runs_the_readme_example(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME",
                                                             "VIRTUAL_ENV")}
     env["PIP_DISABLE_PIP_VERSION_CHECK"] = "1"
-    pip = subprocess.run([py, "-m", "pip", "install", "-q", "-c",
+    # --no-compile: no bytecode for every installed module (jax, scipy, ...) up front; the
+    # example compiles what it imports, as any first import does
+    pip = subprocess.run([py, "-m", "pip", "install", "-q", "--no-compile", "-c",
                           str(_constraints(tmp_path / "constraints.txt")), str(src)],
                          capture_output=True, text=True, env=env, timeout=1500)
     assert pip.returncode == 0, pip.stdout[-2000:] + pip.stderr[-3000:]
