@@ -10,3 +10,9 @@ block() {  # block NAME BUDGET CMD...: run CMD for at most BUDGET s (less if the
     timeout --kill-after=5 "$budget" "$@" 2>&1 | tee -a "$LOG"
     echo "## $name: rc=${PIPESTATUS[0]}" | tee -a "$LOG"
 }
+machine_header() {  # the card, the host's threads, jax and mujoco, at the top of the log (needs PY)
+    { nvidia-smi --query-gpu=name,driver_version --format=csv,noheader 2>/dev/null
+      echo "CPU threads: $(nproc)"
+      $PY -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"
+    } 2>&1 | tee -a "$LOG"
+}

@@ -34,8 +34,7 @@ LOG="$OUT/log.txt"
 WHAT=${1:-table}
 SMALL=${SMALL:-0}
 . "$(dirname "$0")/_blocks.sh"
-{ nvidia-smi --query-gpu=name,driver_version --format=csv,noheader 2>/dev/null
-  echo "CPU threads: $(nproc)"; $PY -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"; } 2>&1 | tee -a "$LOG"
+machine_header
 ED="$PY -m edagait_jax.cli"
 R="$OUT/runs"
 mkdir -p "$R"
@@ -45,34 +44,8 @@ if [ "$SMALL" = 1 ]; then
 else
     G=""; A="--robots 16 --gaits 400"; T=""
 fi
-opt() {  # opt BACKEND SEED: one robust-preset run, its wall time in OUT/runs/<b>_s<seed>/wall_s
-    local d="$R/$1_s$2"
-    local t0; t0=$(date +%s.%N)
-    $ED optimize --preset robust --backend "$1" --seed "$2" $G --no-check --no-figures \
-        --no-progress --out "$d" > "$d.log" 2>&1
-    local rc=$?
-    awk -v t0="$t0" -v t1="$(date +%s.%N)" 'BEGIN{printf "%.1f\n", t1 - t0}' > "$d.wall_s"
-    echo "$1 seed $2: rc=$rc wall $(cat "$d.wall_s") s; $(tail -n 2 "$d.log" | tr '\n' ' ')"
-}
-export -f opt
 export ED G R
-side_by_side() {  # side_by_side BACKEND SEED...: one process per seed, all at once
-    # Each process gets its share of the card's memory: by default JAX preallocates 75 % of it
-    # in every process, so four at once ran out of memory (2026-12-20, H200: seeds 1 and 3 died
-    # of CUDA_ERROR_OUT_OF_MEMORY). No preallocation, and a cap of SIDE_MEM_FRACTION (default
-    # 0.9 / the number of processes) under the variable's current name (jaxlib refuses it set
-    # under both names, so the deprecated XLA_PYTHON_CLIENT_MEM_FRACTION is unset here).
-    local b=$1; shift
-    local frac=${SIDE_MEM_FRACTION:-$(awk -v n=$# 'BEGIN{printf "%.3f", 0.9 / n}')}
-    echo "side by side: $# processes, each XLA_PYTHON_CLIENT_PREALLOCATE=false XLA_CLIENT_MEM_FRACTION=$frac"
-    for s in "$@"; do
-        ( unset XLA_PYTHON_CLIENT_MEM_FRACTION
-          export XLA_PYTHON_CLIENT_PREALLOCATE=false XLA_CLIENT_MEM_FRACTION="$frac"
-          opt "$b" "$s" ) &
-    done
-    wait
-}
-export -f side_by_side
+. "$(dirname "$0")/_preset_runs.sh"  # opt, side_by_side
 pack() { tar czf "$OUT/runs_$1.tgz" -C "$R" . 2>/dev/null; }
 if [ "$WHAT" = robust_a ]; then
     block agreement_16 120 $PY experiments/gpu/robust_gpu.py --out "$OUT" --parts agreement $A

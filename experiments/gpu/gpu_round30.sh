@@ -26,8 +26,7 @@ LOG="$OUT/log.txt"
 WHAT=${1:-table}
 SMALL=${SMALL:-0}
 . "$(dirname "$0")/_blocks.sh"
-{ nvidia-smi --query-gpu=name,driver_version --format=csv,noheader 2>/dev/null
-  echo "CPU threads: $(nproc)"; $PY -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"; } 2>&1 | tee -a "$LOG"
+machine_header
 IT="$PY experiments/gpu/impl_table.py --out $OUT"
 if [ "$SMALL" = 1 ]; then T="--small"; P="--populations 16,32"; else T=""; P="--populations 1024,32768"; fi
 CMDBUF="--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL --xla_gpu_graph_min_graph_size=1 --xla_gpu_command_buffer_unroll_loops=true"
@@ -48,31 +47,8 @@ if [ "$SMALL" = 1 ]; then
 else
     G=""
 fi
-opt() {  # opt BACKEND SEED [NAME ARGS...]: one robust-preset run (with ARGS), its wall time in
-    # OUT/runs/<b>_s<seed>[_NAME].wall_s
-    local b=$1 s=$2 name=${3:-}; shift 2; [ $# -gt 0 ] && shift
-    local d="$R/${b}_s${s}${name:+_$name}"
-    local t0; t0=$(date +%s.%N)
-    $ED optimize --preset robust --backend "$b" --seed "$s" $G "$@" --no-check --no-figures \
-        --no-progress --out "$d" > "$d.log" 2>&1
-    local rc=$?
-    awk -v t0="$t0" -v t1="$(date +%s.%N)" 'BEGIN{printf "%.1f\n", t1 - t0}' > "$d.wall_s"
-    echo "$b seed $s ${name}: rc=$rc wall $(cat "$d.wall_s") s; $(tail -n 2 "$d.log" | tr '\n' ' ')"
-}
-export -f opt
 export ED G R
-side_by_side() {  # side_by_side BACKEND SEED...: one process per seed, each its share of memory
-    local b=$1; shift
-    local frac=${SIDE_MEM_FRACTION:-$(awk -v n=$# 'BEGIN{printf "%.3f", 0.9 / n}')}
-    echo "side by side: $# processes, each XLA_PYTHON_CLIENT_PREALLOCATE=false XLA_CLIENT_MEM_FRACTION=$frac"
-    for s in "$@"; do
-        ( unset XLA_PYTHON_CLIENT_MEM_FRACTION
-          export XLA_PYTHON_CLIENT_PREALLOCATE=false XLA_CLIENT_MEM_FRACTION="$frac"
-          opt "$b" "$s" ) &
-    done
-    wait
-}
-export -f side_by_side
+. "$(dirname "$0")/_preset_runs.sh"  # opt, side_by_side
 if [ "$WHAT" = robust ]; then
     block mjx_seed0 190 bash -c "opt mjx 0"
     block native_seed0 150 bash -c "opt mujoco 0"
