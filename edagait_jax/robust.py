@@ -22,7 +22,7 @@ import numpy as np
 
 from edagait_jax.biped.gait import GaitConfig
 from edagait_jax.biped.spec import BipedSpec
-from edagait_jax.objective.risk import RISKS, aggregate
+from edagait_jax.objective.risk import EXACT, RISKS, aggregate
 from edagait_jax.robots import REDRAW_STREAM, Perturbations, Robots, check_robots, sample
 from edagait_jax.sim.replay import Replay
 
@@ -40,8 +40,9 @@ class RobustProblem:
     exact model; the ZMP of the multibody equations uses the exact model's masses, the contact
     forces are the perturbed robot's), and the K results are aggregated by ``risk``
     (:func:`~edagait_jax.objective.risk.aggregate`: infeasible on any robot is infeasible;
-    else ``mean``, ``cvar`` at ``level`` or ``worst``). Every other attribute is the wrapped
-    problem's, so the long-replay confirmation still replays on the exact model.
+    else ``mean``, ``cvar`` at ``level`` or ``worst``; or ``exact``: the exact model's eq. 12,
+    simulated too, for gaits feasible on it and on every robot). Every other attribute is the
+    wrapped problem's, so the long-replay confirmation still replays on the exact model.
 
     With ``redraw`` (the ranges to draw from), every generation meets K new robots instead
     (:meth:`generation_robots`; ``robots`` only gives K and the first robots): the same K for
@@ -54,8 +55,8 @@ class RobustProblem:
         if not problem.simulator.supports_robots:
             raise ValueError("the robust evaluation runs on the native backend or on MJX's "
                              "lockstep evaluation (eda.segments = 1)")
-        if risk not in RISKS:
-            raise ValueError(f"risk must be one of {', '.join(RISKS)}, got {risk!r}")
+        if risk not in RISKS and risk != EXACT:
+            raise ValueError(f"risk must be one of {', '.join((*RISKS, EXACT))}, got {risk!r}")
         self.problem, self.risk, self.level = problem, risk, level
         self.robots = robots
         self._redraw, self._redraw_seed = redraw, redraw_seed
@@ -102,9 +103,13 @@ class RobustProblem:
         p, k = m["zmp_dev"].shape
         flat = {name: jnp.asarray(v.reshape(-1)) for name, v in m.items()}
         fit, cost = self.problem.cost(flat, beta_f)
+        exact = None
+        if self.risk == EXACT:  # the exact model too: its cost ranks, the robots constrain
+            f_x, m_x = self.problem.evaluate(decisions, beta_f)
+            exact = (np.asarray(f_x), np.asarray(m_x["cost_raw"]))
         fitness, agg, feasible = aggregate(np.asarray(fit, np.float64).reshape(p, k),
                                            np.asarray(cost, np.float64).reshape(p, k),
-                                           self.risk, self.level)
+                                           self.risk, self.level, exact)
         out = {name: np.asarray(v, np.float64).mean(axis=1).astype(np.float32)
                for name, v in m.items()}
         out["cost_raw"] = agg.astype(np.float32)

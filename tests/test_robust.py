@@ -291,11 +291,35 @@ def test_robust_aggregates(problem, gaits):
         ok = (fit < INFEASIBLE).all(1)
         np.testing.assert_allclose(np.asarray(f)[ok], want[ok], rtol=1e-6)
         np.testing.assert_allclose(np.asarray(f)[~ok], fit.max(1)[~ok], rtol=1e-6)
+    # "exact": the exact model's cost (its own evaluation) where feasible there and on all K
+    f_x, m_x = problem.evaluate(gaits)
+    f, m = robust.RobustProblem(problem, ps, "exact").evaluate(gaits)
+    ok = (fit < INFEASIBLE).all(1) & (np.asarray(f_x) < INFEASIBLE)
+    np.testing.assert_allclose(np.asarray(f)[ok], np.asarray(m_x["cost_raw"])[ok], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(f)[~ok], np.maximum(fit.max(1), f_x)[~ok], rtol=1e-6)
+    np.testing.assert_allclose(m["cost_raw"], m_x["cost_raw"], rtol=1e-6)
     import types
 
     no_robots = types.SimpleNamespace(supports_robots=False)  # a segmented simulator, say
     with pytest.raises(ValueError, match="lockstep"):
         robust.RobustProblem(types.SimpleNamespace(simulator=no_robots), rb.zero(1))
+
+
+def test_exact_risk_by_hand():
+    """risk "exact" (objective/risk.py): the exact model's cost where the gait is feasible on
+    it and on every robot, else the worst fitness of them all (hand-made numbers)."""
+    from edagait_jax.objective.risk import aggregate
+
+    bad = INFEASIBLE
+    fit = np.array([[0.5, 0.6], [0.4, bad + 2.0], [0.3, 0.3]])
+    cost = np.array([[0.5, 0.6], [0.4, 0.9], [0.3, 0.3]])
+    exact = (np.array([0.2, 0.25, bad + 1.0]), np.array([0.2, 0.25, 0.7]))
+    f, agg, share = aggregate(fit, cost, "exact", exact=exact)
+    np.testing.assert_allclose(f, [0.2, bad + 2.0, bad + 1.0], rtol=1e-6)
+    np.testing.assert_allclose(agg, exact[1])
+    np.testing.assert_allclose(share, [1.0, 0.5, 1.0])
+    with pytest.raises(ValueError, match="exact"):
+        aggregate(fit, cost, "exact")
 
 
 def test_robust_host_objective_and_its_errors(gaits):

@@ -504,7 +504,8 @@ def _search_options(o: argparse.ArgumentParser, only: tuple[str, ...] | None = N
     add("--robust", type=_integer, default=None, metavar="K",
         help="rank gaits by eq. 12 over K perturbed robots (masses, friction, servos, slope; "
              "native MuJoCo, or MJX with batched models; objective.robust_risk picks mean, "
-             "cvar or worst); 0: the exact model (paper: 0)")
+             "cvar, worst, or exact: the exact model's cost among gaits feasible on all K); "
+             "0: the exact model (paper: 0)")
     add("--min-robustness", type=_open_share, default=None, metavar="R",
         help="hand over the cheapest gait the run can certify walks on at least a share R of "
              "perturbed robots (0 < R < 1, e.g. 0.95): a would-be best gait must walk the long "

@@ -25,7 +25,7 @@ from edagait_jax.objective.bands import FEASIBLE_CAP, INFEASIBLE
 
 UNSTABLE_VIOLATION = 1.0e3  # a simulator blow-up: worse than any fall
 ZC_SUPPORTS = ("contact", "schedule")
-ROBUST_RISKS = ("mean", "cvar", "worst")
+ROBUST_RISKS = ("mean", "cvar", "worst", "exact")
 # The sections of ObjectiveConfig: who reads each field. The "objective" fields are the physics
 # of a gait's metrics and eq. 12 (what a simulator's compiled programs depend on); the others
 # are read only by the search around it (the long-replay confirmation and its certification,
@@ -90,7 +90,8 @@ class ObjectiveConfig:
     # robots.Perturbations, and ranked by an aggregate of eq. 12 over them; a gait that is
     # infeasible on any of them is infeasible. 0: the exact model only (the paper's objective).
     robust_models: int = 0
-    # The aggregate: "mean", "cvar" (mean of the worst 1 - robust_level share) or "worst".
+    # The aggregate: "mean", "cvar" (mean of the worst 1 - robust_level share) or "worst" of
+    # the K costs, or "exact": the exact model's cost, for gaits feasible on all K robots.
     robust_risk: str = "mean"
     robust_level: float = 0.75
     robust_seed: int = 0

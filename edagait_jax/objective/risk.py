@@ -7,8 +7,13 @@ feasibility-first rule) and K costs (``cost [P, K]``, eq. 12 alone). :func:`aggr
 * otherwise ``risk`` of its K costs: ``"mean"``, ``"cvar"`` (the mean of the worst ``1 -
   level`` share, at least one robot) or ``"worst"``.
 
-A new risk measure is one entry of :data:`RISKS` (a function ``costs [P, K], level -> [P]``)
-and its name in ``ObjectiveConfig``'s accepted list.
+:data:`EXACT` (``"exact"``) ranks by the exact model instead, with the robots as a constraint:
+a gait feasible on the exact model and on all K robots gets its exact-model cost; any other its
+worst fitness (the exact model's included). It takes the exact model's ``(fitness [P], cost
+[P])`` as ``exact``.
+
+A new risk measure of the K costs is one entry of :data:`RISKS` (a function ``costs [P, K],
+level -> [P]``) and its name in ``ObjectiveConfig``'s accepted list.
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ import numpy as np
 
 from edagait_jax.objective.bands import INFEASIBLE
 
-__all__ = ["RISKS", "aggregate"]
+__all__ = ["EXACT", "RISKS", "aggregate"]
 
 
 def _mean(cost, level):
@@ -40,17 +45,27 @@ def _cvar(cost, level):
 
 # risk -> f(costs [P, K], level) -> [P]
 RISKS = {"mean": _mean, "cvar": _cvar, "worst": _worst}
+#: The exact model's cost, the K robots a constraint (module docstring).
+EXACT = "exact"
 
 
-def aggregate(fit, cost, risk: str = "mean", level: float = 0.75
+def aggregate(fit, cost, risk: str = "mean", level: float = 0.75, exact=None
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``fit, cost [P, K]`` -> ``(fitness [P] float32, risk cost [P], feasible share [P])``
-    (module docstring)."""
-    if risk not in RISKS:
-        raise ValueError(f"risk must be one of {tuple(RISKS)}, got {risk!r}")
+    (module docstring); ``exact``: the exact model's ``(fitness [P], cost [P])``, for
+    :data:`EXACT`."""
+    if risk not in RISKS and risk != EXACT:
+        raise ValueError(f"risk must be one of {(*RISKS, EXACT)}, got {risk!r}")
     fit = np.asarray(fit, np.float64)
     cost = np.asarray(cost, np.float64)
     feasible = fit < INFEASIBLE
+    if risk == EXACT:
+        if exact is None:
+            raise ValueError("risk 'exact' ranks by the exact model: pass its (fitness, cost)")
+        fit_x, cost_x = (np.asarray(v, np.float64) for v in exact)
+        ok = feasible.all(axis=1) & (fit_x < INFEASIBLE)
+        worst = np.maximum(fit.max(axis=1), fit_x)
+        return np.where(ok, cost_x, worst).astype(np.float32), cost_x, feasible.mean(axis=1)
     agg = RISKS[risk](cost, level)
     fitness = np.where(feasible.all(axis=1), agg, fit.max(axis=1)).astype(np.float32)
     return fitness, agg, feasible.mean(axis=1)
