@@ -166,7 +166,12 @@ def main(argv: list[str] | None = None) -> int:
                   flush=True)
     print(json.dumps(out, sort_keys=True))
     if a.check:
-        ref = json.loads(Path(a.check).read_text())
+        # The reference's last JSON line: a file made by ``fingerprint.py > ref.json`` also
+        # holds the runs' own lines (the command line prints to stdout)
+        lines = [ln for ln in Path(a.check).read_text().splitlines() if ln.startswith("{")]
+        if not lines:
+            raise SystemExit(f"--check {a.check}: no fingerprint (a JSON line) in it")
+        ref = json.loads(lines[-1])
         diff = [f"{b}.{k}" for b in out for k in sorted(set(out[b]) | set(ref.get(b, {})))
                 if ref.get(b, {}).get(k) != out[b].get(k)]
         print("IDENTICAL" if not diff else f"DIFFERENT: {', '.join(diff)}")
