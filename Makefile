@@ -31,7 +31,7 @@ test: $(STAMP)
 	$(BIN)/ruff check .
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet
 	$(BIN)/python -m pytest -q -n auto --dist loadfile
-	EDAGAIT_NB_GENERATIONS=3 $(BIN)/python -m pytest --nbmake --nbmake-timeout=300 -q notebooks/
+	EDAGAIT_NB_GENERATIONS=3 $(BIN)/python -m pytest --nbmake --nbmake-timeout=300 -q -n auto notebooks/
 
 ## JupyterLab on notebooks/, in .venv with the notebooks extra (jupyterlab, ipykernel) added.
 notebooks: $(STAMP)

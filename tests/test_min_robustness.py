@@ -9,7 +9,8 @@ Laws checked:
   certifies; a second fall rejects it at the end of the batch of 16 robots that holds it;
 * each gait meets robots of its own (another gait, other robots; the same gait, the same);
 * a run with --min-robustness hands over the certificate of its gait (best_gait.json,
-  config.json, the last line) and resumes bit for bit; bad values are one line and exit 2;
+  config.json, the last line) and resumes bit for bit after Ctrl-C (SIGINT to a real
+  process); bad values are one line and exit 2;
 * in the study of docs/results.md section 10 (docs/data/robust_front/front.csv), every gait
   certified at R walks on at least a share R minus its 95 % interval's width of the 1,000
   held-out robots (the promise the certificate makes, checked on robots it never met).
@@ -17,10 +18,13 @@ Laws checked:
 
 import csv
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from interrupt import sigint_when
 from scipy.stats import binomtest
 
 from edagait_jax.biped.gait import GaitConfig
@@ -92,8 +96,13 @@ RUN = ["--population", "8", "--selected", "4", "--backend", "mujoco", "--check",
        "--checkpoint-every", "1"]
 
 
-def test_a_run_hands_over_its_certificate_and_resumes_bit_for_bit(tmp_path, capsys):
-    assert main(["optimize", *RUN, "--generations", "4", "--out", str(tmp_path / "a")]) == 0
+G = 12  # generations of the runs below: enough for a Ctrl-C to land inside the loop
+
+
+def test_a_run_hands_over_its_certificate_and_resumes_bit_for_bit_after_ctrl_c(tmp_path, capsys):
+    """A straight run, and the same run as a real process sent SIGINT once metrics.csv has 2
+    rows (exit 130), then ``edagait resume``: the same gait, certificate and metrics rows."""
+    assert main(["optimize", *RUN, "--generations", str(G), "--out", str(tmp_path / "a")]) == 0
     out = capsys.readouterr().out
     doc = json.loads((tmp_path / "a" / "best_gait.json").read_text())
     c = doc["certificate"]
@@ -102,11 +111,15 @@ def test_a_run_hands_over_its_certificate_and_resumes_bit_for_bit(tmp_path, caps
     assert "certified to walk on >= 80 %" in out and f"{c['walks']} of {c['robots']}" in out
     summary = json.loads((tmp_path / "a" / "config.json").read_text())["summary"]
     assert summary["certificate"] == {k: v for k, v in c.items() if k != "note"}
-    # the same run stopped after 2 generations and resumed to 4
-    assert main(["optimize", *RUN, "--generations", "2", "--out", str(tmp_path / "b")]) == 0
-    assert main(["resume", str(tmp_path / "b"), "--generations", "4", "--no-progress",
-                 "--no-figures"]) == 0
-    resumed = json.loads((tmp_path / "b" / "best_gait.json").read_text())
+    b = tmp_path / "b"
+    proc = subprocess.Popen([sys.executable, "-m", "edagait_jax.cli", "optimize", *RUN,
+                             "--generations", str(G), "--out", str(b)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    rows = b / "metrics.csv"
+    err = sigint_when(proc, lambda: rows.is_file() and len(rows.read_text().splitlines()) >= 3)
+    assert proc.returncode == 130 and "interrupted at generation" in err, err
+    assert main(["resume", str(b), "--no-progress", "--no-figures"]) == 0
+    resumed = json.loads((b / "best_gait.json").read_text())
     assert resumed["decision"] == doc["decision"] and resumed["certificate"] == c
     rows = [(tmp_path / r / "metrics.csv").read_text().splitlines() for r in ("a", "b")]
     drop = rows[0][0].split(",").index("elapsed_s")

@@ -29,6 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from interrupt import sigint_when
 
 from edagait_jax import eda, runs
 from edagait_jax.checkpoint import (
@@ -626,19 +627,8 @@ def test_cli_ctrl_c_then_resume(tmp_path, capsys):
     proc = subprocess.Popen(
         [sys.executable, "-m", "edagait_jax.cli", "optimize", "--out", str(run), *SIGINT_ARGS],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=REPO)
-    try:
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and proc.poll() is None:
-            if (run / "metrics.csv").is_file() and len(_metrics_rows(run)) >= 2:
-                break
-            time.sleep(0.02)
-        assert proc.poll() is None, "the run ended before it could be interrupted"
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    err = sigint_when(proc, lambda: (run / "metrics.csv").is_file()
+                      and len(_metrics_rows(run)) >= 2)
     assert proc.returncode == 130, err
     assert "Traceback" not in err and "\r" not in err, err
     *progress, last = err.strip().splitlines()

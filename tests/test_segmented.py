@@ -8,31 +8,44 @@ exact fall time (``fall``, ``steps_walked``) and an infeasible cost; the batch o
 
 import dataclasses
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from edagait_jax import BipedProblem
 from edagait_jax.biped.gait import GaitConfig
+from edagait_jax.biped.model import load_model
 from edagait_jax.objective.bands import INFEASIBLE
 from edagait_jax.sim.segmented import SegmentedMjxSimulator, segment_bounds
+from edagait_jax.sim.trajectory import make_trajectory_fn
 
 GAIT = dataclasses.replace(GaitConfig(), num_steps=2)  # 2 steps keep the compile short
 
 
 @pytest.fixture(scope="module")
 def pair():
-    lock = BipedProblem(backend="mjx", gait=GAIT)
-    seg = BipedProblem(backend="mjx", gait=GAIT, segments=2, reference=lock.ensure_reference())
+    """The lockstep samples of 24 gaits (one MJX program), their metrics and costs by the
+    problem's own per-gait metrics (a small program over the samples), and the segmented
+    evaluation and samples of the same gaits (its segment programs, shared by both calls). The
+    reference of eq. 12 is the native nominal gait's, the same for both: the costs compare
+    the two simulations, not two references."""
+    ref = BipedProblem(backend="mujoco", gait=GAIT).ensure_reference()
+    lock = BipedProblem(backend="mjx", gait=GAIT, reference=ref)
+    seg = BipedProblem(backend="mjx", gait=GAIT, segments=2, reference=ref)
     seg.simulator.buckets = (1.0, 0.5)  # two compiled batch sizes
     x0 = np.asarray(lock.nominal())
     rng = np.random.default_rng(3)
     # sigma 0.06 rad: about half of these gaits fall within two steps
     x = jnp.asarray(x0 + 0.06 * rng.standard_normal((24, x0.size)), jnp.float32)
-    f_lock, m_lock = lock.evaluate(x)
+    s_lock = lock.simulator.simulate(x)
+    to_traj = make_trajectory_fn(lock.spec, load_model(lock.spec))
+    m_lock = jax.jit(jax.vmap(lambda d, smp: lock.gait_metrics(d, to_traj(smp))))(x, s_lock)
+    f_lock, _ = lock.cost(m_lock)
     f_seg, m_seg = seg.evaluate(x)
     counts = list(seg.simulator.last_counts)
-    s_lock, s_seg = lock.simulator.simulate(x), seg.simulator.simulate(x)
+    s_seg = seg.simulator.simulate(x)
+    m_seg = {k: v for k, v in m_seg.items() if k in m_lock}
     return (np.asarray(f_lock), {k: np.asarray(v) for k, v in m_lock.items()},
             np.asarray(f_seg), {k: np.asarray(v) for k, v in m_seg.items()}, counts,
             s_lock, s_seg)
