@@ -442,11 +442,15 @@ PRESETS: dict[str, RunConfig] = {
     # 16: on the same 6 seeds, 32 robots raised every seed's robustness on the 1,000-robot check
     # (median 99.6 % against 96.7 %) at the same median cost (0.371 against 0.369), for about
     # 15 % more wall time; a gait at 95 % passes 16 robots with probability 44 %, 32 with 19 %.
-    # Kept after the cost-robustness front (docs/results.md section 10, 2 seeds a level): the
-    # best preset's search with --min-robustness R buys 94 % at 0.313 (R=0.8), but at R=0.9 and
-    # 0.95 it costs more than this preset (0.51, 0.35) for less robustness (98.0 %, 79.8 %; one
-    # R=0.95 run certified no gait at all), so this preset stays the high-robustness point and
-    # --min-robustness 0.8 the cheaper one ("pick your point" in the README).
+    # Re-chosen from the cost-robustness front (docs/results.md section 10; 1,000 held-out
+    # robots, 5 seeds a level, 10 this preset): the best preset's search with --min-robustness
+    # R certifies R = 0.8 and 0.9 every time (0.321 at 89.9 %, 0.333 at 92.9 %) but 2 of 5 runs
+    # at 0.95 and none at 0.98 or 0.99 (medians 88.9 and 81.1 %); this preset, 0.416 at
+    # 99.3 %, is the one design whose median reaches 98 %. So it stays the high-robustness point
+    # and --min-robustness 0.8-0.9 the cheaper ones ("pick your point" in the README).
+    # objective.robust_risk = "exact" (the exact model's cost ranks, the robots constrain) gave
+    # 0.303 at 99.2 % on 9 seeds (section 10): the next robust preset (switching moves the
+    # fingerprint's robust-preset runs and section 9's figures: a round of its own).
     "robust": RunConfig(objective=ObjectiveConfig(robust_models=8, robust_redraw=True,
                                                   confirm_robots=32),
                         eda=EDAConfig(strategy="cma_es", generations=200, backend="mujoco")),

@@ -1,7 +1,7 @@
 """The cost-robustness front: what each --min-robustness R hands over, over seeds.
 
     python experiments/robust_front.py --out runs/front                       # the study
-    python experiments/robust_front.py --out runs/front --jobs 8 --threads 2  # 16 cores
+    python experiments/robust_front.py --out runs/front --jobs 8 --threads 2 --pin  # 16 cores
     python experiments/robust_front.py --out runs/front --report-only         # table, figure
 
 Every run is ``edagait optimize`` (a process of its own, so runs go side by side) of one
@@ -13,7 +13,9 @@ stream, seed 12345, ``--check-num`` robots, never a training or certification ro
   32-robot confirmation) with ``--min-robustness r``: the gait handed over is the cheapest the
   run certified (one-sided 95 % lower bound of its share of fresh robots >= r);
 * ``best`` and ``robust``: the two presets as they ship;
-* ``nominal``: the nominal gait (one check; cost 1 by construction).
+* ``nominal``: the nominal gait (one check; cost 1 by construction);
+* ``robust_exact`` (only when named in ``--designs``): the robust preset ranked by the exact
+  model's cost among gaits feasible on its 8 redrawn robots (``objective.robust_risk=exact``).
 
 Each run's exact-model cost, held-out share, certificate and wall time (the whole process:
 start-up, search, certificate and the held-out check) go to
@@ -29,6 +31,7 @@ import argparse
 import csv
 import json
 import os
+import queue
 import subprocess
 import sys
 import time
@@ -61,6 +64,9 @@ def _parse() -> argparse.Namespace:
     ap.add_argument("--jobs", type=int, default=1, help="runs side by side")
     ap.add_argument("--threads", type=int, default=None,
                     help="rollout threads of each run (EDAGAIT_THREADS; default cores / jobs)")
+    ap.add_argument("--pin", action="store_true",
+                    help="pin each run to cores of its own (--threads of them; Linux), so that "
+                         "runs side by side each time on that many cores")
     ap.add_argument("--generations", type=int, default=None,
                     help="override every design's generations (a smoke test)")
     ap.add_argument("--population", type=int, default=None, help="override P (a smoke test)")
@@ -80,15 +86,28 @@ def _designs(a: argparse.Namespace) -> list[tuple[str, list[str], int]]:
     out = [(f"R={r:g}", [*search, "--min-robustness", f"{r:g}"], a.seeds)
            for r in (float(v) for v in a.levels.split(","))]
     out += [("best", ["--preset", "best"], ps), ("robust", ["--preset", "robust"], ps),
-            ("nominal", [], 1)]
-    if a.designs:
-        keep = set(a.designs.split(","))
-        out = [d for d in out if d[0] in keep]
-    return out
+            ("nominal", [], 1),
+            # named only: the robust preset ranked by the exact model's cost, its 8 redrawn
+            # robots a constraint (objective.robust_risk = exact)
+            ("robust_exact", ["--preset", "robust", "--set", "objective.robust_risk=exact"], ps)]
+    keep = set(a.designs.split(",")) if a.designs else {n for n, *_ in out} - {"robust_exact"}
+    return [d for d in out if d[0] in keep]
 
 
-def _run(a: argparse.Namespace, name: str, args: list[str], seed: int, env: dict) -> dict:
+def _run(a: argparse.Namespace, name: str, args: list[str], seed: int, env: dict,
+         cores: queue.Queue | None = None) -> dict:
     """One design at one seed (skipped when its gait file is complete); its row."""
+    if cores is None:
+        return _run_on(a, name, args, seed, env, None)
+    mine = cores.get()  # a free set of cores, handed back when the run ends
+    try:
+        return _run_on(a, name, args, seed, env, mine)
+    finally:
+        cores.put(mine)
+
+
+def _run_on(a, name, args, seed, env, cores) -> dict:
+    pin = None if cores is None else (lambda: os.sched_setaffinity(0, cores))
     out = Path(a.out) / name.replace("=", "") / f"s{seed}"
     gait_file = out / "best_gait.json"
     if name == "nominal":
@@ -98,7 +117,7 @@ def _run(a: argparse.Namespace, name: str, args: list[str], seed: int, env: dict
             t0 = time.perf_counter()
             res = subprocess.run([sys.executable, "-m", "edagait_jax.cli", "evaluate",
                                   "--nominal", "--check", str(a.check_num), "--json"],
-                                 env=env, capture_output=True, text=True)
+                                 env=env, capture_output=True, text=True, preexec_fn=pin)
             if res.returncode:
                 raise SystemExit(f"nominal: {res.stderr.strip().splitlines()[-1:]}")
             doc = json.loads(res.stdout)
@@ -119,7 +138,7 @@ def _run(a: argparse.Namespace, name: str, args: list[str], seed: int, env: dict
                "--seed", str(seed), "--check", str(a.check_num), "--no-figures",
                "--no-progress", "--out", str(out), "--overwrite"]
         t0 = time.perf_counter()
-        res = subprocess.run(cmd, env=env, capture_output=True, text=True)
+        res = subprocess.run(cmd, env=env, capture_output=True, text=True, preexec_fn=pin)
         (out / "log.txt").write_text(res.stdout + res.stderr)
         if res.returncode:
             raise SystemExit(f"{name} seed {seed}: exit {res.returncode}; see {out}/log.txt")
@@ -142,8 +161,22 @@ def _row(name, seed, metrics, check, cert, wall, out) -> dict:
                 wall_s=wall, run_dir=str(out))
 
 
-def _table(rows: list[dict]) -> list[str]:
+def _order(rows: list[dict]) -> list[str]:
+    """The designs of ``rows``: the R levels rising, then the presets, the nominal gait, and
+    any other design in the order met."""
     names = list(dict.fromkeys(r["design"] for r in rows))
+    rank = {"best": 1, "robust": 2, "robust_exact": 3, "nominal": 4}
+
+    def key(n):
+        if n.startswith("R="):
+            return (0, float(n[2:]))
+        return (rank.get(n, 5), names.index(n))
+
+    return sorted(names, key=key)
+
+
+def _table(rows: list[dict]) -> list[str]:
+    names = _order(rows)
     body = []
     for n in names:
         rs = [r for r in rows if r["design"] == n]
@@ -163,27 +196,49 @@ def _table(rows: list[dict]) -> list[str]:
                            "held-out >= R - CI width", "wall s, median [IQR]"], body, "lrrrrrr")
 
 
+GOAL = (0.30, 98.0)  # the issue's target: exact-model cost <= 0.30 at >= 98 % held out
+PRESET_STYLE = {"best": ("tab:red", "s"), "robust": ("tab:blue", "D"),
+                "robust_exact": ("tab:purple", "P"), "nominal": ("0.4", "^")}
+COST_TOP = 0.65  # the axis' top: a design above it (the nominal gait, cost 1) is drawn at the edge
+
+
 def _figure(rows: list[dict], path: Path, check_num: int) -> None:
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(6.4, 4.4))
-    names = list(dict.fromkeys(r["design"] for r in rows))
-    colors = plt.get_cmap("viridis")(np.linspace(0.0, 0.85, max(1, len(names))))
-    for n, col in zip(names, colors, strict=True):
+    fig, ax = plt.subplots(figsize=(7.0, 4.6))
+    names = _order(rows)
+    levels = [n for n in names if n.startswith("R=")]
+    ramp = dict(zip(levels, plt.get_cmap("viridis")(np.linspace(0.1, 0.8, len(levels))),
+                    strict=True))
+    ax.add_patch(plt.Rectangle((GOAL[1], 0.0), 100.5 - GOAL[1], GOAL[0], color="gold",
+                               alpha=0.25, zorder=0, label=f"goal: cost <= {GOAL[0]:.2f} at "
+                               f">= {GOAL[1]:.0f} %"))
+    for n in names:
         rs = [r for r in rows if r["design"] == n]
+        col, mark = (ramp[n], "o") if n in ramp else PRESET_STYLE.get(n, ("k", "o"))
         c = median_iqr([r["cost"] for r in rs])
         s = median_iqr([100 * r["share"] for r in rs])
-        ax.scatter([100 * r["share"] for r in rs], [r["cost"] for r in rs], s=10, alpha=0.35,
-                   color=col)
+        shown = {"robust_exact": "robust, robust_risk=exact"}.get(n, n)
+        label = f"{'--min-robustness ' + n[2:] if n in ramp else shown} ({len(rs)} seed" \
+                f"{'s' * (len(rs) != 1)})"
+        if c[0] > COST_TOP:  # off the axis: a marker at the edge, its cost written beside it
+            ax.scatter([s[0]], [COST_TOP - 0.01], marker=mark, color=col, s=40,
+                       label=f"{label}, cost {c[0]:.2f}")
+            ax.annotate(f"{n}: cost {c[0]:.2f}", (s[0], COST_TOP - 0.01), fontsize=7,
+                        xytext=(5, -10), textcoords="offset points")
+            continue
+        ax.scatter([100 * r["share"] for r in rs], [min(r["cost"], COST_TOP) for r in rs],
+                   s=10, alpha=0.35, color=col, marker=mark)
         ax.errorbar([s[0]], [c[0]], xerr=[[s[0] - s[1]], [s[2] - s[0]]],
-                    yerr=[[c[0] - c[1]], [c[2] - c[0]]], fmt="o", color=col, capsize=3,
-                    label=f"{n} ({len(rs)} seed{'s' * (len(rs) != 1)})")
+                    yerr=[[c[0] - c[1]], [c[2] - c[0]]], fmt=mark, color=col, capsize=3,
+                    markersize=6, label=label)
+    ax.set_ylim(0.25, COST_TOP)
+    ax.set_xlim(right=100.5)
     ax.set_xlabel(f"held-out robustness: share of {check_num} fresh robots walked (%)")
     ax.set_ylabel("exact-model cost, eq. 12 (nominal = 1)")
     ax.set_title("pick your point: cost against robustness (median, IQR over seeds)")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
+    ax.legend(fontsize=7.5, loc="upper left", framealpha=0.9)
     save_figure(fig, path)
-    plt.close(fig)
 
 
 def main() -> int:
@@ -196,13 +251,23 @@ def main() -> int:
     rows: list[dict] = []
     if not a.report_only:
         tasks = [(n, args, s) for n, args, k in _designs(a) for s in range(k)]
-        print(f"{len(tasks)} runs, {a.jobs} at a time, {threads} threads each", flush=True)
+        cores = None
+        if a.pin:
+            have = sorted(os.sched_getaffinity(0))
+            if len(have) < a.jobs * threads:
+                raise SystemExit(f"--pin: {a.jobs} jobs x {threads} threads need "
+                                 f"{a.jobs * threads} cores, this process has {len(have)}")
+            cores = queue.Queue()
+            for j in range(a.jobs):
+                cores.put(set(have[j * threads:(j + 1) * threads]))
+        print(f"{len(tasks)} runs, {a.jobs} at a time, {threads} threads each"
+              f"{' (each pinned to cores of its own)' * bool(a.pin)}", flush=True)
         t0 = time.perf_counter()
         with ThreadPoolExecutor(max(1, a.jobs)) as pool, \
                 open(out / "front.csv", "w", newline="") as fh:
             w = csv.DictWriter(fh, FIELDS)
             w.writeheader()
-            futures = [pool.submit(_run, a, n, args, s, env) for n, args, s in tasks]
+            futures = [pool.submit(_run, a, n, args, s, env, cores) for n, args, s in tasks]
             for f in as_completed(futures):  # each row as it comes: a stopped study keeps them
                 r = f.result()
                 rows.append(r)
@@ -215,9 +280,11 @@ def main() -> int:
     else:
         for path in [out / "front.csv", *map(Path, a.add)]:
             rows += _read(path)
+    layout = ("the runs' machine and layout: where the study says" if a.report_only else
+              f"{os.cpu_count()} CPU threads, {a.jobs} run(s) at a time, {threads} thread(s) "
+              f"each{', pinned' * bool(a.pin)}")
     lines = [f"Each gait on the same {a.check_num} held-out robots (check seed 12345); "
-             f"{os.cpu_count()} CPU threads, {a.jobs} run(s) at a time, {threads} thread(s) "
-             f"each.", "", *_table(rows)]
+             f"{layout}.", "", *_table(rows)]
     (out / "front.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     _figure(rows, out / "front.png", a.check_num)

@@ -144,3 +144,27 @@ def test_robustness_study_quick(tmp_path):
     assert 0 <= row["ci95"][0] <= row["success_rate"] <= row["ci95"][1] <= 1
     assert row["exact_cost"] == pytest.approx(1.0, abs=1e-5)  # the nominal normalizes eq. 12
     assert (tmp_path / "robustness.png").exists()
+
+
+def test_robust_front_reports_the_committed_study(tmp_path, monkeypatch):
+    """robust_front.py --report-only on the committed study (docs/results.md section 10): the
+    table it makes is the committed front.md, its medians are numpy's of the CSV rows, its
+    designs come in order (the R levels rising, then the presets and the nominal gait), and the
+    figure is written."""
+    import shutil
+    import sys
+
+    data = Path(__file__).resolve().parents[1] / "docs" / "data" / "robust_front"
+    shutil.copy(data / "front.csv", tmp_path / "front.csv")
+    monkeypatch.setattr(sys, "argv", ["robust_front.py", "--out", str(tmp_path), "--report-only",
+                                      "--add", str(data / "presets.csv"),
+                                      "--add", str(data / "robust_exact.csv")])
+    assert _main("robust_front")() == 0
+    table = (tmp_path / "front.md").read_text()
+    assert table == (data / "front.md").read_text()
+    designs = [line.split("|")[1].strip() for line in table.splitlines()[4:]]
+    assert designs == ["R=0.8", "R=0.9", "R=0.95", "R=0.98", "R=0.99", "best", "robust",
+                       "robust_exact", "nominal"]
+    best = [float(r["cost"]) for r in _rows(data / "presets.csv") if r["design"] == "best"]
+    assert f"| best | {len(best)} | {np.median(best):.3f} [" in table
+    assert (tmp_path / "front.png").stat().st_size > 5000
