@@ -43,6 +43,7 @@ def run(argv: list[str] | None = None) -> int:
     :func:`edagait_jax.cli.main`, or 130 with one line on stderr for a Ctrl-C during the
     imports (also one that the imported code swallowed, or turned into another error)."""
     noted: list[int] = []
+    _headless_gl(sys.argv[1:] if argv is None else argv)
     with _starting(noted):
         from edagait_jax.cli import main as cli_main
     if noted:
@@ -60,6 +61,7 @@ def package_imports():
         yield
         return
     noted: list[int] = []
+    _headless_gl(sys.argv[1:])
     with _starting(noted):
         yield
     if noted:
@@ -67,6 +69,20 @@ def package_imports():
             with contextlib.suppress(OSError, AttributeError, ValueError):
                 stream.flush()
         os._exit(INTERRUPTED)
+
+
+def _headless_gl(argv: list[str]) -> None:
+    """``MUJOCO_GL=egl`` on Linux where the user set none, before mujoco is imported, except
+    for ``edagait view`` (the interactive viewer's window is GLFW's): egl is the backend the
+    command line renders with anyway (:func:`edagait_jax.runs.video.select_gl_backend`), and
+    unlike mujoco's default (glfw) its import starts no child process. pyGLFW's import runs a
+    ``python -c`` probe of every libglfw it finds; a Ctrl-C in the imports ended this process
+    under the probe, which then printed a BrokenPipeError traceback (or, with the Ctrl-C of a
+    terminal, which reaches the whole process group, a KeyboardInterrupt one)."""
+    words = [w for w in argv if not w.startswith("-")]
+    if (sys.platform.startswith("linux") and not os.environ.get("MUJOCO_GL")
+            and words[:1] != ["view"]):
+        os.environ["MUJOCO_GL"] = "egl"
 
 
 def _started_as_cli_module() -> bool:

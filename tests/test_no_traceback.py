@@ -297,15 +297,17 @@ def test_ctrl_c_during_the_imports_of_python_m_edagait_jax_cli(delay_s, tmp_path
     (site / "sitecustomize.py").write_text(
         f"import sys; sys.stderr.write({STARTED!r} + '\\n'); sys.stderr.flush()\n")
     env = dict(_env(), PYTHONPATH=f"{site}{os.pathsep}{REPO}")
+    env.pop("MUJOCO_GL", None)  # the default backend
     work = tmp_path / "work"
     work.mkdir()
     rc, out, err = _interrupted_after_start(
         [sys.executable, "-m", "edagait_jax.cli", "evaluate", "--nominal", "--no-check"],
         delay_s, env, work)
     assert rc == 130, err
-    lines = [ln for ln in _lines(err) if ln != STARTED]  # a child the imports ran says it too
-    assert lines in (["edagait: interrupted while starting (nothing was done)"],
-                     ["edagait: interrupted"]), err  # in the imports, or just after them
+    # the sitecustomize speaks in every Python process: no child process runs in the imports
+    # (mujoco's default glfw backend started a probe whose traceback followed the one line)
+    assert _lines(err) in (["edagait: interrupted while starting (nothing was done)"],
+                           ["edagait: interrupted"]), err  # in the imports, or just after them
     assert "Traceback" not in err and list(work.iterdir()) == []
 
 
@@ -430,3 +432,22 @@ def test_with_an_invalid_mujoco_gl_the_package_imports_and_only_rendering_refuse
     assert warning.startswith("edagait: warning: MUJOCO_GL='foo' ignored"), warning
     assert error.startswith("edagait: error: MUJOCO_GL='foo' is invalid"), error
     assert figure.is_file() and not clip.exists()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="egl is Linux's")
+def test_the_command_line_imports_mujoco_with_egl_unless_told(monkeypatch):
+    """The command line sets ``MUJOCO_GL=egl`` before mujoco is imported where the user set
+    none (mujoco's default, glfw, starts a probe process in its import), keeps the user's
+    value, and leaves the variable alone for ``edagait view`` (GLFW's window)."""
+    import edagait
+
+    for argv, before, after in ((["optimize", "--quick"], None, "egl"),
+                                (["--no-progress", "sweep"], "", "egl"),
+                                (["optimize"], "osmesa", "osmesa"),
+                                (["view", "g.json"], None, None)):
+        if before is None:
+            monkeypatch.delenv("MUJOCO_GL", raising=False)
+        else:
+            monkeypatch.setenv("MUJOCO_GL", before)
+        edagait._headless_gl(argv)
+        assert os.environ.get("MUJOCO_GL") == after, argv
