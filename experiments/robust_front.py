@@ -15,7 +15,8 @@ stream, seed 12345, ``--check-num`` robots, never a training or certification ro
 * ``best`` and ``robust``: the two presets as they ship;
 * ``nominal``: the nominal gait (one check; cost 1 by construction);
 * ``robust_exact`` (only when named in ``--designs``): the robust preset ranked by the exact
-  model's cost among gaits feasible on its 8 redrawn robots (``objective.robust_risk=exact``).
+  model's cost among gaits feasible on its 8 redrawn robots (``objective.robust_risk=exact``),
+  and ``robust_exact_300`` (named only too), the same at 300 generations.
 
 Each run's exact-model cost, held-out share, certificate and wall time (the whole process:
 start-up, search, certificate and the held-out check) go to
@@ -68,7 +69,7 @@ def _parse() -> argparse.Namespace:
                     help="pin each run to cores of its own (--threads of them; Linux), so that "
                          "runs side by side each time on that many cores")
     ap.add_argument("--generations", type=int, default=None,
-                    help="override every design's generations (a smoke test)")
+                    help="override every design's generations (a longer budget, or a smoke test)")
     ap.add_argument("--population", type=int, default=None, help="override P (a smoke test)")
     ap.add_argument("--report-only", action="store_true",
                     help="no runs: the table and figure of OUT/front.csv and of any --add CSV")
@@ -89,8 +90,12 @@ def _designs(a: argparse.Namespace) -> list[tuple[str, list[str], int]]:
             ("nominal", [], 1),
             # named only: the robust preset ranked by the exact model's cost, its 8 redrawn
             # robots a constraint (objective.robust_risk = exact)
-            ("robust_exact", ["--preset", "robust", "--set", "objective.robust_risk=exact"], ps)]
-    keep = set(a.designs.split(",")) if a.designs else {n for n, *_ in out} - {"robust_exact"}
+            ("robust_exact", ["--preset", "robust", "--set", "objective.robust_risk=exact"], ps),
+            # and the same at 300 generations (12,000 evaluations), where its curve still falls
+            ("robust_exact_300", ["--preset", "robust", "--set", "objective.robust_risk=exact",
+                                  "--generations", "300"], ps)]
+    named = {"robust_exact", "robust_exact_300"}
+    keep = set(a.designs.split(",")) if a.designs else {n for n, *_ in out} - named
     return [d for d in out if d[0] in keep]
 
 
@@ -165,12 +170,12 @@ def _order(rows: list[dict]) -> list[str]:
     """The designs of ``rows``: the R levels rising, then the presets, the nominal gait, and
     any other design in the order met."""
     names = list(dict.fromkeys(r["design"] for r in rows))
-    rank = {"best": 1, "robust": 2, "robust_exact": 3, "nominal": 4}
+    rank = {"best": 1, "robust": 2, "robust_exact": 3, "robust_exact_300": 4, "nominal": 5}
 
     def key(n):
         if n.startswith("R="):
             return (0, float(n[2:]))
-        return (rank.get(n, 5), names.index(n))
+        return (rank.get(n, 6), names.index(n))
 
     return sorted(names, key=key)
 
@@ -198,7 +203,8 @@ def _table(rows: list[dict]) -> list[str]:
 
 GOAL = (0.30, 98.0)  # the issue's target: exact-model cost <= 0.30 at >= 98 % held out
 PRESET_STYLE = {"best": ("tab:red", "s"), "robust": ("tab:blue", "D"),
-                "robust_exact": ("tab:purple", "P"), "nominal": ("0.4", "^")}
+                "robust_exact": ("tab:purple", "P"), "robust_exact_300": ("tab:green", "X"),
+                "nominal": ("0.4", "^")}
 COST_TOP = 0.65  # the axis' top: a design above it (the nominal gait, cost 1) is drawn at the edge
 
 
@@ -217,7 +223,8 @@ def _figure(rows: list[dict], path: Path, check_num: int) -> None:
         col, mark = (ramp[n], "o") if n in ramp else PRESET_STYLE.get(n, ("k", "o"))
         c = median_iqr([r["cost"] for r in rs])
         s = median_iqr([100 * r["share"] for r in rs])
-        shown = {"robust_exact": "robust, robust_risk=exact"}.get(n, n)
+        shown = {"robust_exact": "robust, robust_risk=exact",
+                 "robust_exact_300": "robust, robust_risk=exact, 300 generations"}.get(n, n)
         label = f"{'--min-robustness ' + n[2:] if n in ramp else shown} ({len(rs)} seed" \
                 f"{'s' * (len(rs) != 1)})"
         if c[0] > COST_TOP:  # off the axis: a marker at the edge, its cost written beside it
