@@ -72,8 +72,9 @@ def package_imports():
 
 
 def _headless_gl(argv: list[str]) -> None:
-    """``MUJOCO_GL=egl`` on Linux where the user set none, before mujoco is imported, except
-    for ``edagait view`` (the interactive viewer's window is GLFW's): egl is the backend the
+    """``MUJOCO_GL=egl`` on Linux where the user set none and mujoco is not imported yet (a
+    process that imported it keeps its backend), except for ``edagait view`` (the interactive
+    viewer's window is GLFW's): egl is the backend the
     command line renders with anyway (:func:`edagait_jax.runs.video.select_gl_backend`), and
     unlike mujoco's default (glfw) its import starts no child process. pyGLFW's import runs a
     ``python -c`` probe of every libglfw it finds; a Ctrl-C in the imports ended this process
@@ -81,7 +82,7 @@ def _headless_gl(argv: list[str]) -> None:
     terminal, which reaches the whole process group, a KeyboardInterrupt one)."""
     words = [w for w in argv if not w.startswith("-")]
     if (sys.platform.startswith("linux") and not os.environ.get("MUJOCO_GL")
-            and words[:1] != ["view"]):
+            and words[:1] != ["view"] and "mujoco" not in sys.modules):
         os.environ["MUJOCO_GL"] = "egl"
 
 

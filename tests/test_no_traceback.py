@@ -438,9 +438,20 @@ def test_with_an_invalid_mujoco_gl_the_package_imports_and_only_rendering_refuse
 def test_the_command_line_imports_mujoco_with_egl_unless_told(monkeypatch):
     """The command line sets ``MUJOCO_GL=egl`` before mujoco is imported where the user set
     none (mujoco's default, glfw, starts a probe process in its import), keeps the user's
-    value, and leaves the variable alone for ``edagait view`` (GLFW's window)."""
+    value, and leaves the variable alone for ``edagait view`` (GLFW's window) and in a process
+    that imported mujoco already (its GL backend is chosen: this test's own, where the command
+    line runs in-process)."""
+    import mujoco  # noqa: F401
+
     import edagait
 
+    # setenv first: it records the variable as it was, for the end of the test (a delenv of an
+    # unset variable records nothing, and _headless_gl sets it behind monkeypatch's back)
+    monkeypatch.setenv("MUJOCO_GL", "")
+    monkeypatch.delenv("MUJOCO_GL")
+    edagait._headless_gl(["optimize"])
+    assert "MUJOCO_GL" not in os.environ  # mujoco is imported here
+    monkeypatch.delitem(sys.modules, "mujoco")  # as in a fresh process
     for argv, before, after in ((["optimize", "--quick"], None, "egl"),
                                 (["--no-progress", "sweep"], "", "egl"),
                                 (["optimize"], "osmesa", "osmesa"),
