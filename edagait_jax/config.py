@@ -434,25 +434,28 @@ PRESETS: dict[str, RunConfig] = {
     # halves (0.151) and robustness halves with it (41 %), by 16,000 it has converged (0.126,
     # 12 %). A longer budget is `--generations`; for a real robot, "robust".
     "best": RunConfig(eda=EDAConfig(strategy="cma_es", generations=100, backend="mujoco")),
-    # For a real robot (docs/results.md section 9, experiments/robust_preset_study.py): the
-    # best preset's CMA-ES for 200 generations (8,000 evaluations), ranked by eq. 12 averaged
-    # over 8 perturbed robots redrawn every generation (objective.robust_redraw), with the robust
+    # For a real robot (docs/results.md sections 9 and 10): the best preset's CMA-ES for 200
+    # generations (8,000 evaluations) over 8 perturbed robots redrawn every generation
+    # (objective.robust_redraw), ranked by the exact model's eq. 12 among the gaits feasible on
+    # all 8 (objective.robust_risk = "exact"; any other gait is infeasible), with the robust
     # long-replay confirmation: a gait becomes the best so far only if it walks the 100-step
     # replay on the exact model and on 32 perturbed robots (objective.confirm_robots). 32, not
-    # 16: on the same 6 seeds, 32 robots raised every seed's robustness on the 1,000-robot check
-    # (median 99.6 % against 96.7 %) at the same median cost (0.371 against 0.369), for about
-    # 15 % more wall time; a gait at 95 % passes 16 robots with probability 44 %, 32 with 19 %.
-    # Re-chosen from the cost-robustness front (docs/results.md section 10; 1,000 held-out
-    # robots, 5 seeds a level, 10 this preset): the best preset's search with --min-robustness
-    # R certifies R = 0.8 and 0.9 every time (0.321 at 89.9 %, 0.333 at 92.9 %) but 2 of 5 runs
-    # at 0.95 and none at 0.98 or 0.99 (medians 88.9 and 81.1 %); this preset, 0.416 at
-    # 99.3 %, is the one design whose median reaches 98 %. So it stays the high-robustness point
-    # and --min-robustness 0.8-0.9 the cheaper ones ("pick your point" in the README).
-    # objective.robust_risk = "exact" (the exact model's cost ranks, the robots constrain) gave
-    # 0.303 at 99.2 % on 9 seeds (section 10): the next robust preset (switching moves the
-    # fingerprint's robust-preset runs and section 9's figures: a round of its own).
+    # 16 (measured with the mean risk, section 9): on the same 6 seeds 32 robots raised every
+    # seed's robustness on the 1,000-robot check (median 99.6 % against 96.7 %) at the same
+    # median cost; a gait at 95 % passes 16 robots with probability 44 %, 32 with 19 %.
+    # The risk was re-chosen from the cost-robustness front (section 10; 1,000 held-out robots): on
+    # 10 seeds "exact" hands over 0.304 [0.298, 0.307] at 99.2 % [98.8, 99.7], against 0.416 [0.391,
+    # 0.482] at 99.3 % for "mean", eq. 12 averaged over the robots (this preset before, 10 seeds):
+    # the same robustness at about 0.11 less cost, for about 1.4x the wall time (276 s, 9 seeds,
+    # against 196 s a run alone on the same 2-core EPYC). The mean also ranks by the robots' own
+    # costs (a heavier robot needs more torque), which are not the gait's. The best preset's search
+    # with --min-robustness R certifies R = 0.8 and 0.9 every time (0.321 at 89.9 %, 0.333 at 92.9
+    # %) but 2 of 5 runs at 0.95 and none at 0.98 or 0.99: those are the cheaper points ("pick your
+    # point" in the README), this preset the one for 98 % and more. 300 generations lower the cost
+    # further (its curve still falls) but took over 10 minutes a run on a 2-core machine (section
+    # 10), so the preset keeps 200.
     "robust": RunConfig(objective=ObjectiveConfig(robust_models=8, robust_redraw=True,
-                                                  confirm_robots=32),
+                                                  robust_risk="exact", confirm_robots=32),
                         eda=EDAConfig(strategy="cma_es", generations=200, backend="mujoco")),
 }
 

@@ -9,14 +9,15 @@ Every run is ``edagait optimize`` (a process of its own, so runs go side by side
 stream, seed 12345, ``--check-num`` robots, never a training or certification robot):
 
 * ``R=<r>``: the search of ``--search`` (``best``: the best preset, CMA-ES ranked by the exact
-  model; ``robust``: the robust preset's ranking over 8 redrawn robots, without its fixed
+  model; ``robust``: the robust preset's search over 8 redrawn robots, without its fixed
   32-robot confirmation) with ``--min-robustness r``: the gait handed over is the cheapest the
   run certified (one-sided 95 % lower bound of its share of fresh robots >= r);
-* ``best`` and ``robust``: the two presets as they ship;
+* ``best`` and ``robust``: the two presets as they ship (``robust`` ranks by the exact model's
+  cost among the gaits feasible on its 8 redrawn robots, ``objective.robust_risk=exact``);
+* ``robust_mean``: the robust preset ranked by the mean of eq. 12 over its 8 robots instead
+  (``objective.robust_risk=mean``, the earlier robust preset: CHANGELOG.md);
 * ``nominal``: the nominal gait (one check; cost 1 by construction);
-* ``robust_exact`` (only when named in ``--designs``): the robust preset ranked by the exact
-  model's cost among gaits feasible on its 8 redrawn robots (``objective.robust_risk=exact``),
-  and ``robust_exact_300`` (named only too), the same at 300 generations.
+* ``robust_300`` (only when named in ``--designs``): the robust preset at 300 generations.
 
 Each run's exact-model cost, held-out share, certificate and wall time (the whole process:
 start-up, search, certificate and the held-out check) go to
@@ -87,14 +88,11 @@ def _designs(a: argparse.Namespace) -> list[tuple[str, list[str], int]]:
     out = [(f"R={r:g}", [*search, "--min-robustness", f"{r:g}"], a.seeds)
            for r in (float(v) for v in a.levels.split(","))]
     out += [("best", ["--preset", "best"], ps), ("robust", ["--preset", "robust"], ps),
+            ("robust_mean", ["--preset", "robust", "--set", "objective.robust_risk=mean"], ps),
             ("nominal", [], 1),
-            # named only: the robust preset ranked by the exact model's cost, its 8 redrawn
-            # robots a constraint (objective.robust_risk = exact)
-            ("robust_exact", ["--preset", "robust", "--set", "objective.robust_risk=exact"], ps),
-            # and the same at 300 generations (12,000 evaluations), where its curve still falls
-            ("robust_exact_300", ["--preset", "robust", "--set", "objective.robust_risk=exact",
-                                  "--generations", "300"], ps)]
-    named = {"robust_exact", "robust_exact_300"}
+            # named only: 12,000 evaluations, where the robust preset's curve still falls
+            ("robust_300", ["--preset", "robust", "--generations", "300"], ps)]
+    named = {"robust_300"}
     keep = set(a.designs.split(",")) if a.designs else {n for n, *_ in out} - named
     return [d for d in out if d[0] in keep]
 
@@ -170,7 +168,7 @@ def _order(rows: list[dict]) -> list[str]:
     """The designs of ``rows``: the R levels rising, then the presets, the nominal gait, and
     any other design in the order met."""
     names = list(dict.fromkeys(r["design"] for r in rows))
-    rank = {"best": 1, "robust": 2, "robust_exact": 3, "robust_exact_300": 4, "nominal": 5}
+    rank = {"best": 1, "robust_mean": 2, "robust": 3, "robust_300": 4, "nominal": 5}
 
     def key(n):
         if n.startswith("R="):
@@ -203,7 +201,7 @@ def _table(rows: list[dict]) -> list[str]:
 
 GOAL = (0.30, 98.0)  # the issue's target: exact-model cost <= 0.30 at >= 98 % held out
 PRESET_STYLE = {"best": ("tab:red", "s"), "robust": ("tab:blue", "D"),
-                "robust_exact": ("tab:purple", "P"), "robust_exact_300": ("tab:green", "X"),
+                "robust_mean": ("tab:purple", "P"), "robust_300": ("tab:green", "X"),
                 "nominal": ("0.4", "^")}
 COST_TOP = 0.65  # the axis' top: a design above it (the nominal gait, cost 1) is drawn at the edge
 
@@ -223,8 +221,8 @@ def _figure(rows: list[dict], path: Path, check_num: int) -> None:
         col, mark = (ramp[n], "o") if n in ramp else PRESET_STYLE.get(n, ("k", "o"))
         c = median_iqr([r["cost"] for r in rs])
         s = median_iqr([100 * r["share"] for r in rs])
-        shown = {"robust_exact": "robust, robust_risk=exact",
-                 "robust_exact_300": "robust, robust_risk=exact, 300 generations"}.get(n, n)
+        shown = {"robust_mean": "robust, robust_risk=mean (earlier preset)",
+                 "robust_300": "robust, 300 generations"}.get(n, n)
         label = f"{'--min-robustness ' + n[2:] if n in ramp else shown} ({len(rs)} seed" \
                 f"{'s' * (len(rs) != 1)})"
         if c[0] > COST_TOP:  # off the axis: a marker at the edge, its cost written beside it
