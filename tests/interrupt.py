@@ -9,6 +9,12 @@ from collections.abc import Callable
 def sigint_when(proc: subprocess.Popen, ready: Callable[[], bool], timeout: float = 120) -> str:
     """Waits until ``ready()`` (or ``timeout`` s), sends SIGINT to the still-running ``proc``,
     and returns its stderr; the process is killed if it outlives the test."""
+    return interrupted(proc, ready, timeout)[1]
+
+
+def interrupted(proc: subprocess.Popen, ready: Callable[[], bool], timeout: float = 120
+                ) -> tuple[str, str]:
+    """:func:`sigint_when`, returning ``(stdout, stderr)``."""
     try:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline and proc.poll() is None:
@@ -17,9 +23,9 @@ def sigint_when(proc: subprocess.Popen, ready: Callable[[], bool], timeout: floa
             time.sleep(0.02)
         assert proc.poll() is None, "the run ended before it could be interrupted"
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
+        out, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    return err
+    return out, err

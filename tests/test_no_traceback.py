@@ -31,6 +31,7 @@ import time
 from pathlib import Path
 
 import pytest
+from interrupt import interrupted
 
 from edagait_jax.cli import main
 
@@ -261,15 +262,13 @@ def _interrupted_after_start(cmd: list[str], delay_s: float, env: dict, cwd: Pat
     later; ``(status, stdout, the rest of stderr)``."""
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=env, cwd=cwd)
-    try:
+
+    def started() -> bool:
         assert proc.stderr.readline().strip() == STARTED
         time.sleep(delay_s)
-        proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        return True
+
+    out, err = interrupted(proc, started)
     return proc.returncode, out, err
 
 
@@ -377,16 +376,13 @@ def test_ctrl_c_during_the_work_of_the_console_script(tmp_path):
                              "--generations", "1000", "--out", str(run)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=_env(), cwd=REPO)
-    try:
+
+    def working() -> bool:
         assert proc.stderr.readline().strip() == "test: imported"
         time.sleep(2.0)
-        assert proc.poll() is None, "the run ended before it could be interrupted"
-        proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        return True
+
+    out, err = interrupted(proc, working)
     assert proc.returncode == 130, err
     lines = _lines(err)
     assert len(lines) == 1 and lines[0].startswith("edagait: interrupted"), err
