@@ -22,7 +22,7 @@ import numpy as np
 
 from edagait_jax.biped.gait import GaitConfig
 from edagait_jax.biped.spec import BipedSpec
-from edagait_jax.objective.risk import EXACT, RISKS, aggregate
+from edagait_jax.objective.risk import EXACT, NAMES, aggregate
 from edagait_jax.robots import REDRAW_STREAM, Perturbations, Robots, check_robots, sample
 from edagait_jax.sim.replay import Replay
 
@@ -55,8 +55,8 @@ class RobustProblem:
         if not problem.simulator.supports_robots:
             raise ValueError("the robust evaluation runs on the native backend or on MJX's "
                              "lockstep evaluation (eda.segments = 1)")
-        if risk not in RISKS and risk != EXACT:
-            raise ValueError(f"risk must be one of {', '.join((*RISKS, EXACT))}, got {risk!r}")
+        if risk not in NAMES:
+            raise ValueError(f"risk must be one of {', '.join(NAMES)}, got {risk!r}")
         self.problem, self.risk, self.level = problem, risk, level
         self.robots = robots
         self._redraw, self._redraw_seed = redraw, redraw_seed

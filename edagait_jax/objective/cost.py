@@ -22,10 +22,10 @@ import math
 import jax.numpy as jnp
 
 from edagait_jax.objective.bands import FEASIBLE_CAP, INFEASIBLE
+from edagait_jax.objective.risk import NAMES as ROBUST_RISKS
 
 UNSTABLE_VIOLATION = 1.0e3  # a simulator blow-up: worse than any fall
 ZC_SUPPORTS = ("contact", "schedule")
-ROBUST_RISKS = ("mean", "cvar", "worst", "exact")
 # The sections of ObjectiveConfig: who reads each field. The "objective" fields are the physics
 # of a gait's metrics and eq. 12 (what a simulator's compiled programs depend on); the others
 # are read only by the search around it (the long-replay confirmation and its certification,

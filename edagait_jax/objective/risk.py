@@ -13,7 +13,7 @@ worst fitness (the exact model's included). It takes the exact model's ``(fitnes
 [P])`` as ``exact``.
 
 A new risk measure of the K costs is one entry of :data:`RISKS` (a function ``costs [P, K],
-level -> [P]``) and its name in ``ObjectiveConfig``'s accepted list.
+level -> [P]``); :data:`NAMES`, what ``ObjectiveConfig.robust_risk`` accepts, follows.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ import numpy as np
 
 from edagait_jax.objective.bands import INFEASIBLE
 
-__all__ = ["EXACT", "RISKS", "aggregate"]
+__all__ = ["EXACT", "NAMES", "RISKS", "aggregate"]
 
 
 def _mean(cost, level):
@@ -47,6 +47,8 @@ def _cvar(cost, level):
 RISKS = {"mean": _mean, "cvar": _cvar, "worst": _worst}
 #: The exact model's cost, the K robots a constraint (module docstring).
 EXACT = "exact"
+#: Every risk :func:`aggregate` takes (``ObjectiveConfig.robust_risk``'s accepted values).
+NAMES = (*RISKS, EXACT)
 
 
 def aggregate(fit, cost, risk: str = "mean", level: float = 0.75, exact=None
@@ -54,8 +56,8 @@ def aggregate(fit, cost, risk: str = "mean", level: float = 0.75, exact=None
     """``fit, cost [P, K]`` -> ``(fitness [P] float32, risk cost [P], feasible share [P])``
     (module docstring); ``exact``: the exact model's ``(fitness [P], cost [P])``, for
     :data:`EXACT`."""
-    if risk not in RISKS and risk != EXACT:
-        raise ValueError(f"risk must be one of {(*RISKS, EXACT)}, got {risk!r}")
+    if risk not in NAMES:
+        raise ValueError(f"risk must be one of {NAMES}, got {risk!r}")
     fit = np.asarray(fit, np.float64)
     cost = np.asarray(cost, np.float64)
     feasible = fit < INFEASIBLE
