@@ -434,8 +434,8 @@ PRESETS: dict[str, RunConfig] = {
     # halves (0.151) and robustness halves with it (41 %), by 16,000 it has converged (0.126,
     # 12 %). A longer budget is `--generations`; for a real robot, "robust".
     "best": RunConfig(eda=EDAConfig(strategy="cma_es", generations=100, backend="mujoco")),
-    # For a real robot (docs/results.md sections 9 and 10): the best preset's CMA-ES for 200
-    # generations (8,000 evaluations) over 8 perturbed robots redrawn every generation
+    # For a real robot (docs/results.md sections 9 and 10): the best preset's CMA-ES for 300
+    # generations (12,000 evaluations) over 8 perturbed robots redrawn every generation
     # (objective.robust_redraw), ranked by the exact model's eq. 12 among the gaits feasible on
     # all 8 (objective.robust_risk = "exact"; any other gait is infeasible), with the robust
     # long-replay confirmation: a gait becomes the best so far only if it walks the 100-step
@@ -443,20 +443,26 @@ PRESETS: dict[str, RunConfig] = {
     # 16 (measured with the mean risk, section 9): on the same 6 seeds 32 robots raised every
     # seed's robustness on the 1,000-robot check (median 99.6 % against 96.7 %) at the same
     # median cost; a gait at 95 % passes 16 robots with probability 44 %, 32 with 19 %.
-    # The risk was re-chosen from the cost-robustness front (section 10; 1,000 held-out robots): on
-    # 10 seeds "exact" hands over 0.304 [0.298, 0.307] at 99.2 % [98.8, 99.7], against 0.416 [0.391,
-    # 0.482] at 99.3 % for "mean", eq. 12 averaged over the robots (this preset before, 10 seeds):
-    # the same robustness at about 0.11 less cost, for about 1.4x the wall time (276 s, 9 seeds,
-    # against 196 s a run alone on the same 2-core EPYC). The mean also ranks by the robots' own
-    # costs (a heavier robot needs more torque), which are not the gait's. The best preset's search
-    # with --min-robustness R certifies R = 0.8 and 0.9 every time (0.321 at 89.9 %, 0.333 at 92.9
-    # %) but 2 of 5 runs at 0.95 and none at 0.98 or 0.99: those are the cheaper points ("pick your
-    # point" in the README), this preset the one for 98 % and more. 300 generations lower the cost
-    # further (its curve still falls) but took over 10 minutes a run on a 2-core machine (section
-    # 10), so the preset keeps 200.
+    # The risk was chosen from the cost-robustness front (section 10; 1,000 held-out robots): on
+    # 10 seeds at 200 generations "exact" hands over 0.304 [0.298, 0.307] at 99.2 % [98.8, 99.7]
+    # against 0.416 [0.391, 0.482] at 99.3 % for "mean", eq. 12 averaged over the robots (the
+    # preset before): the same robustness at about 0.11 less cost. The mean also ranks by the
+    # robots' own costs (a heavier robot needs more torque), which are not the gait's.
+    # 300 generations, not 200: the curve still falls at 200 (the median best so far of the same
+    # 10 runs: 0.314 at 200, 0.294 at 250, 0.277 at 300). On one 16-core Xeon, 2 cores a run:
+    # 0.276 [0.260, 0.291] at 99.5 % [99.3, 99.8] (9 seeds ran to the end; the tenth was cut at
+    # generation 293 at 0.252), against 0.314 [0.307, 0.319] at 99.4 % at 200 generations, for
+    # 493 s [452, 553] a run against 347 s: section 10's goal (<= 0.30 at >= 98 % within 10
+    # minutes a run on 2 cores) on that machine. On a slower 2-core EPYC (Zen 1) one such run
+    # took 682 s (587 s of search, then a 1,000-robot check). `--generations 200` is the preset
+    # before, 1.4x faster.
+    # The best preset's search with --min-robustness R certifies R = 0.8 and 0.9 every time
+    # (0.321 at 89.9 %, 0.333 at 92.9 %) but 2 of 5 runs at 0.95 and none at 0.98 or 0.99:
+    # those are the cheaper, faster points ("pick your point" in the README), this preset the
+    # one for 98 % and more.
     "robust": RunConfig(objective=ObjectiveConfig(robust_models=8, robust_redraw=True,
                                                   robust_risk="exact", confirm_robots=32),
-                        eda=EDAConfig(strategy="cma_es", generations=200, backend="mujoco")),
+                        eda=EDAConfig(strategy="cma_es", generations=300, backend="mujoco")),
 }
 
 

@@ -13,11 +13,13 @@ stream, seed 12345, ``--check-num`` robots, never a training or certification ro
   32-robot confirmation) with ``--min-robustness r``: the gait handed over is the cheapest the
   run certified (one-sided 95 % lower bound of its share of fresh robots >= r);
 * ``best`` and ``robust``: the two presets as they ship (``robust`` ranks by the exact model's
-  cost among the gaits feasible on its 8 redrawn robots, ``objective.robust_risk=exact``);
-* ``robust_mean``: the robust preset ranked by the mean of eq. 12 over its 8 robots instead
-  (``objective.robust_risk=mean``, the earlier robust preset: CHANGELOG.md);
+  cost among the gaits feasible on its 8 redrawn robots, ``objective.robust_risk=exact``, for
+  300 generations);
+* ``robust_200``: the robust preset at 200 generations (the preset before it ran 300:
+  CHANGELOG.md);
+* ``robust_mean``: that 200-generation preset ranked by the mean of eq. 12 over its 8 robots
+  instead (``objective.robust_risk=mean``, the robust preset before it);
 * ``nominal``: the nominal gait (one check; cost 1 by construction);
-* ``robust_300`` (only when named in ``--designs``): the robust preset at 300 generations.
 
 Each run's exact-model cost, held-out share, certificate and wall time (the whole process:
 start-up, search, certificate and the held-out check) go to
@@ -61,7 +63,8 @@ def _parse() -> argparse.Namespace:
     ap.add_argument("--search", choices=("best", "robust"), default="best",
                     help="the search the R designs certify the gaits of")
     ap.add_argument("--designs", default=None,
-                    help="only these designs (comma-separated: R=0.9, best, robust, nominal)")
+                    help="only these designs (comma-separated: R=0.9, best, robust, robust_200, "
+                         "robust_mean, nominal)")
     ap.add_argument("--check-num", type=int, default=1000, help="held-out robots per gait")
     ap.add_argument("--jobs", type=int, default=1, help="runs side by side")
     ap.add_argument("--threads", type=int, default=None,
@@ -87,13 +90,12 @@ def _designs(a: argparse.Namespace) -> list[tuple[str, list[str], int]]:
     ps = a.preset_seeds or a.seeds
     out = [(f"R={r:g}", [*search, "--min-robustness", f"{r:g}"], a.seeds)
            for r in (float(v) for v in a.levels.split(","))]
+    before = ["--preset", "robust", "--generations", "200"]
     out += [("best", ["--preset", "best"], ps), ("robust", ["--preset", "robust"], ps),
-            ("robust_mean", ["--preset", "robust", "--set", "objective.robust_risk=mean"], ps),
-            ("nominal", [], 1),
-            # named only: 12,000 evaluations, where the robust preset's curve still falls
-            ("robust_300", ["--preset", "robust", "--generations", "300"], ps)]
-    named = {"robust_300"}
-    keep = set(a.designs.split(",")) if a.designs else {n for n, *_ in out} - named
+            ("robust_200", before, ps),
+            ("robust_mean", [*before, "--set", "objective.robust_risk=mean"], ps),
+            ("nominal", [], 1)]
+    keep = set(a.designs.split(",")) if a.designs else {n for n, *_ in out}
     return [d for d in out if d[0] in keep]
 
 
@@ -168,7 +170,7 @@ def _order(rows: list[dict]) -> list[str]:
     """The designs of ``rows``: the R levels rising, then the presets, the nominal gait, and
     any other design in the order met."""
     names = list(dict.fromkeys(r["design"] for r in rows))
-    rank = {"best": 1, "robust_mean": 2, "robust": 3, "robust_300": 4, "nominal": 5}
+    rank = {"best": 1, "robust_mean": 2, "robust_200": 3, "robust": 4, "nominal": 5}
 
     def key(n):
         if n.startswith("R="):
@@ -201,7 +203,7 @@ def _table(rows: list[dict]) -> list[str]:
 
 GOAL = (0.30, 98.0)  # the issue's target: exact-model cost <= 0.30 at >= 98 % held out
 PRESET_STYLE = {"best": ("tab:red", "s"), "robust": ("tab:blue", "D"),
-                "robust_mean": ("tab:purple", "P"), "robust_300": ("tab:green", "X"),
+                "robust_mean": ("tab:purple", "P"), "robust_200": ("tab:cyan", "X"),
                 "nominal": ("0.4", "^")}
 COST_TOP = 0.65  # the axis' top: a design above it (the nominal gait, cost 1) is drawn at the edge
 
@@ -221,8 +223,8 @@ def _figure(rows: list[dict], path: Path, check_num: int) -> None:
         col, mark = (ramp[n], "o") if n in ramp else PRESET_STYLE.get(n, ("k", "o"))
         c = median_iqr([r["cost"] for r in rs])
         s = median_iqr([100 * r["share"] for r in rs])
-        shown = {"robust_mean": "robust, robust_risk=mean (earlier preset)",
-                 "robust_300": "robust, 300 generations"}.get(n, n)
+        shown = {"robust_mean": "robust at 200 generations, robust_risk=mean",
+                 "robust_200": "robust at 200 generations"}.get(n, n)
         label = f"{'--min-robustness ' + n[2:] if n in ramp else shown} ({len(rs)} seed" \
                 f"{'s' * (len(rs) != 1)})"
         if c[0] > COST_TOP:  # off the axis: a marker at the edge, its cost written beside it
@@ -236,7 +238,7 @@ def _figure(rows: list[dict], path: Path, check_num: int) -> None:
         ax.errorbar([s[0]], [c[0]], xerr=[[s[0] - s[1]], [s[2] - s[0]]],
                     yerr=[[c[0] - c[1]], [c[2] - c[0]]], fmt=mark, color=col, capsize=3,
                     markersize=6, label=label)
-    ax.set_ylim(0.25, COST_TOP)
+    ax.set_ylim(0.24, COST_TOP)
     ax.set_xlim(right=100.5)
     ax.set_xlabel(f"held-out robustness: share of {check_num} fresh robots walked (%)")
     ax.set_ylabel("exact-model cost, eq. 12 (nominal = 1)")

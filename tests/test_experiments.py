@@ -158,13 +158,14 @@ def test_robust_front_reports_the_committed_study(tmp_path, monkeypatch):
     shutil.copy(data / "front.csv", tmp_path / "front.csv")
     monkeypatch.setattr(sys, "argv", ["robust_front.py", "--out", str(tmp_path), "--report-only",
                                       "--add", str(data / "presets.csv"),
+                                      "--add", str(data / "robust_200.csv"),
                                       "--add", str(data / "robust.csv")])
     assert _main("robust_front")() == 0
     table = (tmp_path / "front.md").read_text()
     assert table == (data / "front.md").read_text()
     designs = [line.split("|")[1].strip() for line in table.splitlines()[4:]]
     assert designs == ["R=0.8", "R=0.9", "R=0.95", "R=0.98", "R=0.99", "best", "robust_mean",
-                       "robust", "nominal"]
+                       "robust_200", "robust", "nominal"]
     best = [float(r["cost"]) for r in _rows(data / "presets.csv") if r["design"] == "best"]
     assert f"| best | {len(best)} | {np.median(best):.3f} [" in table
     assert (tmp_path / "front.png").stat().st_size > 5000

@@ -190,10 +190,10 @@ def _add_optimize(sub) -> None:
     o.add_argument("--preset", choices=sorted(PRESETS), default="paper",
                    help="base settings (paper: sample 40 keep 20, alpha 0.01, 200 generations, "
                         "under a minute on 2 cores; best: CMA-ES, 4,000 evaluations, its "
-                        "knee; robust: for a real robot, CMA-ES over perturbed robots, 4 to 9 "
-                        "minutes on 2 cores; every preset runs native MuJoCo on the host's "
-                        "threads, on a GPU machine too, where 40 gaits a generation are "
-                        "latency on the card: docs/gpu.md)")
+                        "knee; robust: for a real robot, CMA-ES over perturbed robots, 300 "
+                        "generations, 7 to 11 minutes on 2 cores; every preset runs native "
+                        "MuJoCo on the host's threads, on a GPU machine too, where 40 gaits a "
+                        "generation are latency on the card: docs/gpu.md)")
     _search_options(o)
     o.add_argument("--out", metavar="RUN_DIR", default=None,
                    help="run directory (default: runs/<timestamp>)")
