@@ -449,13 +449,12 @@ PRESETS: dict[str, RunConfig] = {
     # preset before): the same robustness at about 0.11 less cost. The mean also ranks by the
     # robots' own costs (a heavier robot needs more torque), which are not the gait's.
     # 300 generations, not 200: the curve still falls at 200 (the median best so far of the same
-    # 10 runs: 0.314 at 200, 0.294 at 250, 0.277 at 300). On one 16-core Xeon, 2 cores a run:
-    # 0.276 [0.260, 0.291] at 99.5 % [99.3, 99.8] (9 seeds ran to the end; the tenth was cut at
-    # generation 293 at 0.252), against 0.314 [0.307, 0.319] at 99.4 % at 200 generations, for
-    # 493 s [452, 553] a run against 347 s: section 10's goal (<= 0.30 at >= 98 % within 10
-    # minutes a run on 2 cores) on that machine. On a slower 2-core EPYC (Zen 1) one such run
-    # took 682 s (587 s of search, then a 1,000-robot check). `--generations 200` is the preset
-    # before, 1.4x faster.
+    # 10 runs: 0.314 at 200, 0.294 at 250, 0.277 at 300). 2 cores a run, 10 seeds (9 on a
+    # 16-core Xeon): 0.275 [0.260, 0.290] at 99.4 % [98.8, 99.8], against 0.314 [0.307, 0.319]
+    # at 99.4 % at 200 generations on the Xeon, for 499 s [454, 555] a run against 347 s: section
+    # 10's goal (<= 0.30 at >= 98 % within 10 minutes a run on 2 cores) on that machine. On a
+    # slower 2-core EPYC (Zen 1) a run takes 11-12 minutes (705 s and 682 s, each with a
+    # 1,000-robot check). `--generations 200` is the preset before, 1.4x faster.
     # The best preset's search with --min-robustness R certifies R = 0.8 and 0.9 every time
     # (0.321 at 89.9 %, 0.333 at 92.9 %) but 2 of 5 runs at 0.95 and none at 0.98 or 0.99:
     # those are the cheaper, faster points ("pick your point" in the README), this preset the
