@@ -9,6 +9,16 @@ program is written to it (device.enable_compile_cache), so a program that severa
 compile (the same model, gait and batch shape) is compiled once a session: most of the suite's
 time is XLA compiling. A test of the cache itself builds its own environment
 (tests/test_start.py, tests/test_reliability.py).
+
+XLA compiles the session's CPU programs with its backend (LLVM) at -O0
+(``EDAGAIT_TEST_XLA_FLAGS``, appended to ``XLA_FLAGS``; set it to an empty string to test at
+XLA's default): an MJX program compiles in about 60 % of the time (36 s -> 22 s measured on a
+2-core EPYC) and runs about 3x slower, which the suite's short rollouts do not feel. Every law is
+checked the same way: results compared bit for bit come from programs built with the same flags
+(the test session's subprocesses inherit them, or name them: EDAGAIT_TEST_XLA_FLAGS), and the
+tolerances against native MuJoCo hold at either level. The command lines that a few tests run
+with an environment of their own (test_start's fresh starts) compile at XLA's default.
+
 Ctrl-C is handled as in a terminal even when the suite was started with SIGINT ignored.
 """
 
@@ -25,6 +35,10 @@ else:
     _OWN_CACHE = None
 os.environ["JAX_COMPILATION_CACHE_DIR"] = os.environ[_CACHE_ENV]
 os.environ.pop("EDAGAIT_COMPILE_CACHE", None)  # the command line caches there too
+os.environ.setdefault("EDAGAIT_TEST_XLA_FLAGS", "--xla_backend_optimization_level=0")
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = " ".join(
+        f for f in (os.environ.get("XLA_FLAGS", ""), os.environ["EDAGAIT_TEST_XLA_FLAGS"]) if f)
 
 from edagait_jax import device  # noqa: E402  (after the environment: JAX reads it once)
 

@@ -342,7 +342,8 @@ def test_registry_traced_alpha_and_vmappable_hold(name):
     run = lambda k: run_scan(s, sphere, k, mean, 1.0, 8)[0].best_fitness
     batched = jax.jit(jax.vmap(run))(keys)
     alone = [float(jax.jit(run)(k)) for k in keys]
-    np.testing.assert_allclose(batched, alone, rtol=1e-5)
+    # Two programs, so float32 rounding apart (CMA-ES's 1.4e-5 relative at XLA -O0, the suite's)
+    np.testing.assert_allclose(batched, alone, rtol=3e-5)
 
 
 STRATEGY_KW_SMALL = {"pbilc": {"num_selected": 4}, "umda": {"num_selected": 4},

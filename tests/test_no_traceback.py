@@ -45,7 +45,7 @@ COMMANDS = ("optimize", "resume", "evaluate", "sweep", "compare", "render", "vie
 
 def _env() -> dict[str, str]:
     env = dict(os.environ, PYTHONPATH=str(REPO), JAX_PLATFORMS="cpu", EDAGAIT_COMPILE_CACHE="0")
-    env.pop("XLA_FLAGS", None)
+    env["XLA_FLAGS"] = os.environ.get("EDAGAIT_TEST_XLA_FLAGS", "")  # the session's level only
     return env
 
 

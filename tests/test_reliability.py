@@ -386,7 +386,7 @@ def host_objective(x):
 def _env():
     # No persistent compilation cache: every process starts as a fresh machine's would.
     env = dict(os.environ, PYTHONPATH=str(REPO), JAX_PLATFORMS="cpu", EDAGAIT_COMPILE_CACHE="0")
-    env.pop("XLA_FLAGS", None)
+    env["XLA_FLAGS"] = os.environ.get("EDAGAIT_TEST_XLA_FLAGS", "")  # the session's level only
     return env
 
 

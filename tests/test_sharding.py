@@ -89,7 +89,8 @@ def _child() -> None:
 
 @pytest.fixture(scope="module")
 def result() -> dict:
-    env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={NDEV}",
+    flags = os.environ.get("EDAGAIT_TEST_XLA_FLAGS", "")  # the test session's compile level
+    env = dict(os.environ, XLA_FLAGS=f"{flags} --xla_force_host_platform_device_count={NDEV}",
                JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT))
     proc = subprocess.run([sys.executable, __file__, "--child"], env=env, cwd=ROOT,
                           capture_output=True, text=True, timeout=600)
