@@ -15,7 +15,7 @@ XLA compiles the session's CPU programs with its backend (LLVM) at -O0
 XLA's default): an MJX program compiles in about 60 % of the time (36 s -> 22 s measured on a
 2-core EPYC) and runs about 3x slower, which the suite's short rollouts do not feel. Every law is
 checked the same way: results compared bit for bit come from programs built with the same flags
-(the test session's subprocesses inherit them, or name them: EDAGAIT_TEST_XLA_FLAGS), and the
+(the test session's subprocesses inherit them, or name them: tests/xla_level.py), and the
 tolerances against native MuJoCo hold at either level. The command lines that a few tests run
 with an environment of their own (test_start's fresh starts) compile at XLA's default.
 

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from xla_level import xla_flags
 
 ROOT = Path(__file__).resolve().parents[1]
 NPROC, LOCAL = 2, 2
@@ -100,8 +101,7 @@ def _free_port() -> int:
 @pytest.fixture(scope="module")
 def results() -> list[dict]:
     env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT),
-               XLA_FLAGS=f"{os.environ.get('EDAGAIT_TEST_XLA_FLAGS', '')} "
-                         f"--xla_force_host_platform_device_count={LOCAL}")
+               XLA_FLAGS=xla_flags(f"--xla_force_host_platform_device_count={LOCAL}"))
     port = _free_port()
     procs = [subprocess.Popen([sys.executable, __file__, "--child", str(i), str(port)], env=env,
                               cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import pytest
 from interrupt import interrupted
+from xla_level import xla_flags
 
 from edagait_jax.cli import main
 
@@ -45,7 +46,7 @@ COMMANDS = ("optimize", "resume", "evaluate", "sweep", "compare", "render", "vie
 
 def _env() -> dict[str, str]:
     env = dict(os.environ, PYTHONPATH=str(REPO), JAX_PLATFORMS="cpu", EDAGAIT_COMPILE_CACHE="0")
-    env["XLA_FLAGS"] = os.environ.get("EDAGAIT_TEST_XLA_FLAGS", "")  # the session's level only
+    env["XLA_FLAGS"] = xla_flags()  # the session's level only
     return env
 
 

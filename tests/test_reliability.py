@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from interrupt import sigint_when
+from xla_level import xla_flags
 
 from edagait_jax import eda, runs
 from edagait_jax.checkpoint import (
@@ -386,7 +387,7 @@ def host_objective(x):
 def _env():
     # No persistent compilation cache: every process starts as a fresh machine's would.
     env = dict(os.environ, PYTHONPATH=str(REPO), JAX_PLATFORMS="cpu", EDAGAIT_COMPILE_CACHE="0")
-    env["XLA_FLAGS"] = os.environ.get("EDAGAIT_TEST_XLA_FLAGS", "")  # the session's level only
+    env["XLA_FLAGS"] = xla_flags()  # the session's level only
     return env
 
 

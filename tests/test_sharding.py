@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from xla_level import xla_flags
 
 ROOT = Path(__file__).resolve().parents[1]
 NDEV = 4
@@ -89,8 +90,7 @@ def _child() -> None:
 
 @pytest.fixture(scope="module")
 def result() -> dict:
-    flags = os.environ.get("EDAGAIT_TEST_XLA_FLAGS", "")  # the test session's compile level
-    env = dict(os.environ, XLA_FLAGS=f"{flags} --xla_force_host_platform_device_count={NDEV}",
+    env = dict(os.environ, XLA_FLAGS=xla_flags(f"--xla_force_host_platform_device_count={NDEV}"),
                JAX_PLATFORMS="cpu", PYTHONPATH=str(ROOT))
     proc = subprocess.run([sys.executable, __file__, "--child"], env=env, cwd=ROOT,
                           capture_output=True, text=True, timeout=600)
