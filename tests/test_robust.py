@@ -254,6 +254,40 @@ def test_the_robustness_command(tmp_path, gaits, capsys):
         assert capsys.readouterr().err.count("\n") == 1
 
 
+def test_the_robustness_command_as_check_is_the_runs_check(tmp_path, gaits, capsys):
+    """`edagait robustness --as-check` replays on the robots of a run's robustness check: the
+    same robots and the same replay give the check's share, median and 10th percentile of the
+    steps walked (robust.check, what `optimize --check N` runs); the command's own draw is
+    another set of robots (here, a gait that falls on 4 of the check's 16 and on 2 of the
+    draw's: another share)."""
+    import json
+
+    from edagait_jax.cli import main
+    from edagait_jax.config import preset
+    from edagait_jax.runs.gaitfile import gait_document, write_gait
+
+    cfg = preset("paper")
+    x = gaits[0] + 0.03
+    path = tmp_path / "g.json"
+    write_gait(path, gait_document(cfg, x, source="test"))
+    o = cfg.objective
+    want = robust.check(cfg.spec, cfg.gait, x[None], 16, 12345, STEPS,
+                        height_ratio=o.fall_height_ratio, max_pitch=o.fall_pitch)[0]
+    assert 0 < want["share"] < 1  # a gait that falls on some robots: the law has teeth
+    got = {}
+    for flag in ([], ["--as-check"]):
+        assert main(["robustness", str(path), "--num", "16", "--steps", str(STEPS), "--json",
+                     *flag]) == 0
+        got[bool(flag)] = json.loads(capsys.readouterr().out)
+    g = got[True]["gaits"][0]
+    assert got[True]["as_check"] and not got[False]["as_check"]
+    assert g["success_rate"] == want["share"]
+    assert g["median_steps"] == want["median_steps"] and g["q10_steps"] == want["p10_steps"]
+    assert got[False]["gaits"][0]["success_rate"] != want["share"]
+    assert main(["robustness", str(path), "--num", "2", "--as-check", "--set", "mass=0.1"]) == 2
+    assert capsys.readouterr().err.count("\n") == 1
+
+
 @pytest.fixture(scope="module")
 def problem():
     prob = BipedProblem(backend="mujoco")

@@ -318,6 +318,8 @@ def cmd_robustness(args: argparse.Namespace, argv: list[str]) -> int:
     from edagait_jax.runs import robustness
 
     ranges = perturbation_ranges(args.set)
+    if args.as_check and args.set:
+        raise UsageError("--as-check: a run's check draws the default ranges; drop --set")
     if args.out is not None:
         out_path = Path(args.out)
         if out_path.suffix.lower() != ".png":
@@ -330,7 +332,8 @@ def cmd_robustness(args: argparse.Namespace, argv: list[str]) -> int:
         raise UsageError(str(e)) from None
     with progress.Phase("robustness", "replays") as report:
         result = robustness.robustness_of_files(args.gait, ranges, args.num, args.seed,
-                                                args.steps, on_progress=report)
+                                                args.steps, as_check=args.as_check,
+                                                on_progress=report)
     # The results first, the figure after: a figure that cannot be written loses nothing.
     _print(json.dumps(result.to_json(), indent=2) if args.json else result.text())
     if args.out:

@@ -390,8 +390,12 @@ def _add_robustness(sub) -> None:
     q.add_argument("--num", type=_positive_int, default=200,
                    help="perturbed robots drawn (the same for every file)")
     q.add_argument("--seed", type=int, default=12345,
-                   help="seed of the perturbation draws (default 12345, the robots of the "
-                        "studies' 1,000-robot check; robust runs train on robust_seed 0)")
+                   help="seed of the perturbation draws (default 12345; robust runs train on "
+                        "robust_seed 0)")
+    q.add_argument("--as-check", action="store_true",
+                   help="the robots of a run's robustness check instead of this command's own "
+                        "draw: a gait gets what `optimize --check N` reported with --num N and "
+                        "check seed --seed (the default ranges only: no --set)")
     q.add_argument("--steps", type=_positive_int, default=100, help="steps of each replay")
     q.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="a perturbation range, e.g. mass=0.2, friction=0.4,1.0, slope_deg=5 "

@@ -25,6 +25,8 @@ class RobustnessReport:
 
     Attributes:
       num, seed, steps: robots drawn, the seed of their draws, steps of each replay.
+      as_check: the robots are those of a run's robustness check (``optimize --check num``
+        with check seed ``seed``), not the command's own draw.
       ranges: the perturbation ranges (:meth:`Perturbations.as_dict`).
       wall_s: seconds the replays took.
       gaits: one dict per file: ``gait``, ``success_rate``, ``ci95`` (95 % Wilson interval),
@@ -39,13 +41,15 @@ class RobustnessReport:
     wall_s: float
     gaits: list[dict[str, Any]]
     steps_walked: np.ndarray
+    as_check: bool = False
 
     def to_json(self) -> dict[str, Any]:
-        return dict(num=self.num, seed=self.seed, steps=self.steps, ranges=self.ranges,
-                    wall_s=self.wall_s, gaits=self.gaits)
+        return dict(num=self.num, seed=self.seed, as_check=self.as_check, steps=self.steps,
+                    ranges=self.ranges, wall_s=self.wall_s, gaits=self.gaits)
 
     def text(self) -> str:
-        lines = [f"{self.num} perturbed robots (seed {self.seed}), {self.steps}-step replays, "
+        draw = f"the check's draw, check seed {self.seed}" if self.as_check else f"seed {self.seed}"
+        lines = [f"{self.num} perturbed robots ({draw}), {self.steps}-step replays, "
                  f"{self.wall_s:.1f} s:"]
         for r in self.gaits:
             lines.append(f"  {r['gait']}: walks {r['success_rate']:.1%} (95 % CI "
@@ -67,19 +71,30 @@ def load_gaits_of_one_robot(paths: Sequence[str | Path]):
 
 
 def robustness_of_files(paths: Sequence[str | Path], ranges, num: int, seed: int,
-                        steps: int = 100, *,
+                        steps: int = 100, *, as_check: bool = False,
                         on_progress: Callable[[int, int], None] | None = None
                         ) -> RobustnessReport:
     """Replays every gait file on the same ``num`` robots drawn from ``ranges``
     (:class:`~edagait_jax.robots.Perturbations`) with ``seed``, ``steps`` steps each, with the
     fall thresholds of the first file's config; ``on_progress(done, total)`` as
-    :func:`edagait_jax.robust.robustness` calls it."""
-    from edagait_jax import robust
+    :func:`edagait_jax.robust.robustness` calls it.
 
+    With ``as_check`` the robots are those of a run's robustness check
+    (:func:`edagait_jax.robots.check_robots`: the default ranges, which ``ranges`` must be,
+    from the check's stream), so that a gait gets, walk for walk, what ``optimize --check num``
+    with check seed ``seed`` and ``steps`` check steps reported; without it the command's own
+    draw (``SeedSequence(seed)``), another set of robots."""
+    from edagait_jax import robust
+    from edagait_jax.robots import CHECK_STREAM, Perturbations
+
+    if as_check and ranges != Perturbations():
+        raise ValueError("the check's robots are drawn from the default ranges: as_check takes "
+                         "no other ranges")
     decisions, cfg = load_gaits_of_one_robot(paths)
     o = cfg.objective
     t0 = time.perf_counter()
     out = robust.robustness(cfg.spec, cfg.gait, decisions, ranges, num, seed, num_steps=steps,
+                            stream=CHECK_STREAM if as_check else None,
                             height_ratio=o.fall_height_ratio, max_pitch=o.fall_pitch,
                             on_progress=on_progress)
     wall = time.perf_counter() - t0
@@ -93,4 +108,4 @@ def robustness_of_files(paths: Sequence[str | Path], ranges, num: int, seed: int
                          median_distance_m=float(np.median(out["distance"][i]))))
     return RobustnessReport(num=num, seed=seed, steps=steps, ranges=ranges.as_dict(),
                             wall_s=wall, gaits=rows,
-                            steps_walked=np.asarray(out["steps_walked"]))
+                            steps_walked=np.asarray(out["steps_walked"]), as_check=as_check)
