@@ -1,29 +1,16 @@
 """``edagait``, the console script: :func:`main` imports the command line
-(:mod:`edagait_jax.cli`), runs it and ends the process with its status.
-
-Importing edagait_jax starts JAX and MuJoCo, a few seconds on a small machine; a Ctrl-C in that
-time would end in a traceback of the import, raised before :func:`edagait_jax.cli.main` (which
-turns a Ctrl-C into one line and status 130) exists, or would be lost where the import code it
-lands in swallows it (JAX's garbage-collection callback, a library's ``except:`` around an
-optional import) and the command would run anyway. This module stands outside the package and
-imports nothing heavy itself, so that the import runs under a Ctrl-C handling of its own:
-one line, status 130, nothing done. ``python -m edagait`` runs it as the console script does.
-``python -m edagait_jax.cli`` has Python import the package before any module of ours could
-guard it: there the package's ``__init__`` runs its imports under :func:`package_imports`,
-the same guard, which acts only in a process started that way.
+(:mod:`edagait_jax.cli`) under the Ctrl-C guard of :mod:`_edagait_guard`, runs it and ends the
+process with its status. It stands outside the package and imports nothing heavy itself, so that
+a Ctrl-C during the package's imports (JAX, MuJoCo: a few seconds on a small machine) is one
+line and status 130. ``python -m edagait`` runs it as the console script does; ``python -m
+edagait_jax.cli`` is guarded by the package itself (:func:`_edagait_guard.package_imports`).
 """
 
 from __future__ import annotations
 
-import _thread
-import contextlib
-import os
-import signal
 import sys
-import threading
 
-PROG = "edagait"
-INTERRUPTED = 130  # the shell's status of a process ended by Ctrl-C (SIGINT)
+from _edagait_guard import INTERRUPTED, exit_interrupted, headless_gl, starting
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -31,10 +18,7 @@ def main(argv: list[str] | None = None) -> int:
     (at once after a Ctrl-C: :func:`edagait_jax.cli.exit_process`)."""
     status = run(argv)
     if status == INTERRUPTED:
-        for stream in (sys.stdout, sys.stderr):
-            with contextlib.suppress(OSError, AttributeError, ValueError):
-                stream.flush()
-        os._exit(INTERRUPTED)
+        exit_interrupted()
     return status
 
 
@@ -43,141 +27,12 @@ def run(argv: list[str] | None = None) -> int:
     :func:`edagait_jax.cli.main`, or 130 with one line on stderr for a Ctrl-C during the
     imports (also one that the imported code swallowed, or turned into another error)."""
     noted: list[int] = []
-    _headless_gl(sys.argv[1:] if argv is None else argv)
-    with _starting(noted):
+    headless_gl(sys.argv[1:] if argv is None else argv)
+    with starting(noted):
         from edagait_jax.cli import main as cli_main
     if noted:
         return INTERRUPTED
     return cli_main(argv)
-
-
-@contextlib.contextmanager
-def package_imports():
-    """The guard of :mod:`edagait_jax`'s own imports in a process started as ``python -m
-    edagait_jax.cli``: a Ctrl-C in them is one line on stderr and the end of the process with
-    status 130. Elsewhere (a library's import, the console script, which guards the import
-    itself) it does nothing."""
-    if not _started_as_cli_module():
-        yield
-        return
-    noted: list[int] = []
-    _headless_gl(sys.argv[1:])
-    with _starting(noted):
-        yield
-    if noted:
-        for stream in (sys.stdout, sys.stderr):
-            with contextlib.suppress(OSError, AttributeError, ValueError):
-                stream.flush()
-        os._exit(INTERRUPTED)
-
-
-def _headless_gl(argv: list[str]) -> None:
-    """``MUJOCO_GL=egl`` on Linux where the user set none and mujoco is not imported yet (a
-    process that imported it keeps its backend), except for ``edagait view`` (the interactive
-    viewer's window is GLFW's): egl is the backend the
-    command line renders with anyway (:func:`edagait_jax.runs.video.select_gl_backend`), and
-    unlike mujoco's default (glfw) its import starts no child process. pyGLFW's import runs a
-    ``python -c`` probe of every libglfw it finds; a Ctrl-C in the imports ended this process
-    under the probe, which then printed a BrokenPipeError traceback (or, with the Ctrl-C of a
-    terminal, which reaches the whole process group, a KeyboardInterrupt one)."""
-    words = [w for w in argv if not w.startswith("-")]
-    if (sys.platform.startswith("linux") and not os.environ.get("MUJOCO_GL")
-            and words[:1] != ["view"] and "mujoco" not in sys.modules):
-        os.environ["MUJOCO_GL"] = "egl"
-
-
-def _started_as_cli_module() -> bool:
-    """Whether the process is ``python [OPTIONS] -m edagait_jax.cli ...``."""
-    argv = list(getattr(sys, "orig_argv", []))
-    for i, word in enumerate(argv[1:-1], start=1):
-        if word == "-m":
-            return argv[i + 1] == "edagait_jax.cli"
-        if not word.startswith("-"):  # a script or the end of the interpreter's options
-            return False
-    return False
-
-
-@contextlib.contextmanager
-def _starting(noted: list[int]):
-    """The block (the imports) under :func:`_interrupts_noted`; a Ctrl-C in it, also one
-    that the imported code swallowed or turned into another error, ends the block with one
-    line on stderr and a note in ``noted`` instead of an exception."""
-    try:
-        with _interrupts_noted(noted):
-            yield
-    except KeyboardInterrupt:
-        noted.append(signal.SIGINT)
-    except Exception:  # an import that failed because the Ctrl-C landed in it (numpy turns
-        if not noted:  # one inside its C extensions into an ImportError)
-            raise
-    if noted:
-        _say_interrupted()
-
-
-def _say_interrupted() -> None:
-    with contextlib.suppress(OSError, AttributeError, ValueError):  # stderr closed: nowhere
-        print(f"{PROG}: interrupted while starting (nothing was done)", file=sys.stderr,
-              flush=True)
-
-
-@contextlib.contextmanager
-def _interrupts_noted(noted: list[int]):
-    """Within the block, a Ctrl-C ends the process at once with the one line and status 130
-    (where SIGINT has Python's default handler, below). A KeyboardInterrupt raised in the block
-    all the same is noted in ``noted``; one that lands in a callback whose exceptions are only
-    reported (JAX's garbage-collection callback) is noted too, and delivered again in the main
-    thread a moment later, instead of being printed as "Exception ignored". Where SIGINT has a
-    handler of the program's own or is ignored (a background job), or outside the main thread,
-    SIGINT is left as it is."""
-    ours = (signal.getsignal(signal.SIGINT) is signal.default_int_handler
-            and threading.current_thread() is threading.main_thread())
-    previous_hook = sys.unraisablehook
-    timers: list[threading.Timer] = []
-
-    def on_sigint(signum, frame):
-        # The process ends here, at the first bytecode after the signal, with its one line:
-        # a KeyboardInterrupt raised into the imports can leave a C extension half set up, and
-        # the process then crashed (SIGSEGV or SIGABRT) instead of ending with status 130
-        # (measured on a 2-core machine under load, `python -m edagait_jax.cli evaluate`
-        # interrupted 0.3 to 1.0 s after its start: 3 of 32 runs crashed when the handler
-        # raised, 0 of 40 with this one). Nothing was done yet: nothing is lost by not unwinding.
-        noted.append(signum)
-        _say_interrupted()
-        for stream in (sys.stdout, sys.stderr):
-            with contextlib.suppress(OSError, AttributeError, ValueError):
-                stream.flush()
-        os._exit(INTERRUPTED)
-
-    def hook(unraisable) -> None:
-        if unraisable.exc_type is not None and issubclass(unraisable.exc_type,
-                                                          KeyboardInterrupt):
-            noted.append(signal.SIGINT)
-            timers.append(redeliver_soon())
-        else:
-            previous_hook(unraisable)
-
-    if ours:
-        signal.signal(signal.SIGINT, on_sigint)
-    sys.unraisablehook = hook
-    try:
-        yield
-    finally:
-        sys.unraisablehook = previous_hook
-        for timer in timers:
-            timer.cancel()
-        if ours:
-            signal.signal(signal.SIGINT, signal.default_int_handler)
-
-
-def redeliver_soon(delay_s: float = 0.005) -> threading.Timer:
-    """Raises KeyboardInterrupt in the main thread ``delay_s`` from now, from another thread:
-    raised from the callback that swallowed it, it would be swallowed again (Python runs the
-    SIGINT handler at the main thread's next instruction, the callback's own). Returns the
-    timer (``cancel()`` to call it off)."""
-    timer = threading.Timer(delay_s, _thread.interrupt_main)
-    timer.daemon = True
-    timer.start()
-    return timer
 
 
 if __name__ == "__main__":

@@ -19,9 +19,9 @@ __version__ = "0.2.0"
 import contextlib as _contextlib
 import io as _io
 
-import edagait as _entry  # standard library only: the Ctrl-C guard of the imports below
+import _edagait_guard  # standard library only: the Ctrl-C guard of the imports below
 
-with _entry.package_imports():  # acts only in `python -m edagait_jax.cli`
+with _edagait_guard.package_imports():  # acts only in `python -m edagait_jax.cli`
     from edagait_jax import _mujoco_gl
 
     with _contextlib.redirect_stdout(_io.StringIO()):  # mujoco.mjx prints "Failed to import

@@ -6,12 +6,18 @@
   (``Simulator.evaluate(decisions, per_gait, robots)``, ``Replay(...)(decisions, robots)``).
 * The command line draws nothing: no module of ``cli`` imports matplotlib (or ``pyplot``).
 * No package file is over 600 lines.
+* The package stands on the Ctrl-C guard of its start, never on its console script: no module of
+  it imports ``edagait`` (which imports the command line, the top of the package: an import of
+  it from below would run against the layering), and ``_edagait_guard`` imports the standard
+  library only (it runs before anything heavy is imported).
 """
 
 import ast
+import sys
 from pathlib import Path
 
-PKG = Path(__file__).resolve().parents[1] / "edagait_jax"
+ROOT = Path(__file__).resolve().parents[1]
+PKG = ROOT / "edagait_jax"
 SIM_CLASSES = {"Simulator", "MjxSimulator", "NativeSimulator", "SegmentedMjxSimulator",
                "NativeRollout", "Replay"}
 SIM_OWNERS = ("sim", "simulator", "replay", "rollout", "native")
@@ -71,3 +77,22 @@ def test_no_package_file_is_over_600_lines():
     long = {str(p.relative_to(PKG)): n for p in PKG.rglob("*.py")
             if (n := len(p.read_text().splitlines())) > 600}
     assert not long, long
+
+
+def _imported(tree) -> set[str]:
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0:
+            out.add((node.module or "").split(".")[0])
+    return out
+
+
+def test_the_package_imports_its_start_guard_not_its_console_script():
+    users = [str(rel) for rel, tree in _modules() if "edagait" in _imported(tree)]
+    assert not users, users
+    guard = _imported(ast.parse((ROOT / "_edagait_guard.py").read_text()))
+    assert guard and guard <= set(sys.stdlib_module_names) | {"__future__"}, guard
+    entry = _imported(ast.parse((ROOT / "edagait.py").read_text()))
+    assert "_edagait_guard" in entry and "edagait_jax" in entry, entry

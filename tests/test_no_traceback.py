@@ -440,13 +440,13 @@ def test_the_command_line_imports_mujoco_with_egl_unless_told(monkeypatch):
     line runs in-process)."""
     import mujoco  # noqa: F401
 
-    import edagait
+    import _edagait_guard as guard
 
     # setenv first: it records the variable as it was, for the end of the test (a delenv of an
-    # unset variable records nothing, and _headless_gl sets it behind monkeypatch's back)
+    # unset variable records nothing, and headless_gl sets it behind monkeypatch's back)
     monkeypatch.setenv("MUJOCO_GL", "")
     monkeypatch.delenv("MUJOCO_GL")
-    edagait._headless_gl(["optimize"])
+    guard.headless_gl(["optimize"])
     assert "MUJOCO_GL" not in os.environ  # mujoco is imported here
     monkeypatch.delitem(sys.modules, "mujoco")  # as in a fresh process
     for argv, before, after in ((["optimize", "--quick"], None, "egl"),
@@ -457,5 +457,5 @@ def test_the_command_line_imports_mujoco_with_egl_unless_told(monkeypatch):
             monkeypatch.delenv("MUJOCO_GL", raising=False)
         else:
             monkeypatch.setenv("MUJOCO_GL", before)
-        edagait._headless_gl(argv)
+        guard.headless_gl(argv)
         assert os.environ.get("MUJOCO_GL") == after, argv
