@@ -192,10 +192,13 @@ def test_best_gait_schema(run3: Path):
 
 
 def test_resume_matches_straight_run(run3: Path, tmp_path: Path):
+    """A resumed run ends where a straight run of the same length ends; its check's size
+    (resume --check 3, the straight run's 4) is the gait's, after the search, and moves no
+    result of it."""
     resumed = tmp_path / "resumed"
     shutil.copytree(run3, resumed)
     assert main(["resume", str(resumed), "--generations", "5", "--no-progress",
-                 "--no-figures"]) == 0
+                 "--no-figures", "--check", "3"]) == 0
     straight = tmp_path / "straight"
     assert _optimize(straight, 5, "--no-figures") == 0
     a, b = _metrics(resumed), _metrics(straight)
@@ -208,8 +211,10 @@ def test_resume_matches_straight_run(run3: Path, tmp_path: Path):
     ga = json.loads((resumed / "best_gait.json").read_text())
     gb = json.loads((straight / "best_gait.json").read_text())
     assert ga["decision"] == gb["decision"]
-    assert json.loads((resumed / "config.json").read_text())["config"]["eda"][
-        "generations"] == 5
+    saved = json.loads((resumed / "config.json").read_text())["config"]
+    assert saved["eda"]["generations"] == 5
+    assert ga["robustness"]["robots"] == saved["objective"]["check_robots"] == 3
+    assert gb["robustness"]["robots"] == 4
 
 
 def test_evaluate_and_render(run3: Path, tmp_path: Path, capsys):
@@ -401,6 +406,11 @@ def test_out_holding_a_run(run3: Path, capsys):
     assert err.startswith("edagait: error: ") and "--overwrite" in err and "\n" not in err
     assert (run3 / "config.json").stat().st_mtime_ns == stamp
     assert main(["resume", str(run3), "--generations", "2", "--no-progress"]) == 2
+    capsys.readouterr()
+    assert main(["resume", str(run3), "--check", "-1", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("edagait: error: ") and "--check" in err and "\n" not in err
+    assert (run3 / "config.json").stat().st_mtime_ns == stamp
 
 
 @pytest.mark.parametrize("cmd", [[], ["optimize"], ["resume"], ["evaluate"], ["sweep"],

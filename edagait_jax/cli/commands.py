@@ -70,6 +70,12 @@ def cmd_resume(args: argparse.Namespace, argv: list[str]) -> int:
             raise UsageError(f"--generations {args.generations} is below the {done} generations "
                              f"already done in {run_dir}")
         cfg = cfg.with_overrides({"eda.generations": args.generations})
+    if args.check is not None:  # the check is the gait's, after the search: it moves no result
+        try:
+            cfg = cfg.with_overrides({"objective.check_robots": args.check})
+        except ConfigError as e:
+            raise UsageError(name_options(str(e), {"objective.check_robots": "--check"})) \
+                from None
     ref = doc.get("reference")
     prob = runs.make_problem(cfg, reference=ref, backend=doc.get("backend"))
     _print(f"edagait: resuming {run_dir} from generation {done} to {cfg.eda.generations} "

@@ -210,11 +210,13 @@ def _add_resume(sub) -> None:
                     "normalization reference, then rewrite metrics.csv (no duplicated rows), "
                     "best_gait.json and the figures. A resumed run ends where a straight run of "
                     "the same total length ends.",
-        epilog="example:\n  edagait resume runs/paper --generations 300\n",
+        epilog="examples:\n  edagait resume runs/paper --generations 300\n"
+               "  edagait resume runs/paper --check 1000   # the same search, a larger check\n",
     )
     r.add_argument("run_dir", metavar="RUN_DIR", help="a run directory written by optimize")
     r.add_argument("--generations", type=_positive_int, default=None,
                    help="total generations (default: the saved config's)")
+    _check_options(r, "the saved config's")
     _output_options(r)
 
 
@@ -531,12 +533,13 @@ def _precision_option(g, without: str) -> None:
                         "ignores it (float64)")
 
 
-def _check_options(g) -> None:
-    """The robustness check of the gait handed over (optimize, sweep, evaluate)."""
+def _check_options(g, default: str = "200") -> None:
+    """The robustness check of the gait handed over (optimize, resume, sweep, evaluate);
+    ``default`` says what applies without the option, as the help shows it."""
     g.add_argument("--check", type=_integer, default=None, metavar="N",
                    help="robustness check of the gait handed over: the share of N fresh "
                         "perturbed robots it walks 100 steps on (objective.check_robots; "
-                        "default 200; 0 = off)")
+                        f"default {default}; 0 = off; the search is the same whatever N)")
     g.add_argument("--no-check", action="store_const", const=0, dest="check",
                    help="no robustness check (the same as --check 0)")
 
