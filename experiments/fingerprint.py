@@ -2,6 +2,7 @@
 
     python experiments/fingerprint.py                      # prints one JSON line
     python experiments/fingerprint.py --check FILE.json    # exit 1 if anything differs
+    python experiments/fingerprint.py --against HEAD       # this tree against a commit's code
     python experiments/fingerprint.py --only native,native_robust_preset   # a subset
     python experiments/fingerprint.py --skip-mjx           # the native runs only
 
@@ -15,9 +16,12 @@ and, where the run ends with a robustness check, the check's result as ``best_ga
 not write leaves its keys out (``--check`` then reports them). A refactoring that keeps
 behaviour unchanged keeps every hash. The hashes are those of one machine and one set of
 package versions: floating-point results move with the CPU's instruction set and the MuJoCo,
-JAX and numpy builds, so a reference is made, and checked against, on the same machine
-(``git stash; python experiments/fingerprint.py > ref.json; git stash pop``, then ``--check
-ref.json``).
+JAX and numpy builds, so a reference is made, and checked against, on the same machine:
+``--against REV`` does both in one command, on any machine: it runs these runs first with the
+package of commit ``REV`` (its ``edagait_jax`` and ``edagait`` modules exported by ``git
+archive`` to a temporary folder put first on ``PYTHONPATH``; this script, the runs and the
+installed dependencies are today's), then with the working tree's, and compares (``--against
+HEAD`` before committing a refactoring: exit 1 if it moved a result bit).
 
 The runs (the three ``mjx*`` ones on this machine's default device; ``--skip-mjx`` skips them):
 
@@ -50,12 +54,18 @@ from __future__ import annotations
 import argparse
 import csv
 import hashlib
+import io
 import json
 import os
+import subprocess
 import sys
+import tarfile
 import tempfile
 import time
 from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+_PACKAGE_ENV = "EDAGAIT_FINGERPRINT_PACKAGE"  # --against's child: where its package must be
 
 _NATIVE_ROBUST = ["--backend", "mujoco", "--generations", "3", "--check", "4",
                   "--set", "objective.zc_margin=0.02"]
@@ -134,10 +144,57 @@ def fingerprint(run: Path) -> dict[str, str]:
     return out
 
 
+def _last_json_line(text: str, where: str) -> dict:
+    """The fingerprint in ``text``: its last JSON line (a file made by ``fingerprint.py >
+    ref.json`` also holds the runs' own lines, the command line printing to stdout)."""
+    lines = [ln for ln in text.splitlines() if ln.startswith("{")]
+    if not lines:
+        raise SystemExit(f"{where}: no fingerprint (a JSON line) in it")
+    return json.loads(lines[-1])
+
+
+def differences(out: dict, ref: dict) -> list[str]:
+    """``run.key`` of every hash of ``out``'s runs that ``ref`` lacks or holds otherwise."""
+    return [f"{b}.{k}" for b in out for k in sorted(set(out[b]) | set(ref.get(b, {})))
+            if ref.get(b, {}).get(k) != out[b].get(k)]
+
+
+def fingerprint_of_revision(rev: str, args: list[str]) -> dict:
+    """The fingerprint of commit ``rev``'s package, on this machine: its ``edagait_jax`` and
+    top-level modules exported to a temporary folder, first on ``PYTHONPATH`` of a child
+    running this script (with ``args``: the same runs)."""
+    res = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--verify", "--quiet",
+                          f"{rev}^{{commit}}"], capture_output=True, text=True)
+    if res.returncode:
+        raise SystemExit(f"--against {rev}: not a commit of {ROOT}")
+    commit = res.stdout.strip()
+    tar = subprocess.run(["git", "-C", str(ROOT), "archive", "--format=tar", commit],
+                         capture_output=True, check=True).stdout
+    with tempfile.TemporaryDirectory(prefix="fingerprint-") as tmp:
+        with tarfile.open(fileobj=io.BytesIO(tar)) as t:
+            t.extractall(tmp, members=[m for m in t.getmembers()
+                                       if m.name.startswith("edagait_jax/")
+                                       or (m.name.endswith(".py") and "/" not in m.name)],
+                         filter="data")
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+            p for p in (tmp, os.environ.get("PYTHONPATH", "")) if p), **{_PACKAGE_ENV: tmp})
+        print(f"fingerprint: the runs with the package of {commit[:12]} ({rev})",
+              file=sys.stderr, flush=True)
+        child = subprocess.run([sys.executable, str(Path(__file__).resolve()), *args],
+                               env=env, cwd=tmp, stdout=subprocess.PIPE, text=True)
+        if child.returncode:
+            raise SystemExit(f"--against {rev}: the runs with {commit[:12]}'s package ended "
+                             f"with status {child.returncode}")
+    return _last_json_line(child.stdout, f"--against {rev}")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--check", help="a JSON file printed by an earlier run")
+    ap.add_argument("--against", metavar="REV",
+                    help="run the runs with commit REV's package first, then with this "
+                         "tree's, and compare (exit 1 if anything differs)")
     ap.add_argument("--skip-mjx", action="store_true", help="skip every MJX run")
     ap.add_argument("--only", metavar="NAME[,NAME]",
                     help=f"run only these (of {', '.join(RUNS)})")
@@ -150,9 +207,17 @@ def main(argv: list[str] | None = None) -> int:
             ap.error(f"--only: unknown run(s) {', '.join(unknown)}; runs: {', '.join(RUNS)}")
     if a.skip_mjx:
         names = [n for n in names if not n.startswith("mjx")]
+    if a.check and a.against:
+        ap.error("--check and --against: one reference at a time")
     os.environ.pop("EDAGAIT_CHECK_ROBOTS", None)  # the check's size is the runs' own
+    ref = fingerprint_of_revision(a.against, ["--only", ",".join(names)]) if a.against else None
+    import edagait_jax
     from edagait_jax.cli import main as edagait
 
+    want = os.environ.get(_PACKAGE_ENV)
+    if want and not Path(edagait_jax.__file__).resolve().is_relative_to(Path(want).resolve()):
+        raise SystemExit(f"--against: imported {edagait_jax.__file__}, not the revision's "
+                         f"package in {want}")
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name in names:
@@ -166,14 +231,9 @@ def main(argv: list[str] | None = None) -> int:
                   flush=True)
     print(json.dumps(out, sort_keys=True))
     if a.check:
-        # The reference's last JSON line: a file made by ``fingerprint.py > ref.json`` also
-        # holds the runs' own lines (the command line prints to stdout)
-        lines = [ln for ln in Path(a.check).read_text().splitlines() if ln.startswith("{")]
-        if not lines:
-            raise SystemExit(f"--check {a.check}: no fingerprint (a JSON line) in it")
-        ref = json.loads(lines[-1])
-        diff = [f"{b}.{k}" for b in out for k in sorted(set(out[b]) | set(ref.get(b, {})))
-                if ref.get(b, {}).get(k) != out[b].get(k)]
+        ref = _last_json_line(Path(a.check).read_text(), f"--check {a.check}")
+    if ref is not None:
+        diff = differences(out, ref)
         print("IDENTICAL" if not diff else f"DIFFERENT: {', '.join(diff)}")
         return 1 if diff else 0
     return 0

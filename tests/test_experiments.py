@@ -169,3 +169,36 @@ def test_robust_front_reports_the_committed_study(tmp_path, monkeypatch):
     best = [float(r["cost"]) for r in _rows(data / "presets.csv") if r["design"] == "best"]
     assert f"| best | {len(best)} | {np.median(best):.3f} [" in table
     assert (tmp_path / "front.png").stat().st_size > 5000
+
+
+#: The commit before the robust preset came to rank by the exact model's cost (37cf4cd): its
+#: preset ranked by the mean over the robots, so its search differs from today's.
+BEFORE_EXACT_RISK = "37cf4cd^"
+
+
+def test_fingerprint_against_a_revision_runs_its_package_and_this_trees():
+    """``fingerprint.py --against REV`` runs the same runs on this machine with REV's package
+    and with the working tree's and names each hash that moved: against the code before the
+    exact risk, the robust preset's search (its strategy state, distribution and metrics) moved
+    and nothing else did; the fixed-robot run with pushes has not moved a bit since (the
+    restructuring of the robust path changed none of its results). The two sides run on the
+    same machine with the same dependencies, so this holds on any machine."""
+    import os
+    import subprocess
+    import sys
+
+    root = EXPERIMENTS.parent
+    have = subprocess.run(["git", "-C", str(root), "rev-parse", "--verify", "--quiet",
+                           f"{BEFORE_EXACT_RISK}^{{commit}}"], capture_output=True)
+    if have.returncode:
+        pytest.skip(f"no commit {BEFORE_EXACT_RISK} here (a shallow clone)")
+    out = subprocess.run([sys.executable, str(EXPERIMENTS / "fingerprint.py"), "--against",
+                          BEFORE_EXACT_RISK, "--only",
+                          "native_robust_preset,native_robust_fixed_push"],
+                         capture_output=True, text=True, env=dict(os.environ), timeout=600)
+    last = out.stdout.strip().splitlines()[-1]
+    assert out.returncode == 1 and last.startswith("DIFFERENT: "), (last, out.stderr[-2000:])
+    moved = last.removeprefix("DIFFERENT: ").split(", ")
+    assert {m.split(".")[0] for m in moved} == {"native_robust_preset"}, moved
+    assert "native_robust_preset.checkpoint_state" in moved
+    assert "with the package of" in out.stderr
