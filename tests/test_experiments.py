@@ -184,10 +184,13 @@ def test_fingerprint_against_a_revision_runs_its_package_and_this_trees():
     restructuring of the robust path changed none of its results). The two sides run on the
     same machine with the same dependencies, so this holds on any machine."""
     import os
+    import shutil
     import subprocess
     import sys
 
     root = EXPERIMENTS.parent
+    if shutil.which("git") is None or not (root / ".git").exists():
+        pytest.skip("not a git checkout")
     have = subprocess.run(["git", "-C", str(root), "rev-parse", "--verify", "--quiet",
                            f"{BEFORE_EXACT_RISK}^{{commit}}"], capture_output=True)
     if have.returncode:
