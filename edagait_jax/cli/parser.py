@@ -216,7 +216,7 @@ def _add_resume(sub) -> None:
     r.add_argument("run_dir", metavar="RUN_DIR", help="a run directory written by optimize")
     r.add_argument("--generations", type=_positive_int, default=None,
                    help="total generations (default: the saved config's)")
-    _check_options(r, "the saved config's")
+    _check_options(r, "the saved config's; the search is the same whatever N")
     _output_options(r)
 
 
@@ -539,7 +539,7 @@ def _check_options(g, default: str = "200") -> None:
     g.add_argument("--check", type=_integer, default=None, metavar="N",
                    help="robustness check of the gait handed over: the share of N fresh "
                         "perturbed robots it walks 100 steps on (objective.check_robots; "
-                        f"default {default}; 0 = off; the search is the same whatever N)")
+                        f"default {default}; 0 = off)")
     g.add_argument("--no-check", action="store_const", const=0, dest="check",
                    help="no robustness check (the same as --check 0)")
 
