@@ -453,7 +453,7 @@ PRESETS: dict[str, RunConfig] = {
     # 16-core Xeon): 0.275 [0.260, 0.290] at 99.4 % [98.8, 99.8], against 0.314 [0.307, 0.319]
     # at 99.4 % at 200 generations on the Xeon, for 499 s [454, 555] a run against 347 s: section
     # 10's goal (<= 0.30 at >= 98 % within 10 minutes a run on 2 cores) on that machine. On a
-    # 2-core Zen 5 EPYC seed 0 takes 413 s (the Xeon's gait); on a slower 2-core EPYC (Zen 1) a
+    # 2-core Zen 5 EPYC seeds 0 and 6 take 413 s and 343 s; on a slower 2-core EPYC (Zen 1) a
     # run takes 11-12 minutes (705 s and 682 s, each with a 1,000-robot check).
     # `--generations 200` is the preset before, 1.4x faster.
     # The best preset's search with --min-robustness R certifies R = 0.8 and 0.9 every time
