@@ -91,7 +91,32 @@ def starting(noted: list[int]):
         if not noted:  # one inside its C extensions into an ImportError)
             raise
     if noted:
+        end_children()
         _say_interrupted()
+
+
+def end_children() -> None:
+    """SIGKILL to every child of this process (Linux: the processes whose parent, in
+    ``/proc/PID/stat``, is this one; elsewhere nothing). A Ctrl-C during the imports can land
+    while an import waits on a probe of its own: pyGLFW's import (MuJoCo's default GL backend,
+    the viewer's) runs ``python -c`` for each libglfw it finds and reads its answer from a pipe.
+    A probe left running when this process ends writes to a pipe that nobody reads and prints a
+    BrokenPipeError traceback on the terminal after the one line; killed, it says nothing. At
+    the start nothing else of ours runs as a child."""
+    if not sys.platform.startswith("linux"):
+        return
+    me = os.getpid()
+    with contextlib.suppress(OSError):
+        for entry in os.scandir("/proc"):
+            if not entry.name.isdigit():
+                continue
+            try:
+                with open(f"/proc/{entry.name}/stat", "rb") as f:
+                    ppid = int(f.read().rsplit(b")", 1)[1].split()[1])
+                if ppid == me:
+                    os.kill(int(entry.name), signal.SIGKILL)
+            except (OSError, ValueError, IndexError):
+                continue  # gone meanwhile, or not ours to read
 
 
 def _say_interrupted() -> None:
@@ -122,6 +147,7 @@ def _interrupts_noted(noted: list[int]):
         # interrupted 0.3 to 1.0 s after its start: 3 of 32 runs crashed when the handler
         # raised, 0 of 40 with this one). Nothing was done yet: nothing is lost by not unwinding.
         noted.append(signum)
+        end_children()
         _say_interrupted()
         exit_interrupted()
 

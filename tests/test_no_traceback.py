@@ -286,6 +286,51 @@ def test_ctrl_c_during_the_imports_is_one_line(command, run1, tmp_path):
     assert out == "" and [p.name for p in tmp_path.iterdir()] == ["resume"]  # ours only
 
 
+#: An import that waits on a probe of its own, as pyGLFW's does (``python -c``, its answer read
+#: from a pipe): the child answers a moment later, into a pipe whose reader may be gone.
+PROBING_IMPORT = f"""
+import subprocess, sys, _edagait_guard as guard
+noted = []
+with guard.starting(noted):
+    probe = subprocess.Popen([sys.executable, "-c",
+                              "import sys, time; time.sleep(1.0); print('answer' * 100000)"],
+                             stdout=subprocess.PIPE, text=True)
+    sys.stderr.write({STARTED!r} + " " + str(probe.pid) + "\\n"); sys.stderr.flush()
+    probe.communicate()
+sys.exit(guard.INTERRUPTED if noted else 0)
+"""
+
+
+def test_ctrl_c_while_an_import_waits_on_a_probe_ends_the_probe_too(tmp_path):
+    """A Ctrl-C during the imports while an import waits on a child (the viewer's GL backend,
+    pyGLFW, probes each libglfw so): one line and status 130, and the child ends with the
+    process. Left running, it would write its answer into a pipe nobody reads and print a
+    BrokenPipeError traceback on the terminal after the line (seen for `edagait view`)."""
+    proc = subprocess.Popen([sys.executable, "-c", PROBING_IMPORT], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=_env(), cwd=tmp_path)
+    pid = []
+
+    def started() -> bool:
+        line = proc.stderr.readline().split()
+        assert line[:2] == STARTED.split(), line
+        pid.append(int(line[2]))
+        return True
+
+    out, err = interrupted(proc, started)
+    assert proc.returncode == 130, err
+    assert _lines(err) == ["edagait: interrupted while starting (nothing was done)"], err
+    for _ in range(100):  # the child is gone (or a zombie of its new parent), not answering
+        try:
+            state = Path(f"/proc/{pid[0]}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            break
+        if state == "Z":
+            break
+        time.sleep(0.02)
+    else:
+        pytest.fail(f"the probe {pid[0]} still runs after the process ended")
+
+
 @pytest.mark.parametrize("delay_s", [0.1, 0.6])
 def test_ctrl_c_during_the_imports_of_python_m_edagait_jax_cli(delay_s, tmp_path):
     """The same for ``python -m edagait_jax.cli``, where Python imports the package (JAX,
