@@ -91,7 +91,6 @@ def starting(noted: list[int]):
         if not noted:  # one inside its C extensions into an ImportError)
             raise
     if noted:
-        end_children()
         _say_interrupted()
 
 
@@ -120,6 +119,8 @@ def end_children() -> None:
 
 
 def _say_interrupted() -> None:
+    """The children first (:func:`end_children`: none of them prints after it), then the line."""
+    end_children()
     with contextlib.suppress(OSError, AttributeError, ValueError):  # stderr closed: nowhere
         print(f"{PROG}: interrupted while starting (nothing was done)", file=sys.stderr,
               flush=True)
@@ -147,7 +148,6 @@ def _interrupts_noted(noted: list[int]):
         # interrupted 0.3 to 1.0 s after its start: 3 of 32 runs crashed when the handler
         # raised, 0 of 40 with this one). Nothing was done yet: nothing is lost by not unwinding.
         noted.append(signum)
-        end_children()
         _say_interrupted()
         exit_interrupted()
 

@@ -131,20 +131,22 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
 
 
 def robustness(spec: BipedSpec, gait: GaitConfig, decisions, perturbations: Perturbations,
-               num: int, seed: int, num_steps: int = 100, *, stream: int | None = None,
+               num: int, seed: int, num_steps: int = 100, *, robots: Robots | None = None,
                on_progress: Callable[[int, int], None] | None = None, **thresholds) -> dict:
     """Success (walks ``num_steps``) of each gait over ``num`` fresh robots drawn from
-    ``perturbations`` with ``seed`` (numpy's ``SeedSequence(seed)``, or
-    ``SeedSequence((seed, stream))`` with a ``stream`` tag: with
-    :data:`~edagait_jax.robots.CHECK_STREAM` and the default ranges, the robots of
-    :func:`check`). ``on_progress(done, total)``, if given, is called with the replays done of
-    the ``G x num`` as they start (0) and after each chunk of them
-    (:class:`~edagait_jax.progress.Phase` reports it).
+    ``perturbations`` with ``seed``, or over ``robots`` when given (a drawn set of ``num``,
+    e.g. :func:`~edagait_jax.robots.check_robots`, those of :func:`check`).
+    ``on_progress(done, total)``, if given, is called with the replays done of the ``G x num``
+    as they start (0) and after each chunk of them (:class:`~edagait_jax.progress.Phase`
+    reports it).
 
     Returns a dict: ``steps_walked``, ``distance``, ``walks`` as ``[G, M]`` arrays,
     ``success_rate [G]``, ``interval [G, 2]`` (95 % Wilson), ``robots`` (the set drawn).
     """
-    robots = sample(spec, perturbations, num, seed if stream is None else (int(seed), stream))
+    if robots is None:
+        robots = sample(spec, perturbations, num, seed)
+    elif robots.num != num:
+        raise ValueError(f"{robots.num} robots given for num = {num}")
     res = Replay(spec, gait, num_steps, **thresholds)(decisions, robots,
                                                       on_progress=on_progress)
     ok = np.asarray(res.walks, bool)

@@ -71,11 +71,7 @@ def cmd_resume(args: argparse.Namespace, argv: list[str]) -> int:
                              f"already done in {run_dir}")
         cfg = cfg.with_overrides({"eda.generations": args.generations})
     if args.check is not None:  # the check is the gait's, after the search: it moves no result
-        try:
-            cfg = cfg.with_overrides({"objective.check_robots": args.check})
-        except ConfigError as e:
-            raise UsageError(name_options(str(e), {"objective.check_robots": "--check"})) \
-                from None
+        cfg = _with_check(cfg, args.check)
     ref = doc.get("reference")
     prob = runs.make_problem(cfg, reference=ref, backend=doc.get("backend"))
     _print(f"edagait: resuming {run_dir} from generation {done} to {cfg.eda.generations} "
@@ -86,6 +82,15 @@ def cmd_resume(args: argparse.Namespace, argv: list[str]) -> int:
                                     command=[PROG, *argv])
     _print(summary.text())
     return 0
+
+
+def _with_check(cfg, n: int):
+    """``cfg`` with a robustness check on ``n`` robots (``--check N``); a bad ``n`` is a usage
+    error that names the option."""
+    try:
+        return cfg.with_overrides({"objective.check_robots": n})
+    except ConfigError as e:
+        raise UsageError(name_options(str(e), {"objective.check_robots": "--check"})) from None
 
 
 def check_out_file(path: Path, option: str = "--out", **kw) -> Path:
@@ -143,11 +148,7 @@ def cmd_evaluate(args: argparse.Namespace, argv: list[str]) -> int:
     # The check's size is this command's (--check, else the default), the robot the gait's.
     n = default_check_robots() if args.check is None else args.check
     if n != cfg.objective.check_robots:
-        try:
-            cfg = cfg.with_overrides({"objective.check_robots": n})
-        except ConfigError as e:
-            raise UsageError(name_options(str(e), {"objective.check_robots": "--check"})) \
-                from None
+        cfg = _with_check(cfg, n)
     check = None
     if cfg.objective.check_robots > 0:
         from edagait_jax import progress

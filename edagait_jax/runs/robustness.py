@@ -80,12 +80,12 @@ def robustness_of_files(paths: Sequence[str | Path], ranges, num: int, seed: int
     :func:`edagait_jax.robust.robustness` calls it.
 
     With ``as_check`` the robots are those of a run's robustness check
-    (:func:`edagait_jax.robots.check_robots`: the default ranges, which ``ranges`` must be,
-    from the check's stream), so that a gait gets, walk for walk, what ``optimize --check num``
+    (:func:`edagait_jax.robots.check_robots`: the default ranges, which ``ranges`` must be),
+    so that a gait gets, walk for walk, what ``optimize --check num``
     with check seed ``seed`` and ``steps`` check steps reported; without it the command's own
     draw (``SeedSequence(seed)``), another set of robots."""
     from edagait_jax import robust
-    from edagait_jax.robots import CHECK_STREAM, Perturbations
+    from edagait_jax.robots import Perturbations, check_robots
 
     if as_check and ranges != Perturbations():
         raise ValueError("the check's robots are drawn from the default ranges: as_check takes "
@@ -94,7 +94,7 @@ def robustness_of_files(paths: Sequence[str | Path], ranges, num: int, seed: int
     o = cfg.objective
     t0 = time.perf_counter()
     out = robust.robustness(cfg.spec, cfg.gait, decisions, ranges, num, seed, num_steps=steps,
-                            stream=CHECK_STREAM if as_check else None,
+                            robots=check_robots(cfg.spec, num, seed) if as_check else None,
                             height_ratio=o.fall_height_ratio, max_pitch=o.fall_pitch,
                             on_progress=on_progress)
     wall = time.perf_counter() - t0
