@@ -36,6 +36,8 @@ with _edagait_guard.package_imports():  # acts only in `python -m edagait_jax.cl
     from edagait_jax.objective.cost import ObjectiveConfig
     from edagait_jax.optimize import OptimizeResult, optimize, resume
     from edagait_jax.problem import BipedProblem
+    from edagait_jax.search import search_objective
+    from edagait_jax.sections import CheckConfig, ConfirmConfig, RobustConfig
     from edagait_jax.sim.trajectory import Samples, Trajectory
 
 __all__ = [
@@ -43,9 +45,12 @@ __all__ = [
     "STRATEGIES",
     "BipedProblem",
     "BipedSpec",
+    "CheckConfig",
+    "ConfirmConfig",
     "GaitConfig",
     "ObjectiveConfig",
     "OptimizeResult",
+    "RobustConfig",
     "Samples",
     "Trajectory",
     "__version__",
@@ -59,5 +64,6 @@ __all__ = [
     "pbilc",
     "resume",
     "run_scan",
+    "search_objective",
     "umda",
 ]

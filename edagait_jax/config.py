@@ -1,6 +1,10 @@
 """Run configuration: one frozen dataclass tree for everything a gait optimization run needs.
 
-``RunConfig(spec=BipedSpec, gait=GaitConfig, objective=ObjectiveConfig, eda=EDAConfig)``.
+``RunConfig(spec=BipedSpec, gait=GaitConfig, objective=ObjectiveConfig, robust=RobustConfig,
+confirm=ConfirmConfig, check=CheckConfig, eda=EDAConfig)``: the robot, the gait, the physics of
+eq. 12 (what a simulator's programs depend on), the search around it (robust training, the
+long-replay confirmation, the robustness check; :mod:`edagait_jax.sections`) and the search
+settings.
 
 * :meth:`RunConfig.to_dict` / :meth:`RunConfig.from_dict` round-trip through JSON-able dicts
   (tuples become lists and come back as tuples; unknown keys are a ``ValueError``).
@@ -8,7 +12,11 @@
   string values are parsed by the field's declared type (``float``, ``int``, ``str``,
   ``float | None`` with ``none``/``null``, ``tuple[float, float]`` as ``"a,b"`` or ``"[a, b]"``).
   Setting only one of ``objective.beta_f`` / ``objective.beta_g`` sets the other to one minus it
-  (eq. 12 needs them to sum to 1).
+  (eq. 12 needs them to sum to 1). ``robust.ranges.NAME`` sets one perturbation range
+  (every setting of :class:`~edagait_jax.robots.Perturbations`, whatever is registered).
+  The keys of config files written before the search sections had their own
+  (``objective.robust_models``, ``objective.check_robots``, ...) are read as their new keys
+  (:data:`RENAMED_KEYS`), so old run folders resume and old command lines still work.
 * :data:`PRESETS`: ``paper`` is Hu, Zhou & Sun's section VI setting. The paper writes
   "Q=40, P=20, alpha=0.01, 200 iterations"; Q selected out of P cannot exceed P, so we read it as
   *sample 40 individuals per generation, keep the 20 best* (``population=40, selected=20``).
@@ -35,10 +43,13 @@ from edagait_jax.biped.gait import GaitConfig
 from edagait_jax.biped.spec import ROBOT_WEIGHT, BipedSpec
 from edagait_jax.eda import STRATEGY_INFO
 from edagait_jax.objective.cost import ObjectiveConfig
+from edagait_jax.robots import Perturbations
+from edagait_jax.sections import CheckConfig, ConfirmConfig, RobustConfig
 from edagait_jax.sim.precision import PRECISIONS
 
-__all__ = ["BACKENDS", "PRESETS", "STRATEGY_NAMES", "STRATEGY_SETTINGS", "ConfigError",
-           "EDAConfig", "RunConfig", "preset"]
+__all__ = ["BACKENDS", "PRESETS", "RENAMED_KEYS", "STRATEGY_NAMES", "STRATEGY_SETTINGS",
+           "CheckConfig", "ConfigError", "ConfirmConfig", "EDAConfig", "RobustConfig",
+           "RunConfig", "preset"]
 
 BACKENDS = ("auto", "mjx", "mujoco")
 STRATEGY_NAMES = tuple(STRATEGY_INFO)  # the registered strategies (edagait_jax.eda)
@@ -171,12 +182,55 @@ _EDA_DEFAULTS = {f.name: f.default for f in dataclasses.fields(EDAConfig)}
 
 
 SECTIONS: dict[str, type] = {
-    "spec": BipedSpec, "gait": GaitConfig, "objective": ObjectiveConfig, "eda": EDAConfig,
+    "spec": BipedSpec, "gait": GaitConfig, "objective": ObjectiveConfig, "robust": RobustConfig,
+    "confirm": ConfirmConfig, "check": CheckConfig, "eda": EDAConfig,
+}
+
+#: Keys of the configs written before the search around eq. 12 had sections of its own (one
+#: ``objective`` section held them all), and the keys they are now.
+RENAMED_KEYS = {
+    "objective.robust_models": "robust.models", "objective.robust_risk": "robust.risk",
+    "objective.robust_level": "robust.level", "objective.robust_seed": "robust.seed",
+    "objective.robust_redraw": "robust.redraw", "objective.robust_push": "robust.ranges.push",
+    "objective.replay_steps": "confirm.replay_steps", "objective.confirm_batch": "confirm.batch",
+    "objective.confirm_rounds": "confirm.rounds", "objective.w_replay": "confirm.w_replay",
+    "objective.confirm_robots": "confirm.robots",
+    "objective.min_robustness": "confirm.min_robustness",
+    "objective.certify_level": "confirm.certify_level",
+    "objective.certify_attempts": "confirm.certify_attempts",
+    "objective.check_robots": "check.robots", "objective.check_seed": "check.seed",
+    "objective.check_steps": "check.steps",
 }
 
 
 def _hints(cls: type) -> dict[str, Any]:
     return typing.get_type_hints(cls)
+
+
+def _ranges_fields(cls: type) -> list[str]:
+    """The fields of a section that hold perturbation ranges (``robust.ranges``)."""
+    return [f.name for f in dataclasses.fields(cls) if _hints(cls)[f.name] is Perturbations]
+
+
+def _key_type(key: str) -> Any:
+    """The declared type of a dotted key; ``SECTION.RANGES.SETTING`` is a perturbation
+    setting's (a ``(low, high)`` pair where its default is one, else a number)."""
+    section, name, *setting = key.split(".")
+    if setting:
+        default = Perturbations.defaults()[setting[0]]
+        return tuple[float, float] if isinstance(default, tuple) else float
+    return _hints(SECTIONS[section])[name]
+
+
+def _section_dict(obj: Any) -> dict[str, Any]:
+    """A section's fields, JSON-ready (tuples as lists, ranges as their settings)."""
+    out = {}
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        if isinstance(v, Perturbations):
+            v = v.as_dict()
+        out[f.name] = list(v) if isinstance(v, tuple) else v
+    return out
 
 
 def _parse_value(key: str, tp: Any, value: Any) -> Any:
@@ -316,9 +370,17 @@ class RunConfig:
     spec: BipedSpec = dataclasses.field(default_factory=BipedSpec)
     gait: GaitConfig = dataclasses.field(default_factory=GaitConfig)
     objective: ObjectiveConfig = dataclasses.field(default_factory=ObjectiveConfig)
+    robust: RobustConfig = dataclasses.field(default_factory=RobustConfig)
+    confirm: ConfirmConfig = dataclasses.field(default_factory=ConfirmConfig)
+    check: CheckConfig = dataclasses.field(default_factory=CheckConfig)
     eda: EDAConfig = dataclasses.field(default_factory=EDAConfig)
 
     def __post_init__(self):
+        if self.robust.models > 0 and not self.robust.redraw and (
+                self.robust.seed == self.check.seed):
+            raise ConfigError(f"robust.seed = {self.robust.seed} is the check's seed "
+                              "(check.seed): the robustness check must meet robots the run did "
+                              "not optimize against; choose another robust.seed")
         try:
             self.gait.control_steps_per_step(self.spec.timestep)
             self.gait.sample_stride(self.spec.timestep)
@@ -347,16 +409,21 @@ class RunConfig:
     # Introspection ---------------------------------------------------------------------------
     @staticmethod
     def keys() -> list[str]:
-        """Every settable dotted key, e.g. ``spec.total_mass``."""
-        return [f"{s}.{f.name}" for s, cls in SECTIONS.items() for f in dataclasses.fields(cls)]
+        """Every settable dotted key, e.g. ``spec.total_mass``, ``robust.ranges.mass`` (one a
+        setting of every registered perturbation)."""
+        out = []
+        for s, cls in SECTIONS.items():
+            ranges = _ranges_fields(cls)
+            for f in dataclasses.fields(cls):
+                if f.name in ranges:
+                    out += [f"{s}.{f.name}.{k}" for k in Perturbations.defaults()]
+                else:
+                    out.append(f"{s}.{f.name}")
+        return out
 
     # JSON ------------------------------------------------------------------------------------
     def to_dict(self) -> dict[str, dict[str, Any]]:
-        out = {}
-        for s in SECTIONS:
-            d = dataclasses.asdict(getattr(self, s))
-            out[s] = {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
-        return out
+        return {s: _section_dict(getattr(self, s)) for s in SECTIONS}
 
     def to_json(self, **kw: Any) -> str:
         return json.dumps(self.to_dict(), **kw)
@@ -374,8 +441,12 @@ class RunConfig:
                                   f"{', '.join(SECTIONS)}")
             if not isinstance(values, dict):
                 raise ConfigError(f"config section {section!r} must be an object")
+            ranges = _ranges_fields(SECTIONS[section])
             for k, v in values.items():
-                flat[f"{section}.{k}"] = v
+                if k in ranges and isinstance(v, dict):
+                    flat.update({f"{section}.{k}.{name}": r for name, r in v.items()})
+                else:
+                    flat[f"{section}.{k}"] = v
         return cls().with_overrides(flat)
 
     # Overrides -------------------------------------------------------------------------------
@@ -387,15 +458,14 @@ class RunConfig:
             that does not parse, or a value out of range (the message names key, value and
             range).
         """
-        overrides = dict(overrides or {})
+        overrides = {RENAMED_KEYS.get(k, k): v for k, v in (overrides or {}).items()}
         valid = self.keys()
         per_section: dict[str, dict[str, Any]] = {s: {} for s in SECTIONS}
         for key, raw in overrides.items():
             if key not in valid:
                 raise ConfigError(unknown_key_message(key, valid))
             section, name = key.split(".", 1)
-            tp = _hints(SECTIONS[section])[name]
-            per_section[section][name] = _parse_value(key, tp, raw)
+            per_section[section][name] = _parse_value(key, _key_type(key), raw)
         obj = per_section["objective"]
         if "beta_f" in obj and "beta_g" not in obj:
             obj["beta_g"] = 1.0 - float(obj["beta_f"])
@@ -403,11 +473,25 @@ class RunConfig:
             obj["beta_f"] = 1.0 - float(obj["beta_g"])
         parts = {}
         for section, cls in SECTIONS.items():
-            current = dataclasses.asdict(getattr(self, section))
-            current = {k: tuple(v) if isinstance(v, list) else v for k, v in current.items()}
-            current.update(per_section[section])
+            current = {f.name: getattr(getattr(self, section), f.name)
+                       for f in dataclasses.fields(cls)}
+            changes = per_section[section]
+            for field in _ranges_fields(cls):
+                ranges = {k.split(".", 1)[1]: changes.pop(k) for k in list(changes)
+                          if k.startswith(f"{field}.")}
+                if ranges:
+                    current[field] = _replace_ranges(f"{section}.{field}", current[field],
+                                                     ranges)
+            current.update(changes)
             parts[section] = _build(section, cls, current)
         return RunConfig(**parts)
+
+
+def _replace_ranges(key: str, ranges: Perturbations, changes: dict[str, Any]) -> Perturbations:
+    try:
+        return ranges.replace(**changes)
+    except (ValueError, TypeError) as e:
+        raise ConfigError(str(e).replace("Perturbations.", f"{key}.")) from None
 
 
 def _quick() -> RunConfig:
@@ -422,46 +506,17 @@ PRESETS: dict[str, RunConfig] = {
     "paper-4.6kg": RunConfig(spec=BipedSpec(total_mass=ROBOT_WEIGHT)),
     # A smoke test: 16 samples, keep 8, 20 generations.
     "quick": _quick(),
-    # The best of the studies' curves (docs/results.md sections 4 and 5): evosax CMA-ES, 40
-    # samples a generation from the nominal at sigma0 0.02 rad, 100 generations (4,000
-    # evaluations, half the paper preset's), native MuJoCo on the host's threads even on a GPU
-    # machine (one run of 40 gaits a generation is latency on a GPU; measured: the host's 16
-    # threads match an H100 up to P = 1,024). 30 seeds: median cost 0.290 against 0.450 for the
-    # paper's PBILc at the same budget (0.430 at its own 8,000). Re-chosen from the curves to
-    # 32,000 evaluations (10 seeds a method, robustness on 200 fresh robots at each budget):
-    # 4,000 is CMA-ES's knee, where its gaits are both the cheapest any PBILc reaches at any
-    # budget and as sure-footed as the nominal gait (median 79 % of robots); by 8,000 the cost
-    # halves (0.151) and robustness halves with it (41 %), by 16,000 it has converged (0.126,
-    # 12 %). A longer budget is `--generations`; for a real robot, "robust".
+    # The cheapest gaits at the studies' knee (docs/presets.md, docs/results.md sections 4-5):
+    # evosax CMA-ES, 40 samples a generation around the nominal at sigma0 0.02 rad, 100
+    # generations (4,000 evaluations), native MuJoCo on the host's threads even on a GPU machine
+    # (a population of 40 is latency on a GPU).
     "best": RunConfig(eda=EDAConfig(strategy="cma_es", generations=100, backend="mujoco")),
-    # For a real robot (docs/results.md sections 9 and 10): the best preset's CMA-ES for 300
-    # generations (12,000 evaluations) over 8 perturbed robots redrawn every generation
-    # (objective.robust_redraw), ranked by the exact model's eq. 12 among the gaits feasible on
-    # all 8 (objective.robust_risk = "exact"; any other gait is infeasible), with the robust
-    # long-replay confirmation: a gait becomes the best so far only if it walks the 100-step
-    # replay on the exact model and on 32 perturbed robots (objective.confirm_robots). 32, not
-    # 16 (measured with the mean risk, section 9): on the same 6 seeds 32 robots raised every
-    # seed's robustness on the 1,000-robot check (median 99.6 % against 96.7 %) at the same
-    # median cost; a gait at 95 % passes 16 robots with probability 44 %, 32 with 19 %.
-    # The risk was chosen from the cost-robustness front (section 10; 1,000 held-out robots): on
-    # 10 seeds at 200 generations "exact" hands over 0.304 [0.298, 0.307] at 99.2 % [98.8, 99.7]
-    # against 0.416 [0.391, 0.482] at 99.3 % for "mean", eq. 12 averaged over the robots (the
-    # preset before): the same robustness at about 0.11 less cost. The mean also ranks by the
-    # robots' own costs (a heavier robot needs more torque), which are not the gait's.
-    # 300 generations, not 200: the curve still falls at 200 (the median best so far of the same
-    # 10 runs: 0.314 at 200, 0.294 at 250, 0.277 at 300). 2 cores a run, 10 seeds (9 on a
-    # 16-core Xeon): 0.275 [0.260, 0.290] at 99.4 % [98.8, 99.8], against 0.314 [0.307, 0.319]
-    # at 99.4 % at 200 generations on the Xeon, for 499 s [454, 555] a run against 347 s: section
-    # 10's goal (<= 0.30 at >= 98 % within 10 minutes a run on 2 cores) on that machine. On a
-    # 2-core Zen 5 EPYC seeds 0 and 6 take 413 s and 343 s; on a slower 2-core EPYC (Zen 1) a
-    # run takes 11-12 minutes (705 s and 682 s, each with a 1,000-robot check).
-    # `--generations 200` is the preset before, 1.4x faster.
-    # The best preset's search with --min-robustness R certifies R = 0.8 and 0.9 every time
-    # (0.321 at 89.9 %, 0.333 at 92.9 %) but 2 of 5 runs at 0.95 and none at 0.98 or 0.99:
-    # those are the cheaper, faster points ("pick your point" in the README), this preset the
-    # one for 98 % and more.
-    "robust": RunConfig(objective=ObjectiveConfig(robust_models=8, robust_redraw=True,
-                                                  robust_risk="exact", confirm_robots=32),
+    # For a real robot (docs/presets.md, docs/results.md sections 9-10): the best preset's
+    # CMA-ES for 300 generations over 8 perturbed robots redrawn every generation, ranked by
+    # the exact model's eq. 12 among the gaits feasible on all 8; a gait becomes the best so
+    # far only if it walks the 100-step replay on the exact model and on 32 perturbed robots.
+    "robust": RunConfig(robust=RobustConfig(models=8, redraw=True, risk="exact"),
+                        confirm=ConfirmConfig(robots=32),
                         eda=EDAConfig(strategy="cma_es", generations=300, backend="mujoco")),
 }
 

@@ -9,10 +9,10 @@ best so far. Each generation, per run:
    the run's best so far (the strategy state's ``best_fitness``, which this rule keeps equal to
    the fitness of a confirmed gait);
 2. they are replayed in native MuJoCo (:class:`~edagait_jax.sim.replay.Replay`, exactly as
-   ``best_gait.json`` plays) for ``objective.replay_steps`` steps, cheapest first, in rounds of
-   ``confirm_batch``, until one walks the whole replay or ``confirm_rounds`` rounds are spent;
+   ``best_gait.json`` plays) for ``confirm.replay_steps`` steps, cheapest first, in rounds of
+   ``confirm.batch``, until one walks the whole replay or ``confirm.rounds`` rounds are spent;
 3. a replayed gait that falls at step k is infeasible: fitness ``INFEASIBLE + violation +
-   w_replay * (1 - k / replay_steps)`` (a named constraint, ``replay``, like a fall);
+   confirm.w_replay * (1 - k / replay_steps)`` (a named constraint, ``replay``, like a fall);
 4. a candidate left unreplayed once the rounds are spent (every replayed one fell) is *deferred*:
    fitness ``DEFERRED + min(cost, DEFERRED_SPAN)``, behind every feasible gait and ahead of every
    infeasible one, so it cannot become the best so far unconfirmed but keeps its rank for
@@ -30,6 +30,8 @@ from __future__ import annotations
 import numpy as np
 
 from edagait_jax.objective.bands import DEFERRED, DEFERRED_SPAN, FEASIBLE_CAP, INFEASIBLE
+from edagait_jax.robots import Perturbations
+from edagait_jax.sections import ConfirmConfig, RobustConfig
 
 
 class ConfirmedObjective:
@@ -39,14 +41,19 @@ class ConfirmedObjective:
     whose populations are stacked: ``N = R * P``, run r owns rows ``r P .. r P + P - 1``).
 
     Args:
-      problem: a :class:`~edagait_jax.problem.BipedProblem`; its ``objective`` config gives
-        ``replay_steps`` (0 turns confirmation off), ``confirm_batch``, ``confirm_rounds``,
-        ``w_replay`` and the fall thresholds.
+      problem: the ranked objective, a :class:`~edagait_jax.problem.BipedProblem` or a
+        :class:`~edagait_jax.robust.RobustProblem` (its ``objective`` config gives the fall
+        thresholds of the replay).
+      confirm: the confirmation (:class:`~edagait_jax.sections.ConfirmConfig`:
+        ``replay_steps``, 0 turning it off, ``batch``, ``rounds``, ``w_replay``, ``robots``,
+        ``min_robustness``).
+      robust: where the confirmation's and certification's robots come from (its ``seed``
+        and ``ranges``).
       aux_names: metrics returned in ``aux`` (each ``[N]``); ``replay_steps`` (steps walked in
         the long replay, -1 where not replayed) is added.
     """
 
-    # The objective contract of the loop (edagait_jax.optimize.DeclaredObjective).
+    # The objective contract of the loop (edagait_jax.loop.DeclaredObjective).
     host = True
     takes_best_so_far = True
 
@@ -54,12 +61,13 @@ class ConfirmedObjective:
         """The ranked problem's one-time setup (the reference of eq. 12)."""
         self.problem.prepare(population_size)
 
-    def __init__(self, problem, aux_names=("zmp_dev", "torque", "violation", "steps_walked",
-                                           "distance")):
+    def __init__(self, problem, confirm: ConfirmConfig | None = None,
+                 robust: RobustConfig | None = None,
+                 aux_names=("zmp_dev", "torque", "violation", "steps_walked", "distance")):
         self.problem = problem
         self.aux_names = tuple(aux_names)
-        o = problem.objective
-        self.config = o
+        self.config = confirm or ConfirmConfig()
+        self.robust = robust or RobustConfig()
         self._replay = None
         self.num_replays = 0  # long replays run so far (a cost counter)
         self.num_deferred = 0
@@ -67,23 +75,23 @@ class ConfirmedObjective:
     @property
     def replay(self):
         """The long replay of a candidate, ``decisions [G, D] -> ReplayResult [G]``: the exact
-        model's (:class:`~edagait_jax.sim.replay.Replay`), and with ``objective.confirm_robots``
-        = M > 0 also M perturbed robots' (:class:`RobotsReplay`: the gait must walk on all)."""
+        model's (:class:`~edagait_jax.sim.replay.Replay`), and with ``confirm.robots`` = M > 0
+        also M perturbed robots' (:class:`RobotsReplay`: the gait must walk on all)."""
         if self._replay is None:
             from edagait_jax.sim.replay import long_replay
 
-            o = self.config
-            self._replay = long_replay(self.problem.spec, self.problem.gait, o.replay_steps,
-                                       o.fall_height_ratio, o.fall_pitch)
-            if o.confirm_robots > 0:
+            c, r, physics = self.config, self.robust, self.problem.objective
+            self._replay = long_replay(self.problem.spec, self.problem.gait, c.replay_steps,
+                                       physics.fall_height_ratio, physics.fall_pitch)
+            if c.robots > 0:
                 from edagait_jax.robots import confirm_robots
 
                 self._replay = RobotsReplay(self._replay, confirm_robots(
-                    self.problem.spec, o.confirm_robots, o.robust_seed, o.robust_push))
-            if o.min_robustness > 0:
+                    self.problem.spec, c.robots, r.seed, r.ranges))
+            if c.min_robustness > 0:
                 self._replay = CertifiedReplay(self._replay, self.problem.spec,
-                                               o.min_robustness, o.robust_seed, o.robust_push,
-                                               o.certify_level)
+                                               c.min_robustness, r.seed, r.ranges,
+                                               c.certify_level)
         return self._replay
 
     def __call__(self, x, best_so_far=None):
@@ -128,7 +136,7 @@ class ConfirmedObjective:
         # The certification (min_robustness) is the costly part: at most certify_attempts
         # candidates a generation per run are certified, in one round; the rest are deferred.
         rounds, size = ((1, o.certify_attempts) if isinstance(self.replay, CertifiedReplay)
-                        else (o.confirm_rounds, o.confirm_batch))
+                        else (o.rounds, o.batch))
         for _ in range(rounds):
             batch, owner = [], []
             for r in range(runs):
@@ -213,7 +221,7 @@ def robots_needed(share: float, level: float = 0.95, failures: int = 0) -> int:
 
 
 class CertifiedReplay:
-    """The chance-constrained confirmation (``objective.min_robustness`` = R): a would-be best
+    """The chance-constrained confirmation (``confirm.min_robustness`` = R): a would-be best
     gait must walk the whole replay on the exact model (and on the screening robots of
     ``first``, when that is a :class:`RobotsReplay`), and then be *certified*: on fresh
     perturbed robots, the one-sided ``level`` lower confidence bound of the share it walks on
@@ -225,7 +233,8 @@ class CertifiedReplay:
     at most ``max_robots`` (the count on which one fall still certifies). Each gait meets robots
     of its own, drawn from ``(seed, CERTIFY_STREAM, crc32 of its float32 bytes)``: the search
     cannot fit them, a resumed run draws the same, and the robustness check's robots (another
-    stream) are never among them.
+    stream) are never among them. They are drawn from ``ranges`` (the training ranges; default:
+    the default ranges).
 
     ``__call__(decisions [G, D])`` (cheapest first) returns a ReplayResult whose ``walks`` is
     True for a certified gait; once one is certified the others are skipped (``steps_walked``
@@ -233,14 +242,14 @@ class CertifiedReplay:
     steps it walked on a robot that threw it.
     """
 
-    def __init__(self, first, spec, share: float, seed: int = 0, push: float = 0.0,
-                 level: float = 0.95, batch: int = 16):
+    def __init__(self, first, spec, share: float, seed: int = 0,
+                 ranges: Perturbations | None = None, level: float = 0.95, batch: int = 16):
         if not 0.0 < share < 1.0:
             raise ValueError(f"min_robustness must lie in (0, 1), got {share!r}")
         if not 0.5 <= level < 1.0:
             raise ValueError(f"certify_level must lie in [0.5, 1), got {level!r}")
         self.first, self.spec, self.share, self.level = first, spec, share, level
-        self.seed, self.push, self.batch = seed, push, batch
+        self.seed, self.ranges, self.batch = seed, ranges or Perturbations(), batch
         self.exact = first.exact if isinstance(first, RobotsReplay) else first
         self.num_steps = self.exact.num_steps
         self.min_robots = robots_needed(share, level)
@@ -251,10 +260,10 @@ class CertifiedReplay:
         """The certification robots of one gait (``max_robots`` of them)."""
         import zlib
 
-        from edagait_jax.robots import CERTIFY_STREAM, Perturbations, sample
+        from edagait_jax.robots import CERTIFY_STREAM, sample
 
         tag = zlib.crc32(np.ascontiguousarray(decision, np.float32).tobytes())
-        return sample(self.spec, Perturbations(push=self.push), self.max_robots,
+        return sample(self.spec, self.ranges, self.max_robots,
                       (int(self.seed), CERTIFY_STREAM, int(tag)))
 
     def certify(self, decision) -> dict:

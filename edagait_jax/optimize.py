@@ -269,7 +269,8 @@ def optimize(
         taking numpy ``[P, D]`` and returning numpy ``[P]`` (or ``([P], aux)``), or a
         :class:`DeclaredObjective` that says which it is and is prepared before the first
         generation, e.g. a :class:`~edagait_jax.problem.BipedProblem` itself (``optimize(
-        problem, ...)``) or its ranked objective (``problem.search_objective()``).
+        problem, ...)``) or its ranked objective
+        (:func:`edagait_jax.search.search_objective`).
       strategy: an EDA.
       key: PRNG key (typed or raw uint32). Split once into an init key and the carried key.
       mean: ``[D]`` initial mean (ignored when resuming from a checkpoint).

@@ -156,7 +156,7 @@ class BipedProblem:
     decision_names: ClassVar[tuple[str, ...]] = DECISION_NAMES
     takes_best_so_far: ClassVar[bool] = False
 
-    # The objective contract of the loop (edagait_jax.optimize.DeclaredObjective) ------------
+    # The objective contract of the loop (edagait_jax.loop.DeclaredObjective) ------------
     @property
     def host(self) -> bool:
         """Whether :meth:`evaluate` runs on the host (native MuJoCo) rather than traced (MJX)."""
@@ -170,34 +170,6 @@ class BipedProblem:
     def __call__(self, decisions, beta_f=None):
         """:meth:`evaluate`: a problem is itself an objective of :func:`edagait_jax.optimize`."""
         return self.evaluate(decisions, beta_f)
-
-    def search_objective(self, aux_names=None):
-        """The objective ``edagait optimize`` ranks gaits by, built from this problem's
-        :class:`~edagait_jax.objective.cost.ObjectiveConfig`: eq. 12 with the feasibility-first
-        rule, over ``robust_models`` perturbed robots when that is > 0
-        (:class:`~edagait_jax.robust.RobustProblem`: ``robust_risk``, ``robust_level``, fixed
-        robots from ``robust_seed`` or redrawn every generation with ``robust_redraw``, pushes
-        of ``robust_push``), with the long-replay confirmation of the would-be best gaits
-        (:class:`~edagait_jax.confirm.ConfirmedObjective`: ``replay_steps``, on
-        ``confirm_robots`` perturbed robots too). A host objective taking ``best_so_far``
-        (:class:`~edagait_jax.optimize.DeclaredObjective`).
-
-        Args:
-          aux_names: the metrics it returns beside the fitness (default: ZMP deviation,
-            torque, violation, steps walked, distance), each ``[P]``.
-        """
-        from edagait_jax import robots, robust
-        from edagait_jax.confirm import ConfirmedObjective
-
-        o, ranked = self.objective, self
-        if o.robust_models > 0:
-            ranges = robots.Perturbations(push=o.robust_push)
-            fixed = robots.sample(self.spec, ranges, o.robust_models, o.robust_seed)
-            ranked = robust.RobustProblem(self, fixed, o.robust_risk, o.robust_level,
-                                          redraw=ranges if o.robust_redraw else None,
-                                          redraw_seed=o.robust_seed)
-        return (ConfirmedObjective(ranked) if aux_names is None else
-                ConfirmedObjective(ranked, aux_names))
 
     @property
     def mjcf(self) -> str:

@@ -70,7 +70,7 @@ class RobustProblem:
         return sample(self.problem.spec, self._redraw, self.robots.num,
                       (int(self._redraw_seed), REDRAW_STREAM, int(tag)))
 
-    # The objective contract of the loop (edagait_jax.optimize.DeclaredObjective): a host
+    # The objective contract of the loop (edagait_jax.loop.DeclaredObjective): a host
     # objective whatever the backend (the aggregation is numpy).
     host = True
     takes_best_so_far = False

@@ -171,7 +171,7 @@ def run_methods(slugs, base, seeds, milestones=()):
     prob.ensure_reference()
     groups = [_group(slug, base, prob, seeds) for slug in slugs]
     r = len(seeds)
-    objective = Tracked(runs.host_objective(prob), r * len(slugs), base.eda.population,
+    objective = Tracked(runs.host_objective(prob, base), r * len(slugs), base.eda.population,
                         milestones)
     hists = vmapped_groups(objective, groups, base.eda.generations)
     objective.snapshots[base.eda.generations] = objective.best_x.copy()
@@ -184,13 +184,15 @@ def run_methods(slugs, base, seeds, milestones=()):
     return out, prob
 
 
-def _finish(slug, ran, prob, wall, batched, milestones, args, out, results):  # noqa: PLR0913
+def _finish(slug, ran, prob, base, wall, batched, milestones, args, out,  # noqa: PLR0913
+            results):
     """Check one method's gaits (fresh eq. 12 and 100-step replay; robustness at each budget),
     save ``OUT/curves/<slug>.npz`` and put it in ``results``."""
     label, hist, best_x, snaps = ran
     n_seeds, g, p = best_x.shape[0], hist.shape[0], args.population_used
     path = out / "curves" / f"{slug}.npz"
-    check = runs.evaluate_gaits(prob, best_x)  # fresh eq. 12 and 100-step replay
+    # fresh eq. 12 and the long replay
+    check = runs.evaluate_gaits(prob, best_x, base.confirm.replay_steps)
     walks = np.array([c.get("replay_walks", 0.0) for c in check]) > 0.5
     feasible = np.array([c["cost"] for c in check]) < INFEASIBLE
     # The robustness of every run's gait at every budget: the same fresh robots for all.
@@ -255,7 +257,7 @@ def main(argv=None):
     n_seeds = args.seeds
     if args.quick:
         over.update({"eda.population": 8, "eda.selected": 4, "eda.generations": 3,
-                     "objective.replay_steps": 10})
+                     "confirm.replay_steps": 10})
         n_seeds = 2
         args.check_num = min(args.check_num, 4)
     base = preset("paper").with_overrides(over)
@@ -288,7 +290,8 @@ def main(argv=None):
             print(f"{len(chunk)} methods x {n_seeds} seeds in one program: {wall:.1f} s "
                   f"({p * g * n_seeds * len(chunk) / wall:.0f} evals/s)", flush=True)
         for slug in chunk:
-            _finish(slug, ran[slug], prob, wall, len(chunk) > 1, milestones, args, out, results)
+            _finish(slug, ran[slug], prob, base, wall, len(chunk) > 1, milestones, args, out,
+                    results)
     # The paper's PBILc is the reference of the p-values (NaN where it was not run).
     ref = results[REFERENCE]["history"][-1] if REFERENCE in results else None
     rows = []

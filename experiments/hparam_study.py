@@ -60,7 +60,7 @@ def program(base, p, q, generations, cells, seeds):
     nominal = np.asarray(prob.nominal(), np.float32)
     plan = [(a, s, seed) for a, s in cells for seed in seeds]
     t0 = time.perf_counter()
-    _, hist = vmapped_runs(runs.host_objective(prob), strategy, [r[2] for r in plan],
+    _, hist = vmapped_runs(runs.host_objective(prob, cfg), strategy, [r[2] for r in plan],
                            [r[0] for r in plan], nominal, 0.0, generations,
                            stds=[r[1] for r in plan])
     wall = time.perf_counter() - t0
@@ -102,7 +102,7 @@ def main(argv=None):
         args.budget, args.seeds = 16, 1
         args.alphas, args.ratios, args.sigmas, args.populations = "0.01,0.5", "0.25,0.5", \
             "0.02,0.05", "4,8"
-        over["objective.replay_steps"] = 10
+        over["confirm.replay_steps"] = 10
     studies = [s.strip() for s in args.studies.split(",") if s.strip()]
     unknown = set(studies) - {"alpha_q", "sigma0", "population"}
     if unknown:

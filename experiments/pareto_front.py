@@ -77,7 +77,7 @@ def main(argv=None):
     if args.quick:
         args.betas, args.seeds = 2, 2
         over.update({"eda.population": 8, "eda.selected": 4, "eda.generations": 2,
-                     "objective.replay_steps": 10})
+                     "confirm.replay_steps": 10})
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     seeds = list(range(args.seeds))
@@ -92,12 +92,13 @@ def main(argv=None):
         prob.ensure_reference()
         strategy = runs.strategy_from_config(cfg, prob)
         t0 = time.perf_counter()
-        states, _ = vmapped_runs(runs.host_objective(prob), strategy, seeds,
+        states, _ = vmapped_runs(runs.host_objective(prob, cfg), strategy, seeds,
                                  [args.alpha] * len(seeds), np.asarray(prob.nominal(),
                                                                        np.float32),
                                  np.float32(cfg.eda.sigma0), cfg.eda.generations)
         best_x = np.asarray(states.best_solution, np.float32)
-        for seed, x, m in zip(seeds, best_x, runs.evaluate_gaits(prob, best_x), strict=True):
+        scored = runs.evaluate_gaits(prob, best_x, cfg.confirm.replay_steps)
+        for seed, x, m in zip(seeds, best_x, scored, strict=True):
             gaits.append(dict(beta_f=beta, seed=seed, zmp_dev=m["zmp_dev"], torque=m["torque"],
                               cost=m["cost"], feasible=bool(m["cost"] < INFEASIBLE),
                               walks=bool(m.get("replay_walks", 0.0) > 0.5),
@@ -107,7 +108,7 @@ def main(argv=None):
               f"m^2, torque {np.median([g['torque'] for g in gaits[-len(seeds):]]):.3f} N*m",
               flush=True)
     nom = runs.evaluate_gaits(runs.make_problem(cfgs[0.5] if 0.5 in cfgs else cfg),
-                              np.asarray(prob.nominal(), np.float32)[None], replay=False)[0]
+                              np.asarray(prob.nominal(), np.float32)[None])[0]
     f0, g0 = nom["zmp_dev"], nom["torque"]
     ok = [g for g in gaits if g["feasible"] and g["walks"]]
     f = np.array([g["zmp_dev"] for g in ok])

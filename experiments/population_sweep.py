@@ -58,15 +58,16 @@ def one_run(base, p, generations, alpha, seed):
     prob.ensure_reference()
     nominal = np.asarray(prob.nominal(), np.float32)
     strategy = runs.strategy_from_config(cfg, prob)
-    warm = runs.host_objective(prob)
+    warm = runs.host_objective(prob, cfg)
     optimize(warm, strategy, jax.random.key(0), nominal, cfg.eda.sigma0, 1, progress=False,
              jit_objective=False)  # compile every program of this P
-    obj = runs.host_objective(prob)
+    obj = runs.host_objective(prob, cfg)
     t0 = time.perf_counter()
     res = optimize(obj, strategy, jax.random.key(seed), nominal, cfg.eda.sigma0, generations,
                    progress=False, jit_objective=False)
     wall = time.perf_counter() - t0
-    (m,) = runs.evaluate_gaits(prob, np.asarray(res.state.best_solution)[None])
+    (m,) = runs.evaluate_gaits(prob, np.asarray(res.state.best_solution)[None],
+                               cfg.confirm.replay_steps)
     evals = p * generations
     return dict(backend=prob.backend, device=str(jax.local_devices()[0].device_kind),
                 population=p, selected=cfg.eda.selected, learning_rate=alpha,
@@ -133,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     over = {"eda.backend": args.backend}
     if args.quick:
-        args.populations, over["objective.replay_steps"] = "8,16", 10
+        args.populations, over["confirm.replay_steps"] = "8,16", 10
         args.generations = args.generations or 2
         args.budget = args.budget or 32
     if args.generations is None and args.budget is None:

@@ -105,7 +105,7 @@ def compare(num_seeds: int, generations: int | None) -> tuple[str, dict]:
     e = cfg.eda
     gens = generations or e.generations
     prob = runs.make_problem(cfg)
-    objective = runs.host_objective(prob)
+    objective = runs.host_objective(prob, cfg)
     nominal = np.asarray(prob.nominal(), np.float32)
     seeds = list(range(num_seeds))
     t0 = time.perf_counter()
@@ -132,7 +132,7 @@ def compare(num_seeds: int, generations: int | None) -> tuple[str, dict]:
         best_f = np.where(better, f[np.arange(num_seeds), i], best_f)
         best_x[better] = x.reshape(num_seeds, e.population, -1)[np.arange(num_seeds), i][better]
     t_random = time.perf_counter() - t0
-    replay = runs.long_replay(prob)
+    replay = runs.long_replay(prob, cfg.confirm.replay_steps)
     walk_p, walk_r = replay(pbilc_best).walks, replay(best_x).walks
     test = mann_whitney(pbilc_fit, best_f)
     evals = gens * e.population

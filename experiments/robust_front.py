@@ -13,12 +13,12 @@ stream, seed 12345, ``--check-num`` robots, never a training or certification ro
   32-robot confirmation) with ``--min-robustness r``: the gait handed over is the cheapest the
   run certified (one-sided 95 % lower bound of its share of fresh robots >= r);
 * ``best`` and ``robust``: the two presets as they ship (``robust`` ranks by the exact model's
-  cost among the gaits feasible on its 8 redrawn robots, ``objective.robust_risk=exact``, for
+  cost among the gaits feasible on its 8 redrawn robots, ``robust.risk=exact``, for
   300 generations);
 * ``robust_200``: the robust preset at 200 generations (the preset before it ran 300:
   CHANGELOG.md);
 * ``robust_mean``: that 200-generation preset ranked by the mean of eq. 12 over its 8 robots
-  instead (``objective.robust_risk=mean``, the robust preset before it);
+  instead (``robust.risk=mean``, the robust preset before it);
 * ``nominal``: the nominal gait (one check; cost 1 by construction);
 
 Each run's exact-model cost, held-out share, certificate and wall time (the whole process:
@@ -86,14 +86,14 @@ def _parse() -> argparse.Namespace:
 def _designs(a: argparse.Namespace) -> list[tuple[str, list[str], int]]:
     """``(name, optimize arguments, seeds)`` of every design."""
     search = (["--preset", "best"] if a.search == "best" else
-              ["--preset", "robust", "--set", "objective.confirm_robots=0"])
+              ["--preset", "robust", "--set", "confirm.robots=0"])
     ps = a.preset_seeds or a.seeds
     out = [(f"R={r:g}", [*search, "--min-robustness", f"{r:g}"], a.seeds)
            for r in (float(v) for v in a.levels.split(","))]
     before = ["--preset", "robust", "--generations", "200"]
     out += [("best", ["--preset", "best"], ps), ("robust", ["--preset", "robust"], ps),
             ("robust_200", before, ps),
-            ("robust_mean", [*before, "--set", "objective.robust_risk=mean"], ps),
+            ("robust_mean", [*before, "--set", "robust.risk=mean"], ps),
             ("nominal", [], 1)]
     keep = set(a.designs.split(",")) if a.designs else {n for n, *_ in out}
     return [d for d in out if d[0] in keep]

@@ -9,7 +9,7 @@
 Each (design, seed) is one ``edagait optimize`` run (a subprocess, no figures, no video, no
 per-run check), then ``edagait robustness`` of its ``best_gait.json`` on the same ``--check-num``
 fresh perturbed robots (seed ``--check-seed``, default 12345, the default ranges; no run
-trains on them: fixed training robots come from ``objective.robust_seed`` 0, redrawn ones from
+trains on them: fixed training robots come from ``robust.seed`` 0, redrawn ones from
 their own stream). Per run: the exact-model cost of eq. 12 (what a plain run ranks by), the
 share of the check's robots it walks 100 steps on with its 95 % Wilson interval, the steps
 walked, the evaluations and the run's wall time.
@@ -45,7 +45,7 @@ ROOT = Path(__file__).resolve().parents[1]
 MAKES = ("docs/results.md section 9 (a robust preset): its tables and "
          "docs/figures/robust_preset_front.png; data: docs/data/robust_preset/")
 
-REDRAW = ["--set", "objective.robust_redraw=true"]
+REDRAW = ["--set", "robust.redraw=true"]
 #: name -> (what it is, optimize arguments on top of --preset best).
 DESIGNS: dict[str, tuple[str, list[str]]] = {
     "plain": ("exact model, 4,000 evaluations (--preset best)", []),
@@ -57,7 +57,7 @@ DESIGNS: dict[str, tuple[str, list[str]]] = {
                                                              "200"]),
     "fixed8_cvar": ("8 fixed robots, CVaR 0.75, 8,000 evaluations",
                     ["--robust", "8", "--generations", "200", "--set",
-                     "objective.robust_risk=cvar"]),
+                     "robust.risk=cvar"]),
     "redraw8_g100": ("8 robots redrawn each generation, mean, 4,000 evaluations",
                      ["--robust", "8", *REDRAW]),
     "redraw8": ("8 robots redrawn each generation, mean, 8,000 evaluations",
@@ -66,13 +66,13 @@ DESIGNS: dict[str, tuple[str, list[str]]] = {
                      ["--robust", "8", "--generations", "400", *REDRAW]),
     "redraw8_cvar": ("8 robots redrawn each generation, CVaR 0.75, 8,000 evaluations",
                      ["--robust", "8", "--generations", "200", *REDRAW,
-                      "--set", "objective.robust_risk=cvar"]),
+                      "--set", "robust.risk=cvar"]),
     "redraw16": ("16 robots redrawn each generation, mean, 8,000 evaluations",
                  ["--robust", "16", "--generations", "200", *REDRAW]),
     "redraw4": ("4 robots redrawn each generation, mean, 8,000 evaluations",
                 ["--robust", "4", "--generations", "200", *REDRAW]),
 }
-CONFIRM = ["--set", "objective.confirm_robots=8"]
+CONFIRM = ["--set", "confirm.robots=8"]
 DESIGNS.update({
     "plain_confirm8": ("exact model, 8 robots in the long-replay confirmation, 8,000 "
                        "evaluations", ["--generations", "200", *CONFIRM]),
@@ -84,14 +84,14 @@ DESIGNS.update({
                          "confirmation, 8,000 evaluations",
                          ["--robust", "8", "--generations", "200", *REDRAW, *CONFIRM]),
     "plain_confirm16": ("exact model, 16 robots in the confirmation, 8,000 evaluations",
-                        ["--generations", "200", "--set", "objective.confirm_robots=16"]),
+                        ["--generations", "200", "--set", "confirm.robots=16"]),
 })
 #: The robust preset: which design `--preset robust` ships (kept equal to config.PRESETS).
 PRESET_DESIGN = "preset"
 DESIGNS[PRESET_DESIGN] = ("--preset robust", ["--preset", "robust"])
 DESIGNS["preset_confirm16"] = ("--preset robust with 16 robots in the confirmation (the preset "
                                "before 32)", ["--preset", "robust", "--set",
-                                              "objective.confirm_robots=16"])
+                                              "confirm.robots=16"])
 
 COLUMNS = ("design", "seed", "cost", "share", "lo", "hi", "walks", "robots", "median_steps",
            "p10_steps", "evaluations", "run_wall_s", "check_wall_s")

@@ -213,7 +213,7 @@ def test_resume_matches_straight_run(run3: Path, tmp_path: Path):
     assert ga["decision"] == gb["decision"]
     saved = json.loads((resumed / "config.json").read_text())["config"]
     assert saved["eda"]["generations"] == 5
-    assert ga["robustness"]["robots"] == saved["objective"]["check_robots"] == 3
+    assert ga["robustness"]["robots"] == saved["check"]["robots"] == 3
     assert gb["robustness"]["robots"] == 4
 
 

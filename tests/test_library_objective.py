@@ -1,7 +1,8 @@
 """One objective for the library and the command line.
 
 Law checked: a :class:`~edagait_jax.problem.BipedProblem` built in Python from a config ranks
-gaits exactly as ``edagait optimize`` with that config does. Its ``search_objective()`` (eq. 12
+gaits exactly as ``edagait optimize`` with that config does. ``search_objective(problem,
+cfg.robust, cfg.confirm)`` (eq. 12
 with the feasibility-first rule, ranked over K perturbed robots redrawn every generation, the
 long-replay confirmation on the exact model and on perturbed robots), driven by
 :func:`edagait_jax.optimize` with the config's strategy, seed, mean and sigma0, gives the same
@@ -15,7 +16,7 @@ import json
 import jax
 import numpy as np
 
-from edagait_jax import BipedProblem, optimize, pbilc
+from edagait_jax import BipedProblem, optimize, pbilc, search_objective
 from edagait_jax.cli import main
 from edagait_jax.config import preset
 
@@ -40,7 +41,8 @@ def test_the_library_objective_ranks_as_edagait_optimize(tmp_path):
     strategy = pbilc(num_dims=problem.num_dims, population_size=e.population,
                      num_selected=e.selected, learning_rate=e.learning_rate,
                      lower=problem.lower, upper=problem.upper, min_std=e.min_std)
-    result = optimize(problem.search_objective(), strategy, jax.random.key(e.seed),
+    objective = search_objective(problem, cfg.robust, cfg.confirm)
+    result = optimize(objective, strategy, jax.random.key(e.seed),
                       np.asarray(problem.nominal(), np.float32), e.sigma0, e.generations,
                       progress=False)
     np.testing.assert_array_equal(np.asarray(result.history["best_so_far"], np.float32),
@@ -50,20 +52,17 @@ def test_the_library_objective_ranks_as_edagait_optimize(tmp_path):
 
 
 def test_the_problem_cache_keys_on_the_physics_section():
-    """Only the objective section (what the compiled metrics read) keys the problem cache: a
-    config that differs in its confirmation, robust or check sections reuses the simulator and
-    its programs, under its own objective config; a physics field builds another problem."""
+    """Only the physics section (``objective``, what the compiled metrics read) keys the problem
+    cache: a config that differs in its confirmation, robust or check sections reuses the
+    simulator and its programs; a physics field builds another problem."""
     from edagait_jax import runs
 
     cfg = preset("paper").with_overrides({"eda.backend": "mujoco", "gait.num_steps": "1"})
     a = runs.make_problem(cfg)
-    b = runs.make_problem(cfg.with_overrides({"objective.check_seed": "7",
-                                              "objective.confirm_robots": "4",
-                                              "objective.min_robustness": "0.9"}))
-    assert b.simulator is a.simulator and b.gait_metrics is a.gait_metrics
-    assert (b.objective.check_seed, a.objective.check_seed) == (7, cfg.objective.check_seed)
-    assert b.objective.min_robustness == 0.9 and a.objective.min_robustness == 0.0
+    other = cfg.with_overrides({"check.seed": "7", "confirm.robots": "4",
+                                "confirm.min_robustness": "0.9", "robust.ranges.mass": "0.2"})
+    assert (other.check.seed, other.confirm.robots, other.robust.ranges.mass) == (7, 4, 0.2)
+    b = runs.make_problem(other)
+    assert b is a and b.simulator is a.simulator and b.gait_metrics is a.gait_metrics
     c = runs.make_problem(cfg.with_overrides({"objective.w_fall": "11"}))
     assert c.simulator is not a.simulator
-    assert cfg.objective.section("objective")["w_fall"] == 10.0
-    assert "check_seed" in cfg.objective.section("check")

@@ -478,7 +478,7 @@ def test_sweep_declares_each_search_option_once():
                                       "--set", "gait.num_steps=2"])
     cfg = config_from_args(args)
     assert (cfg.eda.generations, cfg.eda.sigma0, cfg.objective.beta_f, cfg.eda.backend,
-            cfg.objective.check_robots, cfg.gait.num_steps) == (3, 0.03, 0.7, "mujoco", 0, 2)
+            cfg.check.robots, cfg.gait.num_steps) == (3, 0.03, 0.7, "mujoco", 0, 2)
 
 
 def _help_of(command: str) -> str:

@@ -8,8 +8,14 @@ Laws checked:
 * the same robots give the same per-robot metrics on native MuJoCo and on MJX (float64 on the
   CPU), to the tolerance of the two engines' agreement on perturbed robots (torque and distance
   within 2 %, the same feasibility);
-* the toy matters: raising the damping changes the metrics against the same robots without it.
+* the toy matters: raising the damping changes the metrics against the same robots without it;
+* the toy is trainable from the command line with no other edit: ``--set
+  robust.ranges.toy_damping=...`` draws the training, confirmation and certification robots of
+  ``edagait optimize`` from it, and the run's ``config.json`` records the range.
 """
+
+import csv
+import json
 
 import numpy as np
 import pytest
@@ -78,3 +84,39 @@ def test_the_toy_runs_on_both_backends_with_the_same_metrics(toy):
     without = robots.replace(extra_damping=np.zeros((3, 6)))
     plain = robust.RobustProblem(native, without).raw_metrics_per_model(x)
     assert np.all(np.abs(plain["torque"] - nat["torque"]) > 1e-4 * np.abs(nat["torque"]))
+
+
+def test_the_toy_is_trainable_with_set(toy, tmp_path):
+    from edagait_jax import runs
+    from edagait_jax.cli import main
+    from edagait_jax.config import ConfigError, preset
+    from edagait_jax.search import search_objective
+
+    assert "robust.ranges.toy_damping" in preset("paper").keys()
+    cfg = preset("paper").with_overrides({"robust.models": "2", "robust.ranges.toy_damping":
+                                          "0.3", "confirm.robots": "2", "eda.backend": "mujoco"})
+    obj = search_objective(runs.make_problem(cfg), cfg.robust, cfg.confirm)
+    trained = obj.problem.robots.extra_damping  # the ranked objective's K training robots
+    confirming = obj.replay.robots.extra_damping  # the confirmation's own robots
+    for drawn in (trained, confirming):
+        assert drawn.shape == (2, 6) and np.all((drawn > 0) & (drawn < 0.3))
+    with pytest.raises(ConfigError, match="toy_damping"):
+        preset("paper").with_overrides({"robust.ranges.toy_dampng": "0.3"})
+
+    def optimize(name, damping):
+        out = tmp_path / name
+        assert main(["optimize", "--preset", "paper", "--robust", "2", "--generations", "1",
+                     "--population", "4", "--backend", "mujoco", "--no-check", "--no-progress",
+                     "--no-figures", "--set", "gait.num_steps=1", "--set",
+                     "confirm.replay_steps=0", "--set", f"robust.ranges.toy_damping={damping}",
+                     "--out", str(out)]) == 0
+        with (out / "metrics.csv").open(newline="") as f:
+            (row,) = csv.DictReader(f)
+        return json.loads((out / "config.json").read_text())["config"], row
+
+    saved, trained = optimize("toy", 0.3)
+    assert saved["robust"]["ranges"]["toy_damping"] == 0.3 and saved["robust"]["models"] == 2
+    _, plain = optimize("plain", 0.0)  # the same seed and robots without the toy's damping
+    # the robots' damping reached the training: the ranked means over the robots moved
+    assert float(trained["best_torque"]) != float(plain["best_torque"])
+    assert float(trained["mean_cost"]) != float(plain["mean_cost"])

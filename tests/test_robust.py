@@ -367,16 +367,17 @@ def test_robust_host_objective_and_its_errors(gaits):
                                           "eda.backend": "mujoco"})
     prob = runs.make_problem(cfg)
     prob.ensure_reference()
-    obj = runs.host_objective(prob)
+    obj = runs.host_objective(prob, cfg)
     assert isinstance(obj.problem, robust.RobustProblem) and obj.problem.robots.num == 2
     fitness, aux = obj(gaits, best_so_far=np.inf)
     assert fitness.shape == (2,) and np.all(np.isfinite(fitness))
-    pushed = runs.host_objective(runs.make_problem(cfg.with_overrides(
-        {"objective.robust_push": "5"}))).problem.robots
+    pushed_cfg = cfg.with_overrides({"objective.robust_push": "5"})
+    assert pushed_cfg.robust.ranges.push == 5.0  # the key before the sections, read as its new
+    pushed = runs.host_objective(runs.make_problem(pushed_cfg), pushed_cfg).problem.robots
     assert np.all(np.abs(pushed.push_force) <= 5) and np.any(pushed.push_force != 0)
-    with pytest.raises(ConfigError, match="robust_push"):
-        preset("paper").with_overrides({"objective.robust_push": "-1"})
-    with pytest.raises(ConfigError, match="robust_risk"):
+    with pytest.raises(ConfigError, match=r"robust\.ranges\.push must be a force"):
+        preset("paper").with_overrides({"robust.ranges.push": "-1"})
+    with pytest.raises(ConfigError, match=r"robust\.risk"):
         preset("paper").with_overrides({"objective.robust_risk": "median"})
     with pytest.raises(ConfigError, match="robust_models"):
         preset("paper").with_overrides({"objective.robust_models": "-1"})
@@ -549,7 +550,7 @@ def test_the_checks_robots_are_none_a_robust_run_trains_on(problem, gaits):
     cfg = preset("paper").with_overrides({"objective.robust_models": "8", "eda.backend":
                                           "mujoco", "objective.robust_redraw": "true",
                                           "objective.replay_steps": "0"})
-    rp = runs.host_objective(runs.make_problem(cfg)).problem
+    rp = runs.host_objective(runs.make_problem(cfg), cfg).problem
     rng = np.random.default_rng(0)
     for _ in range(3):  # three generations' populations
         training.append(rp.generation_robots(rng.normal(size=(8, 18)).astype(np.float32)))

@@ -34,6 +34,7 @@ from edagait_jax.objective.bands import DEFERRED, FEASIBLE_CAP, INFEASIBLE
 from edagait_jax.objective.cost import ObjectiveConfig
 from edagait_jax.objective.zmp import contact_support
 from edagait_jax.problem import BipedProblem
+from edagait_jax.sections import ConfirmConfig
 from edagait_jax.sim.replay import Replay, ReplayResult
 
 
@@ -60,9 +61,9 @@ def test_long_replay_plays_exactly_what_the_gait_file_plays(tmp_path):
 class _StubProblem:
     """evaluate() returns the given fitness; cost_raw = fitness where feasible."""
 
-    def __init__(self, fitness, objective):
+    def __init__(self, fitness):
         self.fitness = np.asarray(fitness, np.float32)
-        self.objective = objective
+        self.objective = ObjectiveConfig()
         self.spec, self.gait = BipedSpec(), GaitConfig()
 
     def evaluate(self, x):
@@ -85,9 +86,9 @@ class _StubReplay:
         return ReplayResult(steps, np.zeros(len(x)), walks)
 
 
-def _confirmed(fitness, walks, best, **obj):
-    o = ObjectiveConfig(replay_steps=100, **obj)
-    obj_fn = ConfirmedObjective(_StubProblem(fitness, o))
+def _confirmed(fitness, walks, best, **confirm):
+    c = ConfirmConfig(replay_steps=100, **confirm)
+    obj_fn = ConfirmedObjective(_StubProblem(fitness), c)
     obj_fn._replay = _StubReplay(100)
     x = np.stack([np.asarray(walks, float), np.arange(len(fitness), dtype=float)], axis=1)
     f, aux = obj_fn(x, best_so_far=best)
@@ -97,7 +98,7 @@ def _confirmed(fitness, walks, best, **obj):
 def test_confirmation_replays_only_would_be_best_gaits_cheapest_first():
     fitness = [0.6, 0.3, 1003.0, 0.5, 0.9]
     walks = [1, 0, 1, 1, 1]
-    f, aux, calls = _confirmed(fitness, walks, 0.7, confirm_batch=1, confirm_rounds=4)
+    f, aux, calls = _confirmed(fitness, walks, 0.7, batch=1, rounds=4)
     # Candidates: feasible and below the best so far (0.7): rows 1 (0.3), 3 (0.5), 0 (0.6).
     assert calls == [[1.0], [3.0]]  # cheapest first; stops at the first that walks
     assert f[1] == pytest.approx(INFEASIBLE + 10.0 * (1 - 7 / 100))  # fell at step 7
@@ -109,7 +110,7 @@ def test_confirmation_replays_only_would_be_best_gaits_cheapest_first():
 
 def test_confirmation_defers_candidates_it_could_not_replay():
     fitness = [0.2, 0.3, 0.4, 0.45]
-    f, _, calls = _confirmed(fitness, [0, 0, 1, 1], np.inf, confirm_batch=1, confirm_rounds=2)
+    f, _, calls = _confirmed(fitness, [0, 0, 1, 1], np.inf, batch=1, rounds=2)
     assert calls == [[0.0], [1.0]]
     assert f[0] >= INFEASIBLE and f[1] >= INFEASIBLE
     # Rows 2 and 3 were never replayed: deferred, ordered by cost, between feasible and
@@ -121,7 +122,7 @@ def test_confirmation_defers_candidates_it_could_not_replay():
 def test_confirmation_is_per_run_when_runs_are_stacked():
     # Two runs of 3: run 0's best so far is 0.1 (nothing beats it), run 1's is inf.
     fitness = [0.2, 0.3, 0.4, 0.5, 0.25, 0.35]
-    f, aux, calls = _confirmed(fitness, [1] * 6, np.array([0.1, np.inf]), confirm_batch=2)
+    f, aux, calls = _confirmed(fitness, [1] * 6, np.array([0.1, np.inf]), batch=2)
     assert calls == [[4.0, 5.0]]  # run 1's two cheapest; run 0 has no candidate
     assert aux["replay_steps"][:3].tolist() == [-1, -1, -1]
     np.testing.assert_allclose(f, fitness)

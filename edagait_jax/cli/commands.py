@@ -88,9 +88,9 @@ def _with_check(cfg, n: int):
     """``cfg`` with a robustness check on ``n`` robots (``--check N``); a bad ``n`` is a usage
     error that names the option."""
     try:
-        return cfg.with_overrides({"objective.check_robots": n})
+        return cfg.with_overrides({"check.robots": n})
     except ConfigError as e:
-        raise UsageError(name_options(str(e), {"objective.check_robots": "--check"})) from None
+        raise UsageError(name_options(str(e), {"check.robots": "--check"})) from None
 
 
 def check_out_file(path: Path, option: str = "--out", **kw) -> Path:
@@ -144,17 +144,17 @@ def cmd_evaluate(args: argparse.Namespace, argv: list[str]) -> int:
         prob = runs.make_problem(cfg, reference=ref, backend=args.backend)
         name = str(args.gait)
     numerics = f", precision {prob.precision}" if prob.backend == "mjx" else ""
-    (m,) = runs.evaluate_gaits(prob, decision[None])
+    (m,) = runs.evaluate_gaits(prob, decision[None], cfg.confirm.replay_steps)
     # The check's size is this command's (--check, else the default), the robot the gait's.
     n = default_check_robots() if args.check is None else args.check
-    if n != cfg.objective.check_robots:
+    if n != cfg.check.robots:
         cfg = _with_check(cfg, n)
     check = None
-    if cfg.objective.check_robots > 0:
+    if cfg.check.robots > 0:
         from edagait_jax import progress
 
         with progress.Phase("robustness check", "replays") as report:
-            (check,) = runs.check_gaits(prob, decision[None], cfg.objective,
+            (check,) = runs.check_gaits(prob, decision[None], cfg.check,
                                         on_progress=report)
     if args.json:
         _print(json.dumps({"gait": "nominal" if args.nominal else str(args.gait),
@@ -166,7 +166,7 @@ def cmd_evaluate(args: argparse.Namespace, argv: list[str]) -> int:
         return 0
     steps = cfg.gait.num_steps
     _print(f"{name} on the {prob.backend} backend{numerics} ({steps} step{'s' * (steps != 1)} "
-           f"simulated, {cfg.objective.replay_steps} in the long replay):")
+           f"simulated, {cfg.confirm.replay_steps} in the long replay):")
     for k, v in m.items():
         unit, meaning = runs.METRIC_UNITS[k]
         _print(f"  {k:<19} {v:>12.6g} {'-' if unit == '1' else unit:<6} {meaning}")

@@ -44,7 +44,7 @@ def config_from_args(args: argparse.Namespace) -> RunConfig:
 def default_check_robots() -> int:
     """Robots of the robustness check when no option names them: ``$EDAGAIT_CHECK_ROBOTS``
     where set (e.g. 0 on a machine that runs many small jobs; the test suite uses 4), else
-    ``objective.check_robots``'s default, 200."""
+    ``check.robots``'s default, 200."""
     from edagait_jax.objective.cost import ObjectiveConfig
 
     text = os.environ.get("EDAGAIT_CHECK_ROBOTS", "").strip()
@@ -59,8 +59,8 @@ def config_with_overrides(preset_name: str, flags: dict[str, Any], sets: list[st
     """Preset, then the given dotted keys (None = not given), then ``--set KEY=VALUE`` items.
     The robustness check's size, when not given, is :func:`default_check_robots`."""
     flags = {k: v for k, v in flags.items() if v is not None}
-    if "objective.check_robots" not in flags and "EDAGAIT_CHECK_ROBOTS" in os.environ:
-        flags["objective.check_robots"] = default_check_robots()
+    if "check.robots" not in flags and "EDAGAIT_CHECK_ROBOTS" in os.environ:
+        flags["check.robots"] = default_check_robots()
     typed = {k: KEY_OPTIONS[k] for k in flags if k in KEY_OPTIONS}
     if "eda.population" in flags and "eda.selected" not in flags:
         flags["eda.selected"] = max(2, flags["eda.population"] // 2)

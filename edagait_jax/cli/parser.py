@@ -509,14 +509,14 @@ def _search_options(o: argparse.ArgumentParser, only: tuple[str, ...] | None = N
              "before JAX starts; slower on GPUs)")
     add("--robust", type=_integer, default=None, metavar="K",
         help="rank gaits by eq. 12 over K perturbed robots (masses, friction, servos, slope; "
-             "native MuJoCo, or MJX with batched models; objective.robust_risk picks mean, "
+             "native MuJoCo, or MJX with batched models; robust.risk picks mean, "
              "cvar, worst, or exact: the exact model's cost among gaits feasible on all K); "
              "0: the exact model (paper: 0)")
     add("--min-robustness", type=_open_share, default=None, metavar="R",
         help="hand over the cheapest gait the run can certify walks on at least a share R of "
              "perturbed robots (0 < R < 1, e.g. 0.95): a would-be best gait must walk the long "
              "replay and then reach a one-sided 95 %% lower confidence bound >= R on fresh "
-             "robots of its own, tested sequentially (objective.min_robustness; paper: off)")
+             "robots of its own, tested sequentially (confirm.min_robustness; paper: off)")
     if only is None or "check" in only:
         _check_options(g)
     add("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -538,7 +538,7 @@ def _check_options(g, default: str = "200") -> None:
     ``default`` says what applies without the option, as the help shows it."""
     g.add_argument("--check", type=_integer, default=None, metavar="N",
                    help="robustness check of the gait handed over: the share of N fresh "
-                        "perturbed robots it walks 100 steps on (objective.check_robots; "
+                        "perturbed robots it walks 100 steps on (check.robots; "
                         f"default {default}; 0 = off)")
     g.add_argument("--no-check", action="store_const", const=0, dest="check",
                    help="no robustness check (the same as --check 0)")
@@ -551,8 +551,8 @@ FLAG_KEYS = {
     "learning_rate": "eda.learning_rate", "sigma0": "eda.sigma0", "beta_f": "objective.beta_f",
     "seed": "eda.seed", "backend": "eda.backend", "strategy": "eda.strategy",
     "checkpoint_every": "eda.checkpoint_every", "precision": "eda.precision",
-    "deterministic": "eda.deterministic", "robust": "objective.robust_models",
-    "check": "objective.check_robots", "min_robustness": "objective.min_robustness",
+    "deterministic": "eda.deterministic", "robust": "robust.models",
+    "check": "check.robots", "min_robustness": "confirm.min_robustness",
 }
 #: The option a user types for each config key that has one (``eda.population`` ->
 #: ``--population``), so that errors name what was typed.

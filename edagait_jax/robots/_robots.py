@@ -61,20 +61,27 @@ class Perturbations:
         """``{setting: default}`` of every registered perturbation, in registry order."""
         return _defaults()
 
+    def _all(self) -> dict[str, Any]:
+        """Every setting of every registered perturbation: a perturbation registered after
+        these ranges were made is at its default (its identity range, for every entry whose
+        default leaves the model alone)."""
+        return {**_defaults(), **object.__getattribute__(self, "_values")}
+
     def of(self, name: str) -> dict[str, Any]:
         """The settings of the perturbation ``name``."""
-        return {k: self._values[k] for k in REGISTRY[name].settings}
+        values = self._all()
+        return {k: values[k] for k in REGISTRY[name].settings}
 
     def as_dict(self) -> dict[str, Any]:
         """Every setting (JSON-ready: ranges as lists)."""
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in self._values.items()}
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in self._all().items()}
 
     def replace(self, **changes) -> Perturbations:
-        return Perturbations(**{**self._values, **changes})
+        return Perturbations(**{**self._all(), **changes})
 
     def __getattr__(self, name):
         try:
-            return object.__getattribute__(self, "_values")[name]
+            return self._all()[name]
         except KeyError:
             raise AttributeError(f"Perturbations has no setting {name!r}") from None
 
@@ -82,13 +89,13 @@ class Perturbations:
         raise AttributeError("Perturbations is immutable; use .replace()")
 
     def __eq__(self, other):
-        return isinstance(other, Perturbations) and self._values == other._values
+        return isinstance(other, Perturbations) and self._all() == other._all()
 
     def __hash__(self):
-        return hash(tuple(self._values.items()))
+        return hash(tuple(self._all().items()))
 
     def __repr__(self):
-        return "Perturbations(" + ", ".join(f"{k}={v!r}" for k, v in self._values.items()) + ")"
+        return "Perturbations(" + ", ".join(f"{k}={v!r}" for k, v in self._all().items()) + ")"
 
 
 @jax.tree_util.register_pytree_node_class
@@ -203,8 +210,9 @@ def check_robots(spec: BipedSpec, num: int, seed: int) -> Robots:
     return sample(spec, Perturbations(), num, (int(seed), CHECK_STREAM))
 
 
-def confirm_robots(spec: BipedSpec, num: int, seed: int, push: float = 0.0) -> Robots:
+def confirm_robots(spec: BipedSpec, num: int, seed: int,
+                   ranges: Perturbations | None = None) -> Robots:
     """The ``num`` robots of the robust long-replay confirmation: drawn once per run from
-    ``(seed, CONFIRM_STREAM)`` with the default ranges (and pushes of ``push`` N), training
-    robots of their own, never the check's."""
-    return sample(spec, Perturbations(push=push), num, (int(seed), CONFIRM_STREAM))
+    ``(seed, CONFIRM_STREAM)`` with the training ``ranges`` (default: the default ranges),
+    training robots of their own, never the check's."""
+    return sample(spec, ranges or Perturbations(), num, (int(seed), CONFIRM_STREAM))

@@ -27,11 +27,11 @@ def make_problem(cfg: RunConfig, reference: tuple[float, float] | None = None,
                  backend: str | None = None):
     """The BipedProblem of a config (raises ConfigError when the robot cannot be built).
 
-    Problems are cached per (spec, gait, the objective's physics section, backend, precision,
-    segments) within the process, so that repeated runs (sweeps, resume, tests) reuse the
-    compiled JAX functions; a config that differs only in the confirmation, robust or check
-    sections gets a shallow copy with its own ``objective`` (the same simulator and programs).
-    The cached one keeps the reference it computed from its nominal gait. A given
+    Problems are cached per (spec, gait, the physics section ``objective``, backend,
+    precision, segments) within the process, so that repeated runs (sweeps, resume, tests)
+    reuse the compiled JAX functions; the sections around eq. 12 (robust, confirm, check) are
+    not the problem's, so configs that differ only there share one problem. The cached one
+    keeps the reference it computed from its nominal gait. A given
     ``reference`` (a run's or a gait file's) comes back on a shallow copy that shares the
     simulator and its compiled programs, so the cached problem is never changed under other
     callers.
@@ -39,16 +39,13 @@ def make_problem(cfg: RunConfig, reference: tuple[float, float] | None = None,
     with contextlib.redirect_stdout(io.StringIO()):  # mujoco.mjx prints "Failed to import warp"
         from edagait_jax.problem import BipedProblem
 
-    key = (cfg.spec, cfg.gait, cfg.objective.physics(), backend or cfg.eda.backend,
-           cfg.eda.precision, cfg.eda.segments)
+    key = (cfg.spec, cfg.gait, cfg.objective, backend or cfg.eda.backend, cfg.eda.precision,
+           cfg.eda.segments)
     if key not in _PROBLEMS:
         _PROBLEMS[key] = _build_problem(BipedProblem, cfg, backend)
         if len(_PROBLEMS) > 8:
             _PROBLEMS.pop(next(iter(_PROBLEMS)))
     prob = _PROBLEMS[key]
-    if prob.objective != cfg.objective:  # another confirmation, robust ranking or check
-        prob = copy.copy(prob)
-        prob.objective = cfg.objective
     if reference is not None:
         prob = copy.copy(prob)
         prob.reference = (float(reference[0]), float(reference[1]))
@@ -71,15 +68,15 @@ def _build_problem(cls, cfg: RunConfig, backend: str | None):
 
 def check_robust(cfg: RunConfig) -> None:
     """Refuses (ConfigError, before anything compiles) a robust run the robust evaluation does
-    not cover: ``objective.robust_models > 0`` with MJX's segmented evaluation
+    not cover: ``robust.models > 0`` with MJX's segmented evaluation
     (``eda.segments > 1``; the lockstep MJX evaluation and the native backend have it)."""
-    if cfg.objective.robust_models <= 0:
+    if cfg.robust.models <= 0:
         return
     with contextlib.redirect_stdout(io.StringIO()):  # mujoco.mjx prints "Failed to import warp"
         from edagait_jax.problem import resolve_backend
 
     if resolve_backend(cfg.eda.backend) == "mjx" and cfg.eda.segments > 1:
-        raise ConfigError("objective.robust_models: the robust evaluation on MJX runs in "
+        raise ConfigError("robust.models: the robust evaluation on MJX runs in "
                           "lockstep; set eda.segments=1 (the segmented evaluation has no "
                           "batched models)")
 
@@ -111,28 +108,32 @@ def strategy_from_config(cfg: RunConfig, prob) -> Strategy:
     return strategy
 
 
-def host_objective(prob) -> Callable:
+def host_objective(prob, cfg: RunConfig) -> Callable:
     """``x [P, D]`` (numpy) -> ``(fitness [P], aux)``: eq. 12 plus the metrics logged per gen,
-    with the long-replay confirmation of :mod:`edagait_jax.confirm` (a gait becomes the best so
-    far only once it walks ``objective.replay_steps`` steps in native MuJoCo)."""
+    ranked as ``cfg.robust`` says, with the long-replay confirmation of ``cfg.confirm`` (a gait
+    becomes the best so far only once it walks ``confirm.replay_steps`` steps in native
+    MuJoCo): :func:`edagait_jax.search.search_objective`."""
+    from edagait_jax.search import search_objective
+
     try:
-        return prob.search_objective(AUX_NAMES)
+        return search_objective(prob, cfg.robust, cfg.confirm, AUX_NAMES)
     except ValueError as e:
-        raise ConfigError(f"objective.robust_models: {e}") from None
+        raise ConfigError(f"robust.models: {e}") from None
 
 
-def evaluate_gaits(prob, decisions: np.ndarray, *, replay: bool = True) -> list[dict[str, float]]:
+def evaluate_gaits(prob, decisions: np.ndarray, replay_steps: int = 0
+                   ) -> list[dict[str, float]]:
     """Metrics of each row of ``decisions [P, D]`` as dicts of floats (``cost`` = eq. 12).
 
-    With ``replay`` (and ``objective.replay_steps > 0``) each gait is also replayed for
-    ``replay_steps`` steps in native MuJoCo as its gait file plays: ``replay_steps_walked``,
+    With ``replay_steps > 0`` (a run's ``confirm.replay_steps``) each gait is also replayed for
+    that many steps in native MuJoCo as its gait file plays: ``replay_steps_walked``,
     ``replay_distance`` (m) and ``replay_walks`` (1.0 when it walked them all).
     """
     x = np.asarray(decisions, np.float32)
     fitness, m = prob.evaluate(x)
     long = None
-    if replay and prob.objective.replay_steps > 0:
-        long = long_replay(prob)(x)
+    if replay_steps > 0:
+        long = long_replay(prob, replay_steps)(x)
     out = []
     for i in range(len(decisions)):
         row = {"cost": float(np.asarray(fitness)[i])}
@@ -145,30 +146,31 @@ def evaluate_gaits(prob, decisions: np.ndarray, *, replay: bool = True) -> list[
     return out
 
 
-def check_gaits(prob, decisions: np.ndarray, objective=None, *,
+def check_gaits(prob, decisions: np.ndarray, check, *,
                 on_progress=None) -> list[dict | None]:
     """The robustness check of gaits handed over (:func:`edagait_jax.robust.check` with the
-    ``check_*`` settings and fall thresholds of ``objective``, by default the problem's): one
-    dict per row of ``decisions [G, D]``, or Nones when ``check_robots`` is 0.
+    settings of ``check``, a :class:`~edagait_jax.sections.CheckConfig`, and the problem's fall
+    thresholds): one dict per row of ``decisions [G, D]``, or Nones when ``check.robots`` is 0.
     ``on_progress(done, total)`` as :func:`~edagait_jax.robust.check` calls it (a
     :class:`~edagait_jax.progress.Phase`)."""
     from edagait_jax import robust
 
-    o = objective or prob.objective
+    o = prob.objective
     x = np.atleast_2d(np.asarray(decisions, np.float64))
-    if o.check_robots <= 0:
+    if check.robots <= 0:
         return [None] * x.shape[0]
-    return robust.check(prob.spec, prob.gait, x, o.check_robots, o.check_seed, o.check_steps,
+    return robust.check(prob.spec, prob.gait, x, check.robots, check.seed, check.steps,
                         height_ratio=o.fall_height_ratio, max_pitch=o.fall_pitch,
                         on_progress=on_progress)
 
 
-def long_replay(prob):
-    """The :class:`~edagait_jax.sim.replay.Replay` of a problem's robot, gait and thresholds
-    (the same instance the confirmation of :mod:`edagait_jax.confirm` uses)."""
+def long_replay(prob, num_steps: int):
+    """The ``num_steps`` :class:`~edagait_jax.sim.replay.Replay` of a problem's robot, gait
+    and fall thresholds (the same instance the confirmation of :mod:`edagait_jax.confirm`
+    uses)."""
     from edagait_jax.sim.replay import long_replay as _long_replay
 
     o = prob.objective
-    return _long_replay(prob.spec, prob.gait, o.replay_steps, o.fall_height_ratio, o.fall_pitch)
+    return _long_replay(prob.spec, prob.gait, num_steps, o.fall_height_ratio, o.fall_pitch)
 
 

@@ -364,7 +364,7 @@ def run_row(run: Run) -> dict[str, Any]:
     """One table row (RUN_COLUMNS, plus ``wall_shared_by``, ``replay_of`` and ``path``)."""
     e = run.cfg.eda
     takes_q, takes_alpha = _takes(run.cfg)
-    replay_of = run.cfg.objective.replay_steps
+    replay_of = run.cfg.confirm.replay_steps
     return {
         "run": _short(run.path), "path": str(run.path), "strategy": e.strategy,
         "P": e.population, "Q": e.selected if takes_q else None,

@@ -166,12 +166,12 @@ class RunSummary:
     steps_total: int = 0
     replay_steps: int = 0
     num_replays: int = 0
-    # A robust run (objective.robust_models = K > 0): K and the best robust fitness found.
+    # A robust run (robust.models = K > 0): K and the best robust fitness found.
     robust_models: int = 0
     robust_best: float = float("nan")
     # The robustness check of the gait handed over (edagait_jax.robust.check), or None.
     robustness: dict | None = None
-    # Its certificate (objective.min_robustness; confirm.CertifiedReplay.certify), or None.
+    # Its certificate (confirm.min_robustness; confirm.CertifiedReplay.certify), or None.
     certificate: dict | None = None
 
     def files(self) -> list[str]:
@@ -262,8 +262,8 @@ def _write_interrupted_gait(cfg: RunConfig, run_dir: Path, prob, best: np.ndarra
     when it became the best (:mod:`edagait_jax.confirm`).
     """
     nominal = prob.nominal()
-    best_m, nom_m = evaluate_gaits(prob, np.stack([best, nominal]), replay=False)
-    o = cfg.objective
+    best_m, nom_m = evaluate_gaits(prob, np.stack([best, nominal]))
+    o = cfg.confirm
     band = classify(best_fitness)
     if band == Band.INFEASIBLE:
         found = "; NO GAIT FOUND yet that meets every constraint"
@@ -335,7 +335,7 @@ def _run(cfg: RunConfig, run_dir: Path, where: dict, *, prob, resume: bool, prog
     def callback(record):
         metrics_out.append(record_to_row(record, offset))
 
-    objective = host_objective(prob)
+    objective = host_objective(prob, cfg)
     where["stage"] = "generations"
     try:
         result = optimize(
@@ -362,28 +362,28 @@ def _run(cfg: RunConfig, run_dir: Path, where: dict, *, prob, resume: bool, prog
     # Until best_gait.json is written below, an interruption writes this gait as the best so far.
     where["best"] = (best, float(np.asarray(result.state.best_fitness)))
     where["stage"] = "the long replay of the best gait"
-    steps = cfg.objective.replay_steps
+    steps = cfg.confirm.replay_steps
     _say(progress, (f"replaying the best and the nominal gait for {steps} steps in plain MuJoCo"
                     if steps > 0 else "evaluating the best and the nominal gait")
          + f"; writing {GAIT_FILE}")
     with _phase(progress, "long replay"):
-        best_m, nom_m = evaluate_gaits(prob, np.stack([best, nominal]))
+        best_m, nom_m = evaluate_gaits(prob, np.stack([best, nominal]), steps)
     certificate = None
-    if cfg.objective.min_robustness > 0:
+    if cfg.confirm.min_robustness > 0:
         where["stage"] = "the certificate of the best gait"
-        _say(progress, f"certifying the best gait (>= {cfg.objective.min_robustness:g} of "
+        _say(progress, f"certifying the best gait (>= {cfg.confirm.min_robustness:g} of "
                        f"perturbed robots, its own robots)")
         with _phase(progress, "certificate"):
             certificate = objective.replay.certify(best)
         _say(progress, certificate_line(certificate))
     check = None
-    if cfg.objective.check_robots > 0:
+    if cfg.check.robots > 0:
         where["stage"] = "the robustness check"
-        o = cfg.objective
-        _say(progress, f"robustness check: replaying the best gait on {o.check_robots} fresh "
-                       f"perturbed robots for {o.check_steps} steps (--no-check skips it)")
+        c = cfg.check
+        _say(progress, f"robustness check: replaying the best gait on {c.robots} fresh "
+                       f"perturbed robots for {c.steps} steps (--no-check skips it)")
         with _phase(progress, "robustness check", "replays") as report:
-            check = check_gaits(prob, best[None], on_progress=report)[0]
+            check = check_gaits(prob, best[None], c, on_progress=report)[0]
         _say(progress, f"robustness: {check_line(check)}, {check['wall_s']:.1f} s")
     doc = gait_document(cfg, best, metrics=best_m, nominal_metrics=nom_m,
                         reference=prob.reference, source=str(run_dir), degrees=degrees,
@@ -422,9 +422,9 @@ def _run(cfg: RunConfig, run_dir: Path, where: dict, *, prob, resume: bool, prog
                       evaluations=len(final_rows) * cfg.eda.population, best=best_m,
                       nominal=nom_m, wall_time=result.wall_time, total_time=total,
                       backend=prob.backend, figures=figs, steps_total=cfg.gait.num_steps,
-                      replay_steps=cfg.objective.replay_steps,
+                      replay_steps=cfg.confirm.replay_steps,
                       num_replays=getattr(objective, "num_replays", 0),
-                      robust_models=cfg.objective.robust_models,
+                      robust_models=cfg.robust.models,
                       robust_best=(float(final_rows[-1]["best_so_far"]) if final_rows
                                    else float("nan")),
                       robustness=check, certificate=certificate)
@@ -434,7 +434,7 @@ def _summary_doc(best: dict, nominal: dict, check: dict | None,
                  certificate: dict | None = None) -> dict:
     """``config.json``'s summary of a finished run: the handed-over gait's exact-model cost,
     long replay and robustness check (None when the check is off), its certificate (a run with
-    ``objective.min_robustness``), and the nominal's cost."""
+    ``confirm.min_robustness``), and the nominal's cost."""
     return {"best_cost": best["cost"], "nominal_cost": nominal["cost"],
             "replay_steps_walked": best.get("replay_steps_walked"),
             "robustness": check,

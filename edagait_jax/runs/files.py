@@ -109,7 +109,7 @@ METRIC_UNITS: dict[str, tuple[str, str]] = {
                          "weight (a consistency check, not a constraint)"),
     "unstable": ("0/1", "1 when the simulator blew up (NaN state or a reset)"),
     "replay_steps_walked": ("steps", "steps walked in the long plain-MuJoCo replay "
-                                     "(objective.replay_steps)"),
+                                     "(confirm.replay_steps)"),
     "replay_distance": ("m", "forward travel of the hip in that replay"),
     "replay_walks": ("0/1", "1 when the gait walked the whole replay"),
 }

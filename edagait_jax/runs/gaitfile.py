@@ -40,7 +40,7 @@ def gait_document(cfg: RunConfig, decision: np.ndarray, *, metrics: dict | None 
                   note: str | None = None) -> dict[str, Any]:
     """The ``best_gait.json`` document of ``decision [D]``: the targets of one cycle, the key
     poses, the metrics, long replay and robustness check given, the certificate of a run with
-    ``objective.min_robustness`` (:meth:`edagait_jax.confirm.CertifiedReplay.certify`; the key
+    ``confirm.min_robustness`` (:meth:`edagait_jax.confirm.CertifiedReplay.certify`; the key
     is there only then), and the config.
 
     ``status`` is ``"complete"`` for the gait a run hands over at its end, ``"interrupted"``
@@ -97,7 +97,7 @@ def _long_replay_doc(cfg: RunConfig, metrics: dict | None) -> dict[str, Any] | N
     """The long plain-MuJoCo replay of the gait, as recorded in its gait file."""
     if not metrics or "replay_steps_walked" not in metrics:
         return None
-    n = cfg.objective.replay_steps
+    n = cfg.confirm.replay_steps
     walks = metrics["replay_walks"] >= 1.0
     feasible = classify(metrics.get("cost", 0.0)) == Band.FEASIBLE
     return {

@@ -276,7 +276,7 @@ def run_sweep(base: RunConfig, populations: Sequence[int], learning_rates: Seque
 
         t0 = time.perf_counter()
         try:
-            states, _ = vmapped_runs(host_objective(prob), strategy,
+            states, _ = vmapped_runs(host_objective(prob, base), strategy,
                                      [c.eda.seed for c in group],
                                      [c.eda.learning_rate for c in group], nominal,
                                      group[0].eda.sigma0, group[0].eda.generations,
@@ -288,13 +288,14 @@ def run_sweep(base: RunConfig, populations: Sequence[int], learning_rates: Seque
         wall = time.perf_counter() - t0
         best = np.asarray(states.best_solution)
         with optional_phase(progress_stream, "long replays", interval_s=progress_interval_s):
-            *scored, nominal_m = evaluate_gaits(prob, np.concatenate([best, nominal[None]]))
-        if progress is not None and base.objective.check_robots > 0:
+            *scored, nominal_m = evaluate_gaits(prob, np.concatenate([best, nominal[None]]),
+                                              base.confirm.replay_steps)
+        if progress is not None and base.check.robots > 0:
             progress(f"  robustness check of {len(group)} gait{'s' * (len(group) > 1)} on "
-                     f"{base.objective.check_robots} fresh perturbed robots")
+                     f"{base.check.robots} fresh perturbed robots")
         with optional_phase(progress_stream, "robustness check", "replays",
                             interval_s=progress_interval_s) as report:
-            checks = check_gaits(prob, best, on_progress=report)
+            checks = check_gaits(prob, best, base.check, on_progress=report)
         for i, (cfg, m) in enumerate(zip(group, scored, strict=True)):
             name = run_name(cfg.eda.population, cfg.eda.learning_rate, cfg.eda.seed)
             _write_run(out / SWEEP_RUNS_DIR / name, cfg, prob, best[i], m, nominal_m,

@@ -43,7 +43,7 @@ ED="$PY -m edagait_jax.cli"
 R="$OUT/runs"
 mkdir -p "$R"
 if [ "$SMALL" = 1 ]; then
-    G="--generations 2 --population 8 --set objective.confirm_robots=2 --set objective.robust_models=2"
+    G="--generations 2 --population 8 --set confirm.robots=2 --set robust.models=2"
 else
     G=""
 fi
