@@ -4,27 +4,38 @@ Laws checked without warp-lang: the option is validated; Warp is float32 only ("
 "highest", "float64" is refused in one line); the buffer sizes of :func:`warp_capacity` are the
 biped's hand count (4 contact spheres on the floor, one contact each; 4 pyramidal rows per
 contact of condim 3, one row per limited joint); without warp-lang, asking for Warp says what to
-install. With warp-lang (Warp's CPU backend here): the same gaits give native MuJoCo's metrics
-to float32 rounding (both simulate one MJCF model with the same solver settings), two
-evaluations are bit-identical, and a batched-model (robust) evaluation gives every robot native
-MuJoCo's metrics on that robot.
+install. MuJoCo Warp's FFI needs JAX's 64-bit integers (an int64 scalar of the model, see
+:mod:`edagait_jax.sim.precision`): the scope ``x64_scope(precision, "warp")`` enables them and
+restores JAX's flag afterwards, even on an error, and the Warp path builds and calls its
+evaluation inside it (checked without warp-lang: ``_put_warp`` replaced by MJX-JAX's float32
+model, and ``mjx.step`` recording the flag it is traced with) while the process keeps JAX's
+default dtypes and the metrics stay float32. With warp-lang (Warp's CPU backend here): the same
+gaits give native MuJoCo's metrics to float32 rounding (both simulate one MJCF model with the
+same solver settings), two evaluations are bit-identical, a batched-model (robust) evaluation
+gives every robot native MuJoCo's metrics on that robot, and the traced Warp evaluation holds
+no float64 value.
 """
 
 import importlib.util
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
+from mujoco import mjx
 
 from edagait_jax.biped.gait import GaitConfig
 from edagait_jax.biped.model import load_model
 from edagait_jax.biped.spec import BipedSpec
 from edagait_jax.problem import BipedProblem
 from edagait_jax.sim import mjx as sim_mjx
+from edagait_jax.sim import precision as P
 from edagait_jax.sim.precision import PrecisionError, resolve_precision
 
 HAS_WARP = importlib.util.find_spec("warp") is not None
 WARP_SPEC = BipedSpec(mjx_impl="warp")
 GAIT = GaitConfig(num_steps=2)
+GLOBAL_X64 = jax.config.jax_enable_x64  # the process's flag (off unless JAX_ENABLE_X64 is set)
 
 
 def test_impl_is_validated():
@@ -49,6 +60,80 @@ def test_warp_capacity_is_the_hand_count():
     # ankles): 1 row each
     assert rows == 4 * 4 + 6
     assert sim_mjx.warp_capacity(load_model(BipedSpec(joint_limits=False))) == (4, 16)
+
+
+def test_the_warp_scope_enables_64_bit_types_and_restores_the_flag():
+    # Warp needs the x64 scope whatever its (float32) precision; MJX-JAX only for float64
+    for prec in ("auto", "highest", "default"):
+        assert P.needs_x64(prec, "warp")
+        assert not P.needs_x64(prec if prec != "auto" else "highest")
+    assert P.needs_x64("float64")
+    with P.x64_scope("highest", "warp"):
+        assert jax.config.jax_enable_x64
+        assert jnp.asarray(4398046543872).dtype == jnp.int64  # Warp's FFI scalar fits
+    assert jax.config.jax_enable_x64 == GLOBAL_X64
+    with P.x64_scope("highest"):  # float32 MJX-JAX: a no-op
+        assert jax.config.jax_enable_x64 == GLOBAL_X64
+    with pytest.raises(RuntimeError, match="inside"), P.x64_scope("auto", "warp"):
+        raise RuntimeError("inside")
+    assert jax.config.jax_enable_x64 == GLOBAL_X64
+    if not GLOBAL_X64:  # a Warp rollout traced outside the scope says which scope it needs
+        with pytest.raises(PrecisionError, match=r"x64_scope\(precision, 'warp'\)"):
+            P.require_x64("highest", "warp")
+    P.require_x64("highest")  # float32 MJX-JAX needs nothing
+
+
+def _float_dtypes(tree) -> set[str]:
+    return {str(np.asarray(v).dtype) for v in jax.tree.leaves(tree)
+            if np.issubdtype(np.asarray(v).dtype, np.floating)}
+
+
+# the stand-in's own warning: MJX-JAX's sensors in x64 mode (not code of this package)
+@pytest.mark.filterwarnings("ignore:scatter inputs have incompatible types:FutureWarning")
+def test_the_warp_path_traces_and_calls_in_the_x64_scope(monkeypatch):
+    """The Warp path's own code without warp-lang: MuJoCo Warp's model replaced by MJX-JAX's
+    (float32, put outside the scope as Warp's is), every ``mjx.step`` traced with 64-bit types
+    on, the process's flag restored after each evaluation, and the code around the step
+    (servo targets, records, trajectory, eq. 12) keeps the step's float32: the metrics have the
+    dtypes of MJX-JAX's float32 evaluation."""
+    put = []
+
+    def fake_put_warp(mjm, device, worlds):
+        put.append(bool(jax.config.jax_enable_x64))
+        m = mjx.put_model(mjm, device=device)
+        return m, mjx.make_data(m, device=device)
+
+    traced = []
+    step = mjx.step
+
+    def recording_step(m, d):
+        traced.append(bool(jax.config.jax_enable_x64))
+        # MJX-JAX's step in x64 mode promotes a float32 model to float64 inside (MuJoCo Warp's
+        # FFI returns the float32 it is given): back to the data's dtypes, as Warp's step
+        return jax.tree.map(lambda new, old: new.astype(old.dtype), step(m, d), d)
+
+    monkeypatch.setattr(sim_mjx, "_put_warp", fake_put_warp)
+    monkeypatch.setattr(sim_mjx.mjx, "step", recording_step)
+    nat = BipedProblem(gait=GAIT, backend="mujoco")
+    ref = nat.ensure_reference()
+    warp = BipedProblem(spec=WARP_SPEC, gait=GAIT, backend="mjx", reference=ref, chunk_size=4)
+    assert put == [GLOBAL_X64]  # the model and data: JAX's default dtypes
+    assert traced and all(traced)  # _carried_leaves traced the step in the scope
+    assert jax.config.jax_enable_x64 == GLOBAL_X64
+    x = np.tile(np.asarray(nat.nominal(), np.float32), (2, 1))
+    traced.clear()
+    m = warp.raw_metrics(x)
+    assert traced and all(traced)  # the evaluation program: traced in the scope
+    assert jax.config.jax_enable_x64 == GLOBAL_X64
+    jax_highest = BipedProblem(gait=GAIT, backend="mjx", reference=ref, chunk_size=4,
+                               precision="highest")
+    mj = jax_highest.raw_metrics(x)  # MJX-JAX float32 as shipped, outside any scope
+    assert {k: str(np.asarray(v).dtype) for k, v in m.items()} == {
+        k: str(np.asarray(v).dtype) for k, v in mj.items()}
+    assert _float_dtypes(m) <= {"float32"}
+    assert _float_dtypes(warp.simulator.simulate(x)) == {"float32"}
+    assert jax.config.jax_enable_x64 == GLOBAL_X64
+    np.testing.assert_array_equal(np.asarray(m["fall"]), np.asarray(mj["fall"]))
 
 
 def test_warp_needs_a_chunk_size_and_one_lockstep_program():
@@ -97,6 +182,22 @@ def test_warp_repeats_bit_for_bit(problems):
     b = warp.raw_metrics(x)
     for key in a:
         np.testing.assert_array_equal(np.asarray(a[key]), np.asarray(b[key]), err_msg=key)
+
+
+def test_warp_evaluation_is_float32_and_leaves_jax_flag_alone(problems):
+    """No environment variable: Warp's evaluation runs with JAX's flag as the process has it,
+    enables 64-bit types only inside its call, and its traced program holds no float64."""
+    _, warp, x = problems
+    m = warp.raw_metrics(x)
+    assert jax.config.jax_enable_x64 == GLOBAL_X64
+    assert _float_dtypes(m) <= {"float32"}
+    sim = warp.simulator
+    assert _float_dtypes(sim.simulate(x)) == {"float32"}
+    fn = jax.vmap(lambda d: warp.gait_metrics(d, sim.trajectory(d)))
+    with P.x64_scope(sim.precision, "warp"):
+        jaxpr = str(jax.make_jaxpr(fn)(jnp.asarray(x)))
+    assert "f64" not in jaxpr
+    assert jax.config.jax_enable_x64 == GLOBAL_X64
 
 
 def test_warp_batched_models_are_native_per_robot(problems):

@@ -8,7 +8,11 @@ Memory grows with S, not with the number of physics steps, which keeps large pop
 
 Precision (:mod:`edagait_jax.sim.precision`): the rollout is traced under the matmul precision
 of its ``precision`` option (``"highest"`` by default); ``"float64"`` puts the model and data in
-double precision and must be called under ``jax.enable_x64(True)``.
+double precision and must be called under ``jax.enable_x64(True)``. MuJoCo Warp
+(``spec.mjx_impl = "warp"``) is float32 but must be traced and called under
+``jax.enable_x64(True)`` too, for the int64 scalars of its FFI; :class:`MjxSimulator` scopes
+both to its evaluation call (``precision.x64_scope(precision, impl)``), and the rest of the
+program keeps JAX's default dtypes.
 """
 
 from __future__ import annotations
@@ -206,7 +210,12 @@ def warp_capacity(mjm) -> tuple[int, int]:
 
 def _put_warp(mjm, device, worlds: int):
     """The ``mjx.Model`` and initial ``mjx.Data`` of MuJoCo Warp for batches of at most
-    ``worlds`` rollouts (:func:`warp_capacity`), with :func:`_warp_warnings`."""
+    ``worlds`` rollouts (:func:`warp_capacity`), with :func:`_warp_warnings`.
+
+    Called with JAX's default dtypes (outside :func:`~edagait_jax.sim.precision.x64_scope`), so
+    the arrays are float32 and int32 as MuJoCo Warp's kernels take them; only the tracing and
+    calling of the rollout need 64-bit types (the int64 scalars of Warp's FFI, which are not
+    arrays of the model)."""
     from mujoco.mjx._src import io as mjx_io  # only to say why warp-lang is missing
 
     if not getattr(mjx_io.mjxw, "WARP_INSTALLED", False):
@@ -239,7 +248,7 @@ def make_mjx_parts(spec: BipedSpec, gait: GaitConfig, precision: str = "highest"
         P.resolve_precision(precision, "warp")  # float64 refused
     mjm = load_model(spec)
     device = jax.local_devices()[0]  # this process's device (multi-host: not jax.devices()[0])
-    if warp:
+    if warp:  # float32 arrays: put with JAX's default dtypes, outside the x64 scope
         m, d0 = _put_warp(mjm, device, worlds or DEFAULT_WARP_WORLDS)
     else:
         with P.x64_scope(precision):  # float64: model and data arrays in double precision
@@ -299,7 +308,7 @@ def make_mjx_parts(spec: BipedSpec, gait: GaitConfig, precision: str = "highest"
         return jax.lax.scan(lambda d, c: interval(d, c, model, push), d, ctrl)
 
     leaves0, treedef = jax.tree.flatten(d0)
-    with P.x64_scope(precision):
+    with P.x64_scope(precision, spec.mjx_impl):  # float64, or Warp's int64 FFI scalars
         varying = _carried_leaves(step, d0)
 
     def carried(d):
@@ -362,14 +371,15 @@ def make_mjx_rollout(spec: BipedSpec, gait: GaitConfig, precision: str = "highes
       spec, gait: the robot and the gait timing.
       precision: one of :data:`~edagait_jax.sim.precision.PRECISIONS`. The rollout's ops are
         traced under its matmul precision; with ``"float64"`` the model and data are float64 and
-        the rollout must be traced and called under ``jax.enable_x64(True)``.
+        the rollout must be traced and called under ``jax.enable_x64(True)``, and so must a
+        MuJoCo Warp rollout (float32; ``precision.x64_scope(precision, "warp")``).
       worlds: with ``spec.mjx_impl = "warp"``, the most rollouts of one vmapped batch
         (:func:`make_mjx_parts`).
     """
     parts = make_mjx_parts(spec, gait, precision, worlds)
 
     def rollout(decision) -> Samples:
-        P.require_x64(precision)
+        P.require_x64(precision, spec.mjx_impl)
         with P.matmul_scope(precision):  # scoped to the ops traced here
             d, ctrl = parts.start(decision)
             _, records = parts.advance(d, ctrl)
@@ -389,7 +399,7 @@ def make_mjx_model_rollout(spec: BipedSpec, gait: GaitConfig, precision: str = "
     parts = make_mjx_parts(spec, gait, precision, worlds)
 
     def rollout(decision, fields) -> Samples:
-        P.require_x64(precision)
+        P.require_x64(precision, spec.mjx_impl)
         with P.matmul_scope(precision):
             d, ctrl = parts.start(decision, fields)
             push = (tuple(fields[k] for k in PUSH_FIELDS) if "push_force" in fields
@@ -421,6 +431,10 @@ class MjxSimulator(Simulator):
 
     MuJoCo Warp (``spec.mjx_impl = "warp"``): its buffers are sized for ``chunk_size`` rollouts
     a batch (which must therefore be an int) and it runs on one device (``shard`` is ignored).
+    Its programs are traced and called under ``jax.enable_x64(True)``, which MuJoCo Warp's FFI
+    needs for its int64 scalars (:mod:`edagait_jax.sim.precision`), scoped to the call as for
+    float64: no environment variable is needed, ``jax_enable_x64`` is as it was afterwards, and
+    the evaluation stays float32 (model, data, decisions and robot fields enter as float32).
 
     Padding: P gaits are padded (copies of the last gait, results dropped) to a whole number of
     chunks, each chunk a multiple of the device count and at least as large as the largest chunk
@@ -496,7 +510,8 @@ class MjxSimulator(Simulator):
             cached = self._robots = (robots, fields, {})
         tiled = cached[2]
         if p not in tiled:
-            with P.x64_scope(self.precision):  # float64 MJX keeps the fields in double
+            # float64 MJX keeps the fields in double; Warp's (and float32 MJX's) are float32
+            with P.x64_scope(self.precision):
                 tiled.clear()
                 tiled[p] = {n: jnp.asarray(np.tile(v, (p,) + (1,) * (v.ndim - 1)))
                             for n, v in cached[1].items()}
@@ -535,8 +550,9 @@ class MjxSimulator(Simulator):
     def _batched(self, inputs, key, make_per_decision):
         """``inputs`` (decisions ``[P, D]``, then any ``[P, ...]`` arrays of the same rows)
         padded into chunks, mapped by the program of ``key``, unpadded."""
-        # float64: padded, traced and run with 64-bit types (the fields stay double), then reset
-        with P.x64_scope(self.precision):
+        # float64: padded, traced and run with 64-bit types (the fields stay double), then reset;
+        # Warp: the same scope for its FFI's int64 scalars, the inputs float32 as they come
+        with P.x64_scope(self.precision, self.spec.mjx_impl):
             xs = (jnp.asarray(inputs[0], jnp.float32), *(jnp.asarray(v) for v in inputs[1:]))
             p = xs[0].shape[0]
             for v in xs[1:]:

@@ -18,6 +18,22 @@ The matmul scope is entered inside the traced function (:func:`matmul_scope`): i
 precision of the operations traced in it and nothing else (a ``with`` around a traced body
 affects what is traced within, and the config value is restored on exit).
 
+MuJoCo Warp (``BipedSpec.mjx_impl = "warp"``) simulates in float32 whatever the option, but its FFI
+needs JAX's 64-bit *integers*: every MuJoCo Warp call passes the model's static scalars as operands
+of ``jax.ffi.ffi_call``, and some do not fit an int32 (the sensor-type bitmasks
+``sensor_plain_types`` / ``sensor_maybe_plain_types``: the biped's actuator-force and contact
+sensors, ``mjSENS_ACTUATORFRC`` = 15 and ``mjSENS_CONTACT`` = 42, make 2^15 + 2^42 = 4398046543872).
+With ``jax_enable_x64`` off, JAX makes each such Python int an int32 and raises ``OverflowError:
+Python int 4398046543872 too large to convert to int32`` (mujoco-mjx 4.2.0, warp-lang 1.20.0). So a
+Warp evaluation is traced and called under ``jax.enable_x64(True)`` too (:func:`x64_scope` with
+``impl="warp"``), with the same scope as float64: the evaluation call, and ``jax_enable_x64`` as it
+was afterwards. Its numerics stay float32: the model and data are put on the device outside the
+scope (float32, as MuJoCo Warp requires), the decisions and robot fields enter as float32 arrays,
+and the rollout, trajectory and eq. 12 keep those dtypes (``tests/test_warp.py`` checks that the
+traced evaluation holds no float64 value). The scope cannot be narrower: MuJoCo Warp's step is a
+``jax.custom_batching`` rule, traced when the evaluation's ``vmap`` is, not where ``mjx.step`` is
+called.
+
 The native backend simulates in float64 C code and ignores the option. The servo-target spline
 (shared by both backends) always runs at ``"highest"``: two tiny matmuls, so that the gait a
 decision vector means does not depend on the device.
@@ -81,9 +97,20 @@ def _enable_x64():
     return ctx(True)
 
 
-def x64_scope(precision: str):
-    """Context for building and calling a float64 evaluation; a no-op for float32 options."""
-    if resolve_precision(precision) == "float64":
+def needs_x64(precision: str, impl: str = "jax") -> bool:
+    """Whether an MJX evaluation of ``precision`` and ``impl`` (``BipedSpec.mjx_impl``) must be
+    traced and called with JAX's 64-bit types: a float64 evaluation, and every MuJoCo Warp one
+    (its FFI's int64 scalars, module docstring; Warp's numerics stay float32)."""
+    if impl == "warp":
+        return True
+    return resolve_precision(precision, impl) == "float64"
+
+
+def x64_scope(precision: str, impl: str = "jax"):
+    """Context for building and calling an MJX evaluation that needs 64-bit types
+    (:func:`needs_x64`: float64, or MuJoCo Warp with ``impl="warp"``); a no-op for the float32
+    options of the JAX implementation. ``jax_enable_x64`` is as it was after the block."""
+    if needs_x64(precision, impl):
         return _enable_x64()
     return contextlib.nullcontext()
 
@@ -92,10 +119,19 @@ def x64_enabled() -> bool:
     return bool(jax.config.jax_enable_x64)
 
 
-def require_x64(precision: str) -> None:
-    """Raise at trace time when a float64 rollout is traced with 64-bit types disabled."""
-    if precision == "float64" and not x64_enabled():
+def require_x64(precision: str, impl: str = "jax") -> None:
+    """Raise at trace time when a rollout that needs 64-bit types (:func:`needs_x64`) is traced
+    with them disabled."""
+    if x64_enabled() or not needs_x64(precision, impl):
+        return
+    if impl == "warp":
         raise PrecisionError(
-            "precision='float64': the MJX rollout must be traced and called under "
-            "jax.enable_x64(True) (BipedProblem.evaluate / raw_metrics do this; wrap your own "
-            "jit of trajectory_fn() or metrics_fn() in edagait_jax.sim.precision.x64_scope)")
+            "spec.mjx_impl='warp': the MJX rollout must be traced and called under "
+            "jax.enable_x64(True) (MuJoCo Warp's FFI passes int64 scalars; its numerics stay "
+            "float32). BipedProblem.evaluate / raw_metrics do this; wrap your own jit of "
+            "trajectory_fn() or metrics_fn() in "
+            "edagait_jax.sim.precision.x64_scope(precision, 'warp')")
+    raise PrecisionError(
+        "precision='float64': the MJX rollout must be traced and called under "
+        "jax.enable_x64(True) (BipedProblem.evaluate / raw_metrics do this; wrap your own "
+        "jit of trajectory_fn() or metrics_fn() in edagait_jax.sim.precision.x64_scope)")

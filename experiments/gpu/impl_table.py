@@ -26,8 +26,11 @@ process's ``XLA_FLAGS``, named by ``--tag``), in this order, each record one JSO
   ``--native``.
 
 The native reference and the gaits are the same in every process (seeded), so rows of several
-processes of one call compare. ``--budget`` seconds: rows left once it is spent are skipped
-(the log says so).
+processes of one call compare. Every record has ``jax_enable_x64`` (JAX's flag as the process
+left it) and ``env_jax_enable_x64`` (the environment variable, unset: ``null``); ``dtypes``
+records the dtypes of the first plain row's metrics, and ``done`` the flag after the last row
+(MuJoCo Warp's evaluation enables 64-bit types only inside its call). ``--budget`` seconds:
+rows left once it is spent are skipped (the log says so).
 """
 
 from __future__ import annotations
@@ -37,6 +40,9 @@ import os
 import sys
 import time
 from pathlib import Path
+
+import jax
+import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parents[1]))  # the repository root: edagait_jax
@@ -95,7 +101,9 @@ def main(argv=None):
     n = gpu_speed.steps_per_gait(prob)
     base = dict(tag=tag, impl=args.impl, precision=prob.precision, steps=args.steps,
                 steps_per_gait=n, threads=os.cpu_count(), iterations=spec.iterations,
-                ls_iterations=spec.ls_iterations, unroll=args.unroll)
+                ls_iterations=spec.ls_iterations, unroll=args.unroll,
+                jax_enable_x64=bool(jax.config.jax_enable_x64),
+                env_jax_enable_x64=os.environ.get("JAX_ENABLE_X64"))
 
     def log(rec):
         gpu_speed.log(out, dict(base, **rec), "impl_table.jsonl")
@@ -123,6 +131,10 @@ def main(argv=None):
         first, t = timed(lambda x=x: prob.raw_metrics(x), args.reps)
         log(dict(part="plain", backend="mjx", population=p, first_s=first, seconds=t,
                  evals_per_s=p / t, steps_per_s=p * n / t))
+        if p == pops[0]:  # the metrics' dtypes, and JAX's flag after an evaluation
+            m = prob.raw_metrics(x)
+            log(dict(part="dtypes", population=p, after_x64=bool(jax.config.jax_enable_x64),
+                     dtypes={k: str(np.asarray(v).dtype) for k, v in m.items()}))
         if args.native:
             _, tn = timed(lambda x=x: nat.raw_metrics(x), 1)
             log(dict(part="plain", backend="mujoco", population=p, seconds=tn,
@@ -149,7 +161,8 @@ def main(argv=None):
                 log(dict(part="robust", backend="mujoco", rollouts=g * k, gaits=g, robots=k,
                          seconds=tn, evals_per_s=g * k / tn, steps_per_s=g * k * n / tn,
                          mjx_vs_native=tn / t))
-    log(dict(part="done", wall_s=time.perf_counter() - t_start))
+    log(dict(part="done", wall_s=time.perf_counter() - t_start,
+             after_x64=bool(jax.config.jax_enable_x64)))
 
 
 if __name__ == "__main__":
