@@ -208,6 +208,13 @@ def warp_capacity(mjm) -> tuple[int, int]:
     return max(contacts, 1), max(rows, 1)
 
 
+# MuJoCo Warp's CUDA graph capture (``mjx.put_model(..., graph_mode=)``, a name of
+# ``warp.JaxCallableGraphMode``: NONE, JAX, WARP, WARP_STAGED, WARP_STAGED_EX; None: mujoco-mjx's
+# default, WARP). A benchmark knob (experiments/gpu/impl_table.py --graph-mode), read when a
+# simulator is built.
+WARP_GRAPH_MODE: str | None = None
+
+
 def _put_warp(mjm, device, worlds: int):
     """The ``mjx.Model`` and initial ``mjx.Data`` of MuJoCo Warp for batches of at most
     ``worlds`` rollouts (:func:`warp_capacity`), with :func:`_warp_warnings`.
@@ -223,7 +230,10 @@ def _put_warp(mjm, device, worlds: int):
             "spec.mjx_impl='warp' needs warp-lang (MuJoCo Warp's kernels): pip install "
             "'edagait_jax[warp]' (or mujoco-mjx[warp]); spec.mjx_impl='jax' needs nothing more")
     contacts, rows = warp_capacity(mjm)
-    m = mjx.put_model(mjm, device=device, impl="warp")
+    kw = {}
+    if WARP_GRAPH_MODE is not None:
+        kw["graph_mode"] = mjx_io.mjxw.types.GraphMode[WARP_GRAPH_MODE]
+    m = mjx.put_model(mjm, device=device, impl="warp", **kw)
     m = m.replace(opt=m.opt.replace(_impl=m.opt._impl.replace(warn_overflow=_warp_warnings())))
     d0 = mjx.make_data(mjm, device=device, impl="warp", naconmax=worlds * contacts, njmax=rows)
     return m, d0

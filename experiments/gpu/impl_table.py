@@ -4,6 +4,7 @@
     XLA_FLAGS=--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL \\
         python experiments/gpu/impl_table.py --out OUT --impl jax --tag cmdbuf
     python experiments/gpu/impl_table.py --out OUT --impl warp --tag warp
+    python experiments/gpu/impl_table.py --out OUT --impl warp --graph-mode NONE --tag warp_nograph
     python experiments/gpu/impl_table.py --out OUT --tag iter1 --iterations 1 --ls-iterations 2
     python experiments/gpu/impl_table.py --out OUT --tag unroll4 --unroll 4
     python experiments/gpu/impl_table.py --out /tmp/t --small --native    # CPU smoke test
@@ -79,8 +80,13 @@ def main(argv=None):
                     help="MJX's line-search iterations (default: BipedSpec's 4; native keeps 4)")
     ap.add_argument("--unroll", type=int, default=1,
                     help="lax.scan unroll of each sample interval's control steps (1: none)")
+    ap.add_argument("--graph-mode", default=None,
+                    choices=("NONE", "JAX", "WARP", "WARP_STAGED", "WARP_STAGED_EX"),
+                    help="MuJoCo Warp's CUDA graph capture (--impl warp; default: "
+                         "mujoco-mjx's, WARP)")
     args = ap.parse_args(argv)
     mjx_sim.SCAN_UNROLL = args.unroll  # before any rollout is traced
+    mjx_sim.WARP_GRAPH_MODE = args.graph_mode  # before any simulator is built
     pops = [int(p) for p in args.populations.split(",")]
     agree_n, chunk = 400, max(pops)
     if args.small:
@@ -102,6 +108,7 @@ def main(argv=None):
     base = dict(tag=tag, impl=args.impl, precision=prob.precision, steps=args.steps,
                 steps_per_gait=n, threads=os.cpu_count(), iterations=spec.iterations,
                 ls_iterations=spec.ls_iterations, unroll=args.unroll,
+                graph_mode=args.graph_mode,
                 jax_enable_x64=bool(jax.config.jax_enable_x64),
                 env_jax_enable_x64=os.environ.get("JAX_ENABLE_X64"))
 
