@@ -121,6 +121,8 @@ nav:
   - API reference:
       - Overview: api/index.md
       - edagait_jax.problem: api/problem.md
+      - edagait_jax.search: api/search.md
+      - edagait_jax.sections: api/sections.md
       - edagait_jax.loop: api/loop.md
       - edagait_jax.optimize: api/optimize.md
       - edagait_jax.eda: api/eda.md

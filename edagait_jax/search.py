@@ -44,8 +44,9 @@ def search_objective(problem, robust_cfg: RobustConfig | None = None,
 
     Args:
       problem: a :class:`~edagait_jax.problem.BipedProblem`.
-      robust_cfg, confirm: the run's sections (defaults: the exact model, the 100-step
-        replay on it).
+      robust_cfg: the run's robust section (default: the exact model only).
+      confirm: the run's confirmation section (default: the 100-step replay on the exact
+        model).
       aux_names: the metrics it returns beside the fitness (default: ZMP deviation, torque,
         violation, steps walked, distance), each ``[P]``.
     """

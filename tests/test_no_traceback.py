@@ -364,7 +364,7 @@ def _sigint(*args, **kwargs):
     raise AssertionError("no KeyboardInterrupt within 5 s of SIGINT")
 
 
-def _interrupting_objective(prob):
+def _interrupting_objective(prob, cfg=None):
     """runs.driver.host_objective whose objective is interrupted at its first call."""
     return _sigint
 

@@ -62,8 +62,8 @@ def recorded_run(tmp_path_factory):
     seen = []
     real = driver.host_objective
 
-    def recording(prob):
-        seen.append(_Recording(real(prob)))
+    def recording(prob, cfg):
+        seen.append(_Recording(real(prob, cfg)))
         return seen[-1]
 
     mp = pytest.MonkeyPatch()
@@ -351,7 +351,7 @@ def test_interrupted_run_leaves_its_best_gait(tmp_path, monkeypatch, capsys):
     from edagait_jax.checkpoint import latest_valid
 
     real = driver.host_objective
-    monkeypatch.setattr(driver, "host_objective", lambda prob: _StopAt(real(prob), 3))
+    monkeypatch.setattr(driver, "host_objective", lambda prob, cfg: _StopAt(real(prob, cfg), 3))
     run = tmp_path / "stopped"
     capsys.readouterr()
     assert main(["optimize", *TINY, "--generations", "5", "--out", str(run), "--no-figures",
@@ -517,7 +517,7 @@ def test_unknown_set_key_suggests_the_closest_keys(tmp_path, capsys):
     assert 1 <= suggested.count(".") <= 3 + 1  # three dotted keys and the closing '?'
     assert "eda.population" not in line and len(line) < 160, line
     line = _error(["optimize", "--set", "zzz.qqq=1", "--out", str(tmp_path / "x")], capsys)
-    assert "spec, gait, objective, eda" in line and len(line) < 160, line
+    assert "spec, gait, objective, robust, confirm, check, eda" in line and len(line) < 180, line
 
 
 @pytest.mark.parametrize("key, suggested", [

@@ -379,7 +379,7 @@ def test_robust_host_objective_and_its_errors(gaits):
         preset("paper").with_overrides({"robust.ranges.push": "-1"})
     with pytest.raises(ConfigError, match=r"robust\.risk"):
         preset("paper").with_overrides({"objective.robust_risk": "median"})
-    with pytest.raises(ConfigError, match="robust_models"):
+    with pytest.raises(ConfigError, match=r"robust\.models must be an int >= 0"):
         preset("paper").with_overrides({"objective.robust_models": "-1"})
 
 
