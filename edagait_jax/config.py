@@ -45,13 +45,13 @@ from edagait_jax.eda import STRATEGY_INFO
 from edagait_jax.objective.cost import ObjectiveConfig
 from edagait_jax.robots import Perturbations
 from edagait_jax.sections import CheckConfig, ConfirmConfig, RobustConfig
+from edagait_jax.sim import backends
 from edagait_jax.sim.precision import PRECISIONS
 
-__all__ = ["BACKENDS", "PRESETS", "RENAMED_KEYS", "STRATEGY_NAMES", "STRATEGY_SETTINGS",
+__all__ = ["PRESETS", "RENAMED_KEYS", "STRATEGY_NAMES", "STRATEGY_SETTINGS",
            "CheckConfig", "ConfigError", "ConfirmConfig", "EDAConfig", "RobustConfig",
            "RunConfig", "preset"]
 
-BACKENDS = ("auto", "mjx", "mujoco")
 STRATEGY_NAMES = tuple(STRATEGY_INFO)  # the registered strategies (edagait_jax.eda)
 
 
@@ -127,8 +127,8 @@ class EDAConfig:
         _check(_is_int(self.seed) and self.seed >= 0, "eda.seed", self.seed, "an integer >= 0")
         _check(_is_int(self.checkpoint_every) and self.checkpoint_every >= 1,
                "eda.checkpoint_every", self.checkpoint_every, "an integer >= 1")
-        _check(self.backend in BACKENDS, "eda.backend", self.backend,
-               f"one of {', '.join(BACKENDS)}")
+        _check(self.backend in backends.names(), "eda.backend", self.backend,
+               f"one of {', '.join(backends.names())}")
         _check(_is_num(self.min_std) and self.min_std >= 0, "eda.min_std", self.min_std,
                "a finite number >= 0")
         _check(self.precision in PRECISIONS, "eda.precision", self.precision,

@@ -33,7 +33,7 @@ from edagait_jax.biped.gait import (
 )
 from edagait_jax.biped.model import build_mjcf, load_model
 from edagait_jax.biped.spec import BipedSpec
-from edagait_jax.config import BACKENDS, ConfigError
+from edagait_jax.config import ConfigError
 from edagait_jax.objective.cost import ObjectiveConfig, combine
 from edagait_jax.objective.metrics import (
     CONSTRAINT_NAMES,
@@ -41,16 +41,16 @@ from edagait_jax.objective.metrics import (
     make_fallen_fn,
     make_metrics_fn,
 )
+from edagait_jax.sim import backends
 from edagait_jax.sim.base import Simulator
 from edagait_jax.sim.controls import sample_times
-from edagait_jax.sim.mjx import MjxSimulator, make_mjx_rollout
+from edagait_jax.sim.mjx import make_mjx_rollout
 from edagait_jax.sim.native import NativeSimulator
 from edagait_jax.sim.precision import check_precision, resolve_precision
-from edagait_jax.sim.segmented import SegmentedMjxSimulator
 from edagait_jax.sim.trajectory import Trajectory, make_trajectory_fn
 
 __all__ = [
-    "BACKENDS", "CONSTRAINT_NAMES", "METRIC_NAMES", "BipedProblem", "NominalGaitError",
+    "CONSTRAINT_NAMES", "METRIC_NAMES", "BipedProblem", "NominalGaitError",
     "make_metrics_fn", "make_simulator", "sample_times",
 ]
 
@@ -61,35 +61,28 @@ class NominalGaitError(ConfigError):
 
 
 def resolve_backend(backend: str) -> str:
-    """``"auto"`` -> ``"mujoco"`` (native) on a CPU, ``"mjx"`` on an accelerator; others as is."""
-    if backend == "auto":
-        return "mujoco" if jax.default_backend() == "cpu" else "mjx"
-    return backend
+    """The registered backend's name of ``backend``; ``"auto"`` -> ``"mujoco"`` (native) on a
+    CPU, ``"mjx"`` on an accelerator (:func:`edagait_jax.sim.backends.resolve`)."""
+    return backends.resolve(backend).name
 
 
 def make_simulator(backend: str, spec: BipedSpec, gait: GaitConfig, *, precision: str = "auto",
                    chunk_size: int | None = 32768, shard: bool = True, segments: int = 1,
                    objective: ObjectiveConfig | None = None) -> Simulator:
-    """The :class:`~edagait_jax.sim.base.Simulator` of a backend (``"mjx"`` or ``"mujoco"``).
+    """The :class:`~edagait_jax.sim.base.Simulator` of a registered backend
+    (:data:`edagait_jax.sim.backends.REGISTRY`), built from these options as one
+    :class:`~edagait_jax.sim.backends.SimOptions`.
 
-    ``segments > 1`` (MJX only) picks the segmented evaluation, which drops the gaits that fell
-    by ``objective``'s fall test (:class:`~edagait_jax.sim.segmented.SegmentedMjxSimulator`).
+    ``segments > 1`` (a backend with the segmented evaluation: MJX) drops the gaits that fell by
+    ``objective``'s fall test (:class:`~edagait_jax.sim.segmented.SegmentedMjxSimulator`).
     """
     if not (isinstance(segments, int) and segments >= 1):
         raise ValueError(f"segments must be an int >= 1, got {segments!r}")
-    if backend == "mjx" and segments > 1:
-        if shard and len(jax.devices()) > 1:
-            raise ValueError("the segmented evaluation (segments > 1) runs on one device; "
-                             "pass shard=False or segments=1")
-        down = make_fallen_fn(objective or ObjectiveConfig())
-        fallen = lambda qpos, h0: jnp.any(down(qpos[:, 1], qpos[:, 2], h0))
-        return SegmentedMjxSimulator(spec, gait, fallen, segments=segments, precision=precision,
-                                     chunk_size=chunk_size)
-    if backend == "mjx":
-        return MjxSimulator(spec, gait, precision=precision, chunk_size=chunk_size, shard=shard)
-    if backend == "mujoco":
-        return NativeSimulator(spec, gait)
-    raise ValueError(f"backend must be 'mjx' or 'mujoco', got {backend!r}")
+    down = make_fallen_fn(objective or ObjectiveConfig())
+    fallen = lambda qpos, h0: jnp.any(down(qpos[:, 1], qpos[:, 2], h0))
+    options = backends.SimOptions(precision=precision, chunk_size=chunk_size, shard=shard,
+                                  segments=segments, fallen=fallen)
+    return backends.resolve(backend).make(spec, gait, options)
 
 
 @dataclasses.dataclass
@@ -139,9 +132,7 @@ class BipedProblem:
             isinstance(self.chunk_size, int) and self.chunk_size >= 1
         ):
             raise ValueError(f"chunk_size must be None or an int >= 1, got {self.chunk_size!r}")
-        if self.backend not in BACKENDS:
-            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
-        self.backend = resolve_backend(self.backend)
+        self.backend = resolve_backend(self.backend)  # ValueError naming the registered ones
         self.lower, self.upper = decision_bounds(self.spec)
         # metrics(decision [D], traj) of one gait (objective/metrics.py), the same JAX code for
         # both backends, handed to the simulator as its per_gait function.
@@ -159,8 +150,9 @@ class BipedProblem:
     # The objective contract of the loop (edagait_jax.loop.DeclaredObjective) ------------
     @property
     def host(self) -> bool:
-        """Whether :meth:`evaluate` runs on the host (native MuJoCo) rather than traced (MJX)."""
-        return self.backend == "mujoco"
+        """Whether :meth:`evaluate` runs on the host (native MuJoCo) rather than traced (MJX):
+        the backend's own fact (:class:`~edagait_jax.sim.backends.Backend`)."""
+        return backends.resolve(self.backend).host
 
     def prepare(self, population_size: int = 1) -> None:
         """Computes the normalization reference of eq. 12 (:meth:`ensure_reference`) now, with
@@ -209,7 +201,7 @@ class BipedProblem:
         simulator is built for this call.
         """
         sim = self.simulator
-        if self.backend != "mujoco":
+        if not sim.native_mujoco:
             sim = NativeSimulator(self.spec, self.gait)
         return sim.trajectories(decisions)
 

@@ -23,6 +23,7 @@ from edagait_jax.cli.config_args import (
 )
 from edagait_jax.cli.parser import PROG, UsageError
 from edagait_jax.config import ConfigError
+from edagait_jax.sim import backends
 
 
 def _print(*a: Any) -> None:
@@ -143,7 +144,8 @@ def cmd_evaluate(args: argparse.Namespace, argv: list[str]) -> int:
             cfg = cfg.with_overrides(precision)
         prob = runs.make_problem(cfg, reference=ref, backend=args.backend)
         name = str(args.gait)
-    numerics = f", precision {prob.precision}" if prob.backend == "mjx" else ""
+    has_precision = backends.resolve(prob.backend).numerics
+    numerics = f", precision {prob.precision}" if has_precision else ""
     (m,) = runs.evaluate_gaits(prob, decision[None], cfg.confirm.replay_steps)
     # The check's size is this command's (--check, else the default), the robot the gait's.
     n = default_check_robots() if args.check is None else args.check
@@ -159,7 +161,7 @@ def cmd_evaluate(args: argparse.Namespace, argv: list[str]) -> int:
     if args.json:
         _print(json.dumps({"gait": "nominal" if args.nominal else str(args.gait),
                            "backend": prob.backend,
-                           "precision": prob.precision if prob.backend == "mjx" else None,
+                           "precision": prob.precision if has_precision else None,
                            "reference": list(prob.reference),
                            "metrics": m, "units": {k: runs.METRIC_UNITS[k][0] for k in m},
                            "robustness": check}, indent=2))

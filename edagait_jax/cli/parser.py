@@ -10,7 +10,8 @@ import argparse
 import re
 from typing import Any
 
-from edagait_jax.config import BACKENDS, PRESETS, STRATEGY_NAMES
+from edagait_jax.config import PRESETS, STRATEGY_NAMES
+from edagait_jax.sim import backends
 from edagait_jax.sim.precision import PRECISIONS
 
 PROG = "edagait"
@@ -243,7 +244,7 @@ def _add_evaluate(sub) -> None:
     e.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="with --nominal: any spec/gait/objective field by dotted key, as "
                         "optimize takes it (repeatable)")
-    e.add_argument("--backend", choices=BACKENDS, default="mujoco",
+    e.add_argument("--backend", choices=backends.names(), default="mujoco",
                    help="simulator (mujoco: native; mjx compiles for ~30 s on CPU)")
     _precision_option(e, "default: the gait file's, as its run evaluated it; with --nominal, "
                          "auto")
@@ -497,7 +498,7 @@ def _search_options(o: argparse.ArgumentParser, only: tuple[str, ...] | None = N
     add("--beta-f", type=_number, default=None,
         help="weight of the ZMP term of eq. 12; beta_g = 1 - beta_f (paper: 0.5)")
     add("--seed", type=_integer, default=None, help="PRNG seed (paper: 0)")
-    add("--backend", choices=BACKENDS, default=None,
+    add("--backend", choices=backends.names(), default=None,
         help="simulator: auto = native mujoco on CPU, mjx on GPU (paper: auto)")
     add("--strategy", choices=STRATEGY_NAMES, default=None, help="the EDA (paper: pbilc)")
     add("--checkpoint-every", type=_positive_int, default=None,

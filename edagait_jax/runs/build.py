@@ -68,14 +68,14 @@ def _build_problem(cls, cfg: RunConfig, backend: str | None):
 
 def check_robust(cfg: RunConfig) -> None:
     """Refuses (ConfigError, before anything compiles) a robust run the robust evaluation does
-    not cover: ``robust.models > 0`` with MJX's segmented evaluation
-    (``eda.segments > 1``; the lockstep MJX evaluation and the native backend have it)."""
+    not cover: ``robust.models > 0`` where the backend's simulator takes no robots at
+    ``eda.segments`` (MJX's segmented evaluation; its lockstep evaluation and the native backend
+    take them: :meth:`edagait_jax.sim.backends.Backend.supports_robots`)."""
     if cfg.robust.models <= 0:
         return
-    with contextlib.redirect_stdout(io.StringIO()):  # mujoco.mjx prints "Failed to import warp"
-        from edagait_jax.problem import resolve_backend
+    from edagait_jax.sim import backends
 
-    if resolve_backend(cfg.eda.backend) == "mjx" and cfg.eda.segments > 1:
+    if not backends.resolve(cfg.eda.backend).supports_robots(cfg.eda.segments):
         raise ConfigError("robust.models: the robust evaluation on MJX runs in "
                           "lockstep; set eda.segments=1 (the segmented evaluation has no "
                           "batched models)")

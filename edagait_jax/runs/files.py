@@ -283,10 +283,12 @@ def update_config(run_dir: Path, **fields: Any) -> dict:
 def _numerics(prob) -> dict:
     """Precision, deterministic GPU ops, XLA_FLAGS, device of this process (edagait_jax.device)."""
     from edagait_jax.device import numerics_record
+    from edagait_jax.sim import backends
 
     doc = numerics_record(getattr(prob, "precision", None))
-    if prob.backend == "mujoco":
-        doc["note"] = "native MuJoCo simulates in float64; precision applies to MJX only"
+    note = backends.resolve(prob.backend).note
+    if note:
+        doc["note"] = note
     return doc
 
 

@@ -63,6 +63,8 @@ class Simulator(abc.ABC):
     gait: GaitConfig
     #: whether :meth:`evaluate` takes ``robots`` (perturbed robots, one per rollout)
     supports_robots: bool = True
+    #: whether it is native MuJoCo, the reference every replay and check uses
+    native_mujoco: bool = False
 
     @abc.abstractmethod
     def simulate(self, decisions) -> Samples:

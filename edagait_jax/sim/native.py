@@ -191,6 +191,8 @@ class NativeSimulator(Simulator):
       batch: the largest batch simulated so far (0 before the first call).
     """
 
+    native_mujoco = True
+
     def __init__(self, spec: BipedSpec, gait: GaitConfig, num_threads: int | None = None):
         self.spec, self.gait = spec, gait
         self.rollout = NativeRollout(spec, gait, num_threads)
