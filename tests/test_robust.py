@@ -11,7 +11,11 @@ rests on.
   the nominal gait fall while the plain model walks;
 * a push on the torso acts on the control steps its schedule says (by hand), adds its impulse
   to the robot's momentum, makes the nominal gait fall, and is the same push on MJX and on
-  native MuJoCo; a zero push is no push, bit for bit.
+  native MuJoCo; a zero push is no push, bit for bit;
+* the contact's stiffness (robots._contact): its default is the plain model bit for bit on both
+  backends, it draws from a stream of its own, a range outside 0.25x-4x is a one-line error,
+  a stiffer contact sinks the standing robot less (depth x stiffness factor = the model's), and
+  MJX agrees with native MuJoCo on stiffer and softer contacts.
 """
 
 import math
@@ -430,12 +434,14 @@ def robust_model():
 def mjx_robust():
     """A short (one-step) float64 MJX problem, its robust problem over 3 robots, and the 2 x 3
     batched metrics (one compile for the module). The robots are pushed (a push of up to 20 N
-    for 0.1 s; robot 1's push zeroed, a lane without a push in the pushed program), so the
-    MJX tests below check the push fields too."""
+    for 0.1 s; robot 1's push zeroed, a lane without a push in the pushed program) and stand on
+    contacts 0.25x, 1x and 4x as stiff as the model's (robots._contact), so the MJX tests below
+    check the push fields and the contact's too."""
     prob = BipedProblem(gait=GaitConfig(num_steps=1), backend="mjx", precision="float64")
     x = np.stack([prob.nominal(), prob.nominal() + 0.01]).astype(np.float32)
     ps = rb.sample(SPEC, rb.Perturbations(push=20.0), 3, seed=1)
-    ps = ps.replace(push_force=ps.push_force * np.array([1.0, 0.0, 1.0]))
+    ps = ps.replace(push_force=ps.push_force * np.array([1.0, 0.0, 1.0]),
+                    contact_stiffness=np.array([0.25, 1.0, 4.0]))
     rp = robust.RobustProblem(prob, ps)
     return prob, x, ps, rp, rp.raw_metrics_per_model(x)
 
@@ -638,3 +644,136 @@ def test_the_confirmation_on_robots_is_the_whole_replay_stopped_at_the_fall(gait
     on = e.walks  # robots replayed only for gaits that walk on the exact model
     np.testing.assert_allclose(res.steps_walked[on], b.steps_walked[on].min(axis=1), atol=1)
     np.testing.assert_array_equal(res.steps_walked[~on], e.steps_walked[~on])
+
+
+# ----------------------------------------------------------------------------------------------
+# The contact as a perturbation (robots._contact): the floor's stiffness under the feet.
+
+
+def _standing_penetration(model, seconds: float = 2.0) -> np.ndarray:
+    """How deep (m) each heel and toe sphere sinks into the floor under the standing robot:
+    every joint held straight by its servo, the spheres put on the floor, ``seconds`` of
+    native MuJoCo to come to rest."""
+    import mujoco
+
+    spheres = [model.geom(n).id for n in ("heel_l", "toe_l", "heel_r", "toe_r")]
+    d = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, d)
+    d.qpos[1] = -min(d.geom_xpos[g][2] - model.geom_size[g][0] for g in spheres)
+    for _ in range(round(seconds / model.opt.timestep)):
+        mujoco.mj_step(model, d)
+    depth = np.zeros(len(spheres))
+    for c in d.contact[:d.ncon]:
+        depth[spheres.index(c.geom1 if c.geom1 in spheres else c.geom2)] = -c.dist
+    return depth
+
+
+def test_the_contact_at_its_default_is_the_plain_model_bit_for_bit():
+    """contact = (1, 1), the default: every robot's factor is exactly 1 (no draw) and its
+    native MjModel has the model's solref and solimp byte for byte; MJX's fields of such robots
+    leave the contact out (the program before the contact was registered, the model's solref
+    and solimp its constants), and a robot at 1x among robots off it gets the plain mjx.Model's
+    values, bit for bit (test_zero_perturbation_is_the_plain_replay_bit_for_bit replays the
+    identity robots)."""
+    from mujoco import mjx
+
+    from edagait_jax.sim.mjx import with_fields
+
+    base = robust_model()
+    robots = rb.sample(SPEC, rb.Perturbations(), 3, seed=1)
+    np.testing.assert_array_equal(robots.contact_stiffness, np.ones(3))
+    for i in range(3):
+        m = rb.perturbed_model(base, robots, i)
+        assert m.geom_solref.tobytes() == base.geom_solref.tobytes()
+        assert m.geom_solimp.tobytes() == base.geom_solimp.tobytes()
+    contact = ("geom_solref", "geom_solimp")
+    assert not set(contact) & set(rb.model_fields(base, robots))
+    assert set(contact) <= set(rb.model_field_names())
+    mixed = robots.replace(contact_stiffness=np.array([0.25, 1.0, 4.0]))
+    fields = rb.model_fields(base, mixed)
+    plain = mjx.put_model(base)
+    lanes = [with_fields(plain, {k: v[i] for k, v in fields.items()}) for i in range(3)]
+    for k in contact:
+        assert np.asarray(getattr(lanes[1], k)).tobytes() == np.asarray(getattr(plain, k)).tobytes()
+        assert not np.array_equal(getattr(lanes[0], k), getattr(plain, k))
+
+
+def test_the_contact_draws_from_its_own_stream():
+    """Registering the contact moved no other robot: every other field of a seed's robots
+    (an int seed and the check's tuple seed) is the same, bit for bit, with the contact
+    unregistered and with it drawing 0.25x to 4x; its factors lie in that range, log-uniform
+    (about as many below 1 as above)."""
+    ranges = rb.Perturbations(contact=(0.25, 4.0))
+    contact = rb.REGISTRY["contact"]
+    seeds = (3, (12345, rb.CHECK_STREAM))
+    with_it = [rb.sample(SPEC, ranges, 200, s) for s in seeds]
+    rb.unregister("contact")
+    try:
+        without = [rb.sample(SPEC, rb.Perturbations(), 200, s) for s in seeds]
+    finally:
+        rb.register(contact)
+    for a, b in zip(with_it, without, strict=True):
+        assert set(a.fields) == set(b.fields) | {"contact_stiffness"}
+        for k, v in b.fields.items():
+            assert np.asarray(a.fields[k]).tobytes() == np.asarray(v).tobytes(), k
+        f = a.contact_stiffness
+        assert np.all((f >= 0.25) & (f <= 4.0)) and 70 < np.sum(f < 1.0) < 130
+
+
+def test_a_contact_range_outside_the_allowed_is_a_one_line_error(capsys):
+    """contact takes stiffness factors 0.25 <= low <= high <= 4 (Perturbations and
+    `robustness --set`, which passes contact=0.25,4 through); a factor whose time constant
+    falls below MuJoCo's two timesteps (4x at a 10 ms timestep) is refused when applied."""
+    from edagait_jax.cli import main
+    from edagait_jax.cli.config_args import perturbation_ranges
+
+    for bad in ((0.2, 1.0), (1.0, 5.0), (2.0, 1.0), (float("nan"), 1.0)):
+        with pytest.raises(ValueError, match="Perturbations.contact must be") as e:
+            rb.Perturbations(contact=bad)
+        assert "\n" not in str(e.value)
+    assert perturbation_ranges(["contact=0.25,4"]).contact == (0.25, 4.0)
+    assert main(["robustness", "no_such_gait.json", "--set", "contact=0.25,8"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Perturbations.contact must be" in err
+    from edagait_jax.biped.model import load_model
+
+    coarse = load_model(BipedSpec(timestep=0.01))
+    with pytest.raises(ValueError, match="below two timesteps"):
+        rb.perturbed_model(coarse, rb.zero(1).replace(contact_stiffness=np.array([4.0])), 0)
+
+
+def test_a_stiffer_contact_sinks_the_standing_robot_less():
+    """The law of a soft contact at rest: penetration = load / stiffness. The standing robot
+    (native MuJoCo) on contacts 0.25x, 1x and 4x as stiff sinks each sphere less the stiffer
+    the contact, and its mean depth times the factor is the model's (the load is the robot's
+    weight whatever the factor) to 1 % (0.2 % measured); at 4x the time constant is two
+    timesteps exactly."""
+    base = robust_model()
+    factors = np.array([0.25, 1.0, 4.0])
+    robots = rb.zero(3).replace(contact_stiffness=factors)
+    models = [rb.perturbed_model(base, robots, i) for i in range(3)]
+    depth = np.stack([_standing_penetration(m) for m in models])  # [3, 4 spheres]
+    assert np.all(depth > 0) and np.all(np.diff(depth, axis=0) < 0)
+    mean = depth.mean(axis=1)
+    np.testing.assert_allclose(mean * factors, mean[1], rtol=0.01)
+    assert 2e-4 < mean[1] < 5e-4  # the model's ~0.3 mm
+    heel = base.geom("heel_l").id
+    assert models[2].geom_solref[heel, 0] == 2 * base.opt.timestep
+
+
+def test_mjx_agrees_with_native_on_stiffer_and_softer_contacts(mjx_robust):
+    """The contact reaches MJX (geom_solref and geom_solimp, batched fields its collision
+    reads): on the fixture's robots (contacts 0.25x, 1x and 4x as stiff) MJX's torques are
+    native MuJoCo's to 2 % (test_mjx_robust_ranks_like_native) and, the sharper law, far
+    closer to them than native MuJoCo's own torques on the same robots at the model's contact:
+    the contact moves the torque by over 1 % (about 2 to 4 % here), and MJX's disagreement is
+    under a tenth of that move, so MJX simulates the contact it is given, not the model's."""
+    prob, x, ps, _, jx = mjx_robust
+    native = BipedProblem(gait=prob.gait, backend="mujoco")
+    nat = robust.RobustProblem(native, ps).raw_metrics_per_model(x)
+    plain = robust.RobustProblem(native, ps.replace(contact_stiffness=np.ones(3)))
+    nat1 = plain.raw_metrics_per_model(x)
+    off = [0, 2]  # the robots at 0.25x and 4x
+    moved = np.abs(nat["torque"][:, off] - nat1["torque"][:, off])
+    assert np.all(moved > 0.01 * nat1["torque"][:, off])
+    assert np.all(np.abs(jx["torque"][:, off] - nat["torque"][:, off]) < 0.1 * moved)

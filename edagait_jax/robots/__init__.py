@@ -3,7 +3,8 @@ simulator.
 
 * :data:`REGISTRY` of :class:`Perturbation` objects (the built-in eight in
   :mod:`edagait_jax.robots._builtin`: link masses, torso CoM, friction, servo gain, servo lag,
-  gear backlash, floor slope, a push on the torso); :func:`register` adds one;
+  gear backlash, floor slope, a push on the torso; then the contact stiffness of
+  :mod:`edagait_jax.robots._contact`, on a stream of its own); :func:`register` adds one;
 * :class:`Perturbations`, the ranges; :class:`Robots`, M drawn robots (a pytree of ``[M, ...]``
   arrays); :func:`sample` draws them from a seed, :func:`zero` is the plain model;
 * how robots act: :func:`perturbed_model` (native ``MjModel``), :func:`model_fields` (MJX's
@@ -13,7 +14,8 @@ The simulators take robots (``Simulator.evaluate(decisions, per_gait, robots)``,
 ``Replay(...)(decisions, robots)``); nothing else needs to know what a perturbation does.
 """
 
-from edagait_jax.robots import _builtin  # noqa: F401  (registers the built-in perturbations)
+# Registers the built-in perturbations, then the contact (on a stream of its own).
+from edagait_jax.robots import _builtin, _contact  # noqa: F401
 from edagait_jax.robots._apply import (
     model_field_names,
     model_fields,

@@ -16,14 +16,28 @@ __all__ = ["model_field_names", "model_fields", "perturbed_model", "push_schedul
            "push_xfrc", "servo_field_names", "servo_targets"]
 
 
-def model_field_names() -> tuple[str, ...]:
+def model_field_names(robots: Robots | None = None) -> tuple[str, ...]:
     """The ``mjx.Model`` fields the registered model perturbations change (``"gravity"``:
-    ``opt.gravity``), in registry order: what an MJX evaluation on robots varies per lane."""
+    ``opt.gravity``), in registry order: what an MJX evaluation on robots varies per lane.
+
+    With ``robots``, the fields of those robots' evaluation: every built-in perturbation's,
+    and a perturbation registered later (its own stream) only when one of ``robots`` is off its
+    identity. Robots without it then evaluate in the very program they did before it was
+    registered, with the model's fields as its compile-time constants, bit for bit; a program
+    input of the same values would be equal only to float rounding."""
     out: list[str] = []
     for p in REGISTRY.values():
-        if p.kind == "model":
+        if p.kind == "model" and not (robots is not None and p.own_stream
+                                      and _at_identity(p, robots)):
             out += [f for f in p.mjx_fields if f not in out]
     return tuple(out)
+
+
+def _at_identity(p, robots: Robots) -> bool:
+    """Whether every robot has perturbation ``p``'s identity values (NaN for NaN)."""
+    ident = p.identity(robots.num)
+    return all(np.array_equal(np.asarray(robots.fields[f]), ident[f], equal_nan=True)
+               for f in p.fields)
 
 
 def servo_field_names() -> tuple[str, ...]:
@@ -97,11 +111,12 @@ def model_fields(base: mujoco.MjModel, robots: Robots, dt: float = 0.005,
                  num_steps: int | None = None, push_duration: float | None = None
                  ) -> dict[str, np.ndarray]:
     """The robots as the batched fields of an MJX evaluation: a dict of ``[M, ...]`` arrays,
-    the fields of :func:`model_field_names` read off :func:`perturbed_model` (so MJX's robots
-    are native MuJoCo's, value for value), the servo fields (:func:`servo_field_names`) and,
-    when any robot is pushed, ``push_start, push_stop, push_force`` of :func:`push_schedule`
-    for a rollout of ``num_steps`` control steps (then required)."""
-    names = model_field_names()
+    the fields of :func:`model_field_names` of ``robots`` read off :func:`perturbed_model` (so
+    MJX's robots are native MuJoCo's, value for value), the servo fields
+    (:func:`servo_field_names`) and, when any robot is pushed, ``push_start, push_stop,
+    push_force`` of :func:`push_schedule` for a rollout of ``num_steps`` control steps (then
+    required)."""
+    names = model_field_names(robots)
     rows = {k: [] for k in names}
     for i in range(robots.num):
         m = perturbed_model(base, robots, i)
