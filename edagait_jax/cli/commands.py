@@ -353,6 +353,34 @@ def cmd_robustness(args: argparse.Namespace, argv: list[str]) -> int:
     return 0
 
 
+def cmd_transfer(args: argparse.Namespace, argv: list[str]) -> int:
+    from edagait_jax import progress
+    from edagait_jax.runs import transfer
+    from edagait_jax.sim.drake import drake_missing
+
+    if why := drake_missing():
+        raise UsageError(why)
+    if args.seed is not None and args.robots is None:
+        raise UsageError("--seed is the check seed of --robots N; give --robots")
+    if (args.grid or args.robots) and args.stiffness_scale != [1.0]:
+        raise UsageError("--stiffness-scale is for the plain replays; --grid and --robots "
+                         "choose their own")
+    try:
+        with progress.Phase("transfer", "replays") as report:
+            if args.robots is not None:
+                result = transfer.transfer_robots(args.gait, args.robots, args.steps, args.seed,
+                                                  on_progress=report)
+            elif args.grid:
+                result = transfer.transfer_grid(args.gait, args.steps, on_progress=report)
+            else:
+                result = transfer.transfer_files(args.gait, args.steps, args.stiffness_scale,
+                                                 on_progress=report)
+    except transfer.RunError as e:
+        raise UsageError(str(e)) from None
+    _print(json.dumps(result.to_json(), indent=2) if args.json else result.text())
+    return 0
+
+
 def _require_viz(what: str = "figures") -> None:
     """UsageError (one line naming the extra, status 2) where ``what`` needs the viz extra and
     it is not installed; called before the command's work starts."""
@@ -364,4 +392,4 @@ def _require_viz(what: str = "figures") -> None:
 COMMANDS = {"benchmark": cmd_benchmark, "robustness": cmd_robustness, "optimize": cmd_optimize,
             "resume": cmd_resume,
             "evaluate": cmd_evaluate, "sweep": cmd_sweep, "compare": cmd_compare,
-            "render": cmd_render, "view": cmd_view}
+            "render": cmd_render, "view": cmd_view, "transfer": cmd_transfer}

@@ -7,6 +7,7 @@ runs what it parses.
 from __future__ import annotations
 
 import argparse
+import math
 import re
 from typing import Any
 
@@ -167,6 +168,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_render(sub)
     _add_view(sub)
     _add_robustness(sub)
+    _add_transfer(sub)
     _add_benchmark(sub)
     for name in CACHED_COMMANDS:
         sub.choices[name].add_argument(
@@ -407,6 +409,48 @@ def _add_robustness(sub) -> None:
                    help="also draw the success rates and the steps walked (needs the viz "
                         "extra)")
     q.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+
+def _positive_number(text: str) -> float:
+    v = _number(text)
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return v
+
+
+def _add_transfer(sub) -> None:
+    t = sub.add_parser(
+        "transfer", formatter_class=_Formatter,
+        help="replay gait files in a second physics engine (Drake) beside MuJoCo",
+        description="Replay each GAIT.json for --steps steps in native MuJoCo and in Drake (the "
+                    "robot built from the same compiled MuJoCo model, the same servo, targets "
+                    "and fall test; compliant point contact matched to MuJoCo's: "
+                    "docs/transfer.md) and print the steps walked and the distance of each. "
+                    "--grid replays over contact stiffness x friction x time step; --robots N "
+                    "on the robustness check's N robots, the share that walks in each engine. "
+                    "Needs the drake extra: pip install 'edagait_jax[drake]'.",
+        epilog="examples:\n  edagait transfer runs/paper/best_gait.json --engine drake\n"
+               "  edagait transfer runs/paper/best_gait.json --stiffness-scale 1 4\n"
+               "  edagait transfer runs/paper/best_gait.json --grid\n"
+               "  edagait transfer runs/paper/best_gait.json --robots 50\n",
+    )
+    t.add_argument("gait", metavar="GAIT.json", nargs="+", help="gait files written by optimize")
+    t.add_argument("--engine", choices=["drake"], default="drake",
+                   help="the second engine")
+    t.add_argument("--steps", type=_positive_int, default=100, help="steps of each replay")
+    t.add_argument("--stiffness-scale", type=_positive_number, nargs="+", default=[1.0],
+                   metavar="S", help="Drake replays at the matched contact stiffness times each S")
+    mode = t.add_mutually_exclusive_group()
+    mode.add_argument("--grid", action="store_true",
+                      help="replay over stiffness 0.25x, 1x, 4x of the matched one, friction "
+                           "the model's and 0.5, time step the model's and half of it")
+    mode.add_argument("--robots", type=_positive_int, default=None, metavar="N",
+                      help="replay on the robustness check's N robots in both engines and "
+                           "compare the shares that walk (95 %% Wilson intervals)")
+    t.add_argument("--seed", type=int, default=None,
+                   help="with --robots: the check seed of their draw (default: the file's "
+                        "objective.check_seed, 12345)")
+    t.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
 
 def _add_benchmark(sub) -> None:

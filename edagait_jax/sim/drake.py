@@ -286,10 +286,9 @@ class DrakePlant:
             x = _rigid_transform(model.geom_pos[g], model.geom_quat[g])
             shape = (Sphere(float(model.geom_size[g, 0])) if model.geom_type[g] == _SPHERE
                      else HalfSpace())
-            with _quiet_drake():  # "half spaces are not supported for deformable contact"
-                ids[g] = plant.RegisterCollisionGeometry(
-                    bodies[int(model.geom_bodyid[g])], x, shape,
-                    _mj_name(model, mujoco.mjtObj.mjOBJ_GEOM, g), props)
+            ids[g] = plant.RegisterCollisionGeometry(
+                bodies[int(model.geom_bodyid[g])], x, shape,
+                _mj_name(model, mujoco.mjtObj.mjOBJ_GEOM, g), props)
         plant.mutable_gravity_field().set_gravity_vector(np.asarray(model.opt.gravity,
                                                                     np.float64))
         plant.Finalize()
@@ -302,7 +301,8 @@ class DrakePlant:
                         GeometrySet(ids[a]), GeometrySet(ids[b])))
         self.diagram = builder.Build()
         self.plant = plant
-        self.simulator = Simulator(self.diagram)
+        with _quiet_drake():  # "half spaces are not supported for deformable contact"
+            self.simulator = Simulator(self.diagram)
         self.context = self.simulator.get_mutable_context()
         self._steps = 0
         self.plant_context = plant.GetMyMutableContextFromRoot(self.context)
