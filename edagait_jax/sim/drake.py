@@ -467,6 +467,10 @@ class DrakeRollout:
             self._plants[key] = (model, build_plant(model, self.contact))
         return self._plants[key][1]
 
+    def plants(self) -> list[tuple[mujoco.MjModel, DrakePlant]]:
+        """The ``(model, plant)`` pairs built so far and still cached, oldest first."""
+        return list(self._plants.values())
+
     def initial_states(self, qpos, qvel) -> np.ndarray:
         """The native rollout's ``initial_states`` (``[P, nstate]`` full physics states)."""
         return self.native.initial_states(qpos, qvel)
