@@ -11,10 +11,11 @@
    numbers do not hang on them.
 2. Static check: Drake, with the matched values, stands in the same pose for the same time;
    each sphere's penetration (Drake's state put through MuJoCo's kinematics) against MuJoCo's.
-3. Dynamic check: from MuJoCo's settled state the robot is given a downward velocity of
-   --drop m/s and both engines run 0.25 s with the targets held; the RMS difference of the
-   hip height between them, for the matched dissipation, none, and 20 s/m (an estimate of an
-   earlier round), and for the matched stiffness times 0.25 and 4.
+3. Dynamic check: each engine's robot at rest (Drake's settled with the contact tried) is
+   given a downward velocity of --drop m/s and both run 0.25 s with the targets held; the RMS
+   difference of the hip height below each one's rest, over a grid of Drake stiffness (0.1x
+   to 4x the matched one) and dissipation (the matched one, 0, 20 and 40 s/m), and the
+   closest cell.
 
 Needs the drake extra. Prints a summary and writes the JSON of --out.
 """
@@ -37,6 +38,9 @@ from edagait_jax.biped.spec import BipedSpec
 from edagait_jax.sim.contact_match import matched_contact, standing_state, vertical_dof
 from edagait_jax.sim.controls import make_cycle_fn
 
+# The dynamic check's grid: stiffness multiples of the matched one, dissipations besides it.
+DROP_SCALES = (0.1, 0.25, 0.5, 1.0, 2.0, 4.0)
+DROP_DISSIPATIONS = (0.0, 20.0, 40.0)
 MAKES = "the contact calibration of docs/transfer.md (docs/data/contact_calibration.json)"
 
 
@@ -99,21 +103,27 @@ def main(argv: list[str] | None = None) -> dict:
     pen_mj = _sphere_penetrations(model, d_mj.qpos)
     q_dk = _drake_run(model, DrakeContact(k, dis), qpos0, np.zeros(model.nv), ctrl, n_settle)
     pen_dk = _sphere_penetrations(model, q_dk[-1])
-    # 3. Dynamic: a small drop from MuJoCo's rest state.
+    # 3. Dynamic: a small drop, each engine from its own rest state, the hip height measured
+    # from that rest.
     dof = vertical_dof(model)
-    d_drop = mujoco.MjData(model)
-    d_drop.qpos[:], d_drop.qvel[:], d_drop.ctrl[:] = d_mj.qpos, d_mj.qvel, ctrl
-    d_drop.qvel[dof] -= args.drop
     n = round(0.25 / model.opt.timestep)
-    z_mj = _mujoco_run(model, d_drop, n)[:, 1]
-    cases = [("matched", k, dis), ("no dissipation", k, 0.0), ("d = 20 s/m", k, 20.0),
-             ("0.25 x stiffness", 0.25 * k, dis), ("4 x stiffness", 4 * k, dis)]
+    d_drop = mujoco.MjData(model)
+    d_drop.qpos[:], d_drop.qvel[:], d_drop.ctrl[:] = d_mj.qpos, 0.0, ctrl
+    d_drop.qvel[dof] = -args.drop
+    z_mj = _mujoco_run(model, d_drop, n)[:, 1] - d_mj.qpos[1]
     drop = []
-    for name, kk, dd in cases:
-        z_dk = _drake_run(model, DrakeContact(kk, dd), d_drop.qpos, d_drop.qvel, ctrl, n)[:, 1]
-        drop.append(dict(case=name, stiffness=kk, dissipation=dd,
-                         rms_hip_height_difference_m=float(np.sqrt(np.mean((z_dk - z_mj) ** 2))),
-                         lowest_hip_m=float(z_dk.min())))
+    for scale in DROP_SCALES:
+        rest = _drake_run(model, DrakeContact(scale * k, dis), d_mj.qpos, np.zeros(model.nv),
+                          ctrl, n_settle)[-1]
+        v0 = np.zeros(model.nv)
+        v0[dof] = -args.drop
+        for dd in (dis, *DROP_DISSIPATIONS):
+            z_dk = _drake_run(model, DrakeContact(scale * k, dd), rest, v0, ctrl, n)[:, 1] - rest[1]
+            drop.append(dict(stiffness_scale=scale, stiffness=scale * k, dissipation=dd,
+                             rms_difference_m=float(np.sqrt(np.mean((z_dk - z_mj) ** 2))),
+                             lowest_m=float(z_dk.min()),
+                             lowest_at_s=float((z_dk.argmin() + 1) * model.opt.timestep)))
+    best = min(drop, key=lambda r: r["rms_difference_m"])
     result = dict(
         command="python experiments/contact_calibration.py " + " ".join(argv or sys.argv[1:]),
         machine=f"{platform.processor() or platform.machine()}, {platform.platform()}",
@@ -122,8 +132,9 @@ def main(argv: list[str] | None = None) -> dict:
         rest_speed=match.speed, settle_s=args.settle, robustness=robustness,
         static_check=dict(points=list(FOOT_POINTS), mujoco_penetration_m=pen_mj.tolist(),
                           drake_penetration_m=pen_dk.tolist()),
-        drop_check=dict(drop_m_s=args.drop, duration_s=0.25,
-                        mujoco_lowest_hip_m=float(z_mj.min()), cases=drop),
+        drop_check=dict(drop_m_s=args.drop, duration_s=0.25, mujoco_lowest_m=float(z_mj.min()),
+                        mujoco_lowest_at_s=float((z_mj.argmin() + 1) * model.opt.timestep),
+                        cases=drop, best=best),
         wall_s=time.perf_counter() - t0)
     print(f"matched contact: stiffness {k:.4g} N/m, dissipation {dis:.4g} s/m (MuJoCo's contact "
           f"damping {match.damping:.4g} N*s/m over {match.force.sum():.3g} N of load)")
@@ -133,11 +144,14 @@ def main(argv: list[str] | None = None) -> dict:
     print("static penetration (mm), MuJoCo / Drake:")
     for p, a, b in zip(FOOT_POINTS, pen_mj, pen_dk, strict=True):
         print(f"  {p}: {1e3 * a:.4f} / {1e3 * b:.4f}")
-    print(f"drop of {args.drop} m/s, 0.25 s: MuJoCo's lowest hip {z_mj.min():.5f} m; Drake:")
+    print(f"drop of {args.drop} m/s, 0.25 s, the hip height from each engine's rest: MuJoCo "
+          f"sinks {-1e6 * z_mj.min():.0f} um at "
+          f"{1e3 * result['drop_check']['mujoco_lowest_at_s']:.0f} ms; Drake:")
     for r in drop:
-        rms = 1e6 * r["rms_hip_height_difference_m"]
-        print(f"  {r['case']}: RMS hip height difference {rms:.1f} um, lowest hip "
-              f"{r['lowest_hip_m']:.5f} m")
+        print(f"  {r['stiffness_scale']:g} x k, d {r['dissipation']:.3g} s/m: sinks "
+              f"{-1e6 * r['lowest_m']:.0f} um at {1e3 * r['lowest_at_s']:.0f} ms, RMS "
+              f"difference {1e6 * r['rms_difference_m']:.1f} um")
+    print(f"closest: {best['stiffness_scale']:g} x k, d {best['dissipation']:.3g} s/m")
     if args.out:
         Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
         print(f"wrote {args.out}")
