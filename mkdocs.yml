@@ -110,6 +110,7 @@ nav:
       - The objective: objective.md
       - The EDAs: eda.md
       - Robustness: robustness.md
+      - A second engine (Drake): transfer.md
       - Architecture: architecture.md
   - The evidence:
       - Results of the studies: results.md
@@ -140,6 +141,8 @@ nav:
       - edagait_jax.sim.trajectory: api/sim.trajectory.md
       - edagait_jax.sim.precision: api/sim.precision.md
       - edagait_jax.sim.replay: api/sim.replay.md
+      - edagait_jax.sim.drake: api/sim.drake.md
+      - edagait_jax.sim.contact_match: api/sim.contact_match.md
       - edagait_jax.robots: api/robots.md
       - edagait_jax.robust: api/robust.md
       - edagait_jax.confirm: api/confirm.md

@@ -14,13 +14,13 @@ SAP (the ``lagged`` contact approximation); only the geometry pairs MuJoCo's ``c
 The servo is MuJoCo's position actuator, explicit as in the model (``integrator="Euler"``,
 ``eulerdamp`` off): the actuator force ``gain * ctrl + b0 + b1 * q + b2 * qdot`` from the
 state at the start of the step, clipped to ``forcerange``, applied through the plant's
-actuation input. Joint damping is Drake's joint damping, which the discrete solver treats
-implicitly (MuJoCo's model: explicitly); that is the one difference of integrator between the
-two engines without contact, and ``tests/test_transfer.py`` checks it exactly (a Drake step
-equals MuJoCo's Euler step with ``eulerdamp`` on, to round-off). Everything else of the replay
-is the native one's: the targets, the servo filters and pushes of robots, the fall test, the
-steps walked and the distance (:class:`DrakeReplay` is a :class:`Replay` whose rollouts are
-Drake's).
+actuation input, and the joint damping ``-D qdot`` of that state as an applied generalized
+force. Without contact a Drake step is then MuJoCo's step to round-off
+(``tests/test_transfer.py``); ``DrakeContact(damping="implicit")`` gives the damping to Drake's
+joints instead, which its discrete solver takes at the end of the step (MuJoCo's Euler with
+``eulerdamp`` on, also checked there). Everything else of the replay is the native one's: the
+targets, the servo filters and pushes of robots, the fall test, the steps walked and the
+distance (:class:`DrakeReplay` is a :class:`Replay` whose rollouts are Drake's).
 
 Drake is the optional ``drake`` extra (``pip install 'edagait_jax[drake]'``): this module
 imports ``pydrake`` only when a plant is built, and :func:`require_drake` says in one line what
@@ -193,12 +193,24 @@ class DrakePlant:
     """The Drake plant of one ``MjModel`` and what a rollout needs of it.
 
     Attributes:
-      diagram, plant, context, plant_context: the built diagram (plant and scene graph), its
-        plant, a context of the diagram and the plant's subcontext.
-      q_index, v_index: ``[nq]``, ``[nv]``: Drake's index of each MuJoCo qpos / qvel entry.
-      act_q, act_v: ``[nu]``: the MuJoCo qpos / qvel index of each actuator's joint.
-      gain, bias ``[nu]``, ``[nu, 3]``, force_lo, force_hi, ctrl_lo, ctrl_hi ``[nu]``, gear
-        ``[nu]``: MuJoCo's position actuators.
+      diagram: the built diagram (the plant and its scene graph).
+      plant: the ``MultibodyPlant``.
+      simulator: the diagram's ``Simulator`` (one discrete step per :meth:`step`).
+      context: the diagram's context (the simulator's).
+      plant_context: the plant's subcontext.
+      q_index: ``[nq]``: Drake's index of each MuJoCo qpos entry.
+      v_index: ``[nv]``: Drake's index of each MuJoCo qvel entry.
+      act_q: ``[nu]``: the MuJoCo qpos index of each actuator's joint.
+      act_v: ``[nu]``: the MuJoCo qvel index of each actuator's joint.
+      gain: ``[nu]``: MuJoCo's actuator gains (``gainprm[:, 0]``).
+      bias: ``[nu, 3]``: MuJoCo's affine bias (``biasprm[:, :3]``).
+      gear: ``[nu]``: the actuators' gears.
+      force_lo: ``[nu]``: the lower force limits (``-inf`` where not limited).
+      force_hi: ``[nu]``: the upper force limits.
+      ctrl_lo: ``[nu]``: the lower control limits.
+      ctrl_hi: ``[nu]``: the upper control limits.
+      damping: ``[nv]``: the explicit joint damping, in Drake's velocity order (zeros with
+        ``damping="implicit"``, where the plant's joints carry it).
       body_index: MuJoCo body id -> Drake ``BodyIndex`` (world: 0).
       body_com: ``[nbody, 3]``: each body's centre of mass in its frame (where MuJoCo applies
         ``xfrc_applied``).
@@ -377,7 +389,7 @@ class DrakePlant:
         forces = []
         for b in rows:
             f = ExternallyAppliedSpatialForce()
-            f.body_index = self.plant.get_body(_body_index(self.body_index[b])).index()
+            f.body_index = _body_index(self.body_index[b])
             f.p_BoBq_B = self.body_com[b]
             f.F_Bq_W = SpatialForce(xfrc[b, 3:], xfrc[b, :3])
             forces.append(f)
@@ -528,9 +540,13 @@ class DrakeReplay(Replay):
     simulated by the Drake plant of its ``MjModel`` (:class:`DrakeRollout`).
 
     Args:
-      spec, gait, num_steps, height_ratio, max_pitch: as :class:`Replay`'s.
-      contact: Drake's contact and time stepping (:class:`DrakeContact`; the calibrated one:
-        :func:`edagait_jax.sim.contact_match.matched_contact`).
+      spec: the robot (its model is compiled once, and rebuilt in Drake per robot).
+      gait: the gait timing.
+      num_steps: steps to replay.
+      contact: Drake's contact and time stepping (:class:`DrakeContact`; the stiffness and
+        dissipation matched to MuJoCo's: :func:`edagait_jax.sim.contact_match.nominal_contact`).
+      height_ratio: a fall: the hip below this share of its start height (as :class:`Replay`).
+      max_pitch: a fall: the torso pitch beyond this (rad).
     """
 
     def __init__(self, spec, gait, num_steps: int = 100, *, contact: DrakeContact,
