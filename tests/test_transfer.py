@@ -8,6 +8,7 @@ fails and ``importlib.util.find_spec`` finds nothing, as on a machine without th
 from __future__ import annotations
 
 import copy
+import io
 import sys
 from pathlib import Path
 
@@ -239,3 +240,22 @@ def test_transfer_bad_input_is_one_line(tmp_path, capsys, case):
             "options": ["transfer", str(GAIT), "--seed", "3"]}[case]
     err = _one_error_line(capsys, argv)
     assert err.startswith("edagait: error: ")
+
+
+class _LeftPipe(io.TextIOBase):
+    """A stdout whose reader has left: every write raises BrokenPipeError, as a pipe's does."""
+
+    def write(self, text: str) -> int:
+        raise BrokenPipeError(32, "Broken pipe")
+
+    def flush(self) -> None:
+        raise BrokenPipeError(32, "Broken pipe")
+
+
+def test_transfer_into_a_pipe_whose_reader_left_ends_quietly(drake, capsys, monkeypatch):
+    """``edagait transfer ... | head`` with the reader gone: status 141, nothing on stderr (the
+    convention of every command, tests/test_no_traceback.py)."""
+    capsys.readouterr()
+    monkeypatch.setattr(sys, "stdout", _LeftPipe())
+    rc = main(["transfer", str(GAIT), "--steps", "1"])
+    assert rc == 141 and capsys.readouterr().err == ""
