@@ -228,7 +228,7 @@ def test_transfer_without_the_extra_is_one_line(monkeypatch, capsys):
     assert "pip install 'edagait_jax[drake]'" in err
 
 
-@pytest.mark.parametrize("case", ["missing", "not json", "options"])
+@pytest.mark.parametrize("case", ["missing", "not json", "options", "scale"])
 def test_transfer_bad_input_is_one_line(tmp_path, capsys, case):
     """A missing or malformed gait file, or options that do not go together: one line
     ``edagait: error: ...``, status 2 (with Drake installed or not: a bad file is refused
@@ -237,7 +237,8 @@ def test_transfer_bad_input_is_one_line(tmp_path, capsys, case):
     bad.write_text("{ not json")
     argv = {"missing": ["transfer", str(tmp_path / "none.json")],
             "not json": ["transfer", str(bad)],
-            "options": ["transfer", str(GAIT), "--seed", "3"]}[case]
+            "options": ["transfer", str(GAIT), "--seed", "3"],
+            "scale": ["transfer", str(GAIT), "--stiffness-scale", "inf"]}[case]
     err = _one_error_line(capsys, argv)
     assert err.startswith("edagait: error: ")
 

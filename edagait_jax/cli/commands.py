@@ -362,6 +362,8 @@ def cmd_transfer(args: argparse.Namespace, argv: list[str]) -> int:
         raise UsageError(why)
     if args.seed is not None and args.robots is None:
         raise UsageError("--seed is the check seed of --robots N; give --robots")
+    if not all(s < float("inf") for s in args.stiffness_scale):
+        raise UsageError("--stiffness-scale: must be finite numbers > 0")
     if (args.grid or args.robots) and args.stiffness_scale != [1.0]:
         raise UsageError("--stiffness-scale is for the plain replays; --grid and --robots "
                          "choose their own")

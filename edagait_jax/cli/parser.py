@@ -7,7 +7,6 @@ runs what it parses.
 from __future__ import annotations
 
 import argparse
-import math
 import re
 from typing import Any
 
@@ -411,13 +410,6 @@ def _add_robustness(sub) -> None:
     q.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
 
-def _positive_number(text: str) -> float:
-    v = _number(text)
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
-    return v
-
-
 def _add_transfer(sub) -> None:
     t = sub.add_parser(
         "transfer", formatter_class=_Formatter,
@@ -429,14 +421,11 @@ def _add_transfer(sub) -> None:
                     "--grid replays over contact stiffness x friction x time step; --robots N "
                     "on the robustness check's N robots, the share that walks in each engine. "
                     "Needs the drake extra: pip install 'edagait_jax[drake]'.",
-        epilog="examples:\n  edagait transfer runs/paper/best_gait.json --engine drake\n"
-               "  edagait transfer runs/paper/best_gait.json --stiffness-scale 1 4\n"
-               "  edagait transfer runs/paper/best_gait.json --grid\n"
+        epilog="examples:\n  edagait transfer runs/paper/best_gait.json --stiffness-scale 1 4\n"
                "  edagait transfer runs/paper/best_gait.json --robots 50\n",
     )
     t.add_argument("gait", metavar="GAIT.json", nargs="+", help="gait files written by optimize")
-    t.add_argument("--engine", choices=["drake"], default="drake",
-                   help="the second engine")
+    t.add_argument("--engine", choices=["drake"], default="drake", help="the second engine")
     t.add_argument("--steps", type=_positive_int, default=100, help="steps of each replay")
     t.add_argument("--stiffness-scale", type=_positive_number, nargs="+", default=[1.0],
                    metavar="S", help="Drake replays at the matched contact stiffness times each S")
