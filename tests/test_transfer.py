@@ -131,18 +131,33 @@ def test_a_push_acts_as_mujocos_xfrc_applied(drake):
     assert np.abs(want[1] - _mujoco_step(model, qpos, qvel, ctrl)[1]).max() > 0.05
 
 
-def test_the_matched_contact_carries_the_robots_weight_at_mujocos_depth(drake, matched):
-    """The calibration's laws: at rest in MuJoCo the foot spheres carry the robot's weight
-    (sum of normal forces = m g, to 1 %), and Drake standing with the matched stiffness
-    sinks as deep on average as MuJoCo (mean penetration within 3 %; the 4x stiffer contact
-    a quarter of it, so the check can tell)."""
-    from edagait_jax.sim.contact_match import standing_state
+def test_the_calibration_measures_the_robot_at_rest_carrying_its_weight(matched):
+    """The calibration's measurement (MuJoCo only): after the settling the robot is at rest
+    (joint speeds below 0.05), its foot spheres carry its weight (sum of normal forces = m g,
+    to 1 %), and the matched stiffness and dissipation do not hang on the settling time or the
+    velocity difference (within 1 % for 2 s of settling and a 10x larger difference)."""
+    from edagait_jax.sim.contact_match import matched_contact
     from edagait_jax.sim.controls import make_cycle_fn
 
     model = load_model(SPEC)
     weight = model.body_mass.sum() * -model.opt.gravity[2]
+    assert matched.speed < 0.05
     assert matched.force.sum() == pytest.approx(weight, rel=0.01)
-    assert 1e3 < matched.stiffness < 1e6 and 0 < matched.dissipation < 1e3
+    assert np.all(matched.penetration > 0) and matched.penetration.size == 4
+    targets, qpos, _ = make_cycle_fn(SPEC, TIMING)(nominal_decision(SPEC, TIMING))
+    other = matched_contact(model, qpos, targets[0], settle_s=2.0, dv=1e-2)
+    assert other.stiffness == pytest.approx(matched.stiffness, rel=0.01)
+    assert other.dissipation == pytest.approx(matched.dissipation, rel=0.01)
+
+
+def test_the_matched_contact_sinks_drake_as_deep_as_mujoco(drake, matched):
+    """The calibration's law: Drake standing with the matched stiffness sinks as deep on
+    average as MuJoCo (mean penetration within 3 %; the 4x stiffer contact a quarter of it,
+    so the check can tell)."""
+    from edagait_jax.sim.contact_match import standing_state
+    from edagait_jax.sim.controls import make_cycle_fn
+
+    model = load_model(SPEC)
     targets, qpos, _ = make_cycle_fn(SPEC, TIMING)(nominal_decision(SPEC, TIMING))
     d = standing_state(model, qpos, targets[0], 1.0)
 

@@ -224,10 +224,12 @@ def transfer_robots(paths: Sequence[str | Path], num: int, steps: int = 100,
         rows = []
         for name, r in (("mujoco", res[0]), ("drake", res[1])):
             k = int(np.sum(r.walks[0]))
-            rows.append(dict(engine=name, robots=num, walked=k, share=k / num,
-                             ci95=list(wilson_interval(k, num)),
-                             median_steps=float(np.median(r.steps_walked[0])),
-                             **(_settings(contact, 1.0, dk.model) if name == "drake" else {})))
+            row = dict(engine=name, robots=num, walked=k, share=k / num,
+                       ci95=list(wilson_interval(k, num)),
+                       median_steps=float(np.median(r.steps_walked[0])))
+            if name == "drake":  # the friction is each robot's own
+                row.update(_settings(contact, 1.0, dk.model), friction=None)
+            rows.append(row)
         agree = int(np.sum(res[0].walks[0] == res[1].walks[0]))
         gaits.append(dict(gait=str(p), rows=rows, agree=agree))
     return TransferReport("robots", steps, time.perf_counter() - t0, gaits, robots=num,
