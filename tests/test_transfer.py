@@ -113,6 +113,23 @@ def test_one_step_in_the_air_is_mujocos_euler_step(drake):
             np.testing.assert_allclose(got[1], want[1], rtol=0, atol=1e-12)
 
 
+def test_every_step_is_one_drake_update_per_substep(drake):
+    """The simulator advances by whole updates: after each of 300 steps of 3 substeps (a time
+    step of 5/3 ms, whose multiples round) exactly 3 more plant updates have run, none skipped
+    or doubled by the rounding of the update times."""
+    model = load_model(SPEC)
+    plant = drake.build_plant(model, drake.DrakeContact(1e4, 1.0, substeps=3))
+    qpos, qvel, ctrl = _random_states(model, 1, seed=3, height=0.3)[0]
+    plant.set_state(qpos, qvel)
+    counts = []
+    for _ in range(300):
+        plant.step(ctrl, 3)
+        counts.append(plant.simulator.get_num_unrestricted_updates()
+                      + plant.simulator.get_num_discrete_updates())
+    assert counts == list(range(3, 901, 3))
+    assert plant.context.get_time() == pytest.approx(300 * model.opt.timestep, abs=1e-12)
+
+
 def test_a_push_acts_as_mujocos_xfrc_applied(drake):
     """A force and a torque on the torso (MuJoCo's xfrc_applied: world frame, at the body's
     centre of mass; how the robots' pushes reach the rollouts) give the state of MuJoCo's step
