@@ -292,3 +292,20 @@ def test_transfer_into_a_pipe_whose_reader_left_ends_quietly(drake, capsys, monk
     monkeypatch.setattr(sys, "stdout", _LeftPipe())
     rc = main(["transfer", str(GAIT), "--steps", "1"])
     assert rc == 141 and capsys.readouterr().err == ""
+
+
+def test_a_backward_push_makes_the_nominal_gait_fall_in_both_engines(drake, matched):
+    """The robots' pushes reach Drake's rollouts as the native replay applies them: an 8-step
+    replay, a -20 N push of 0.1 s from mid-replay (2 N*s on the 2 kg robot; the case of
+    tests/test_robust.py): in both engines the unpushed robot walks, the pushed one walks
+    until the push and then falls."""
+    from edagait_jax import robots as rb
+    from edagait_jax.sim.replay import Replay
+
+    x = nominal_decision(SPEC, TIMING)[None]
+    ps = rb.zero(2).replace(push_force=np.array([0.0, -20.0]), push_at=np.full(2, 0.5))
+    contact = drake.DrakeContact(matched.stiffness, matched.dissipation)
+    for res in (Replay(SPEC, TIMING, 8)(x, ps), drake.DrakeReplay(SPEC, TIMING, 8,
+                                                                  contact=contact)(x, ps)):
+        assert bool(res.walks[0, 0]) and not bool(res.walks[0, 1])
+        assert 4 <= int(res.steps_walked[0, 1]) < 8
