@@ -309,3 +309,22 @@ def test_a_backward_push_makes_the_nominal_gait_fall_in_both_engines(drake, matc
                                                                   contact=contact)(x, ps)):
         assert bool(res.walks[0, 0]) and not bool(res.walks[0, 1])
         assert 4 <= int(res.steps_walked[0, 1]) < 8
+
+
+def test_transfer_on_the_checks_robots_gives_both_shares_with_wilson_intervals(drake, capsys):
+    """``edagait transfer --robots N``: on the robustness check's N robots (the file's check
+    seed) each engine's share with its 95 % Wilson interval (robust.wilson_interval: k of N
+    walked) and the robots the engines agree on."""
+    import json
+
+    from edagait_jax.robust import wilson_interval
+
+    assert main(["transfer", str(GAIT), "--robots", "3", "--steps", "1", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["kind"] == "robots" and doc["robots"] == 3 and doc["seed"] == 12345
+    (gait,) = doc["gaits"]
+    assert [r["engine"] for r in gait["rows"]] == ["mujoco", "drake"]
+    for r in gait["rows"]:
+        assert r["robots"] == 3 and 0 <= r["walked"] <= 3
+        assert r["ci95"] == pytest.approx(list(wilson_interval(r["walked"], 3)))
+    assert 0 <= gait["agree"] <= 3

@@ -438,7 +438,7 @@ def _add_transfer(sub) -> None:
                            "compare the shares that walk (95 %% Wilson intervals)")
     t.add_argument("--seed", type=int, default=None,
                    help="with --robots: the check seed of their draw (default: the file's "
-                        "objective.check_seed, 12345)")
+                        "check.seed, 12345)")
     t.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
 

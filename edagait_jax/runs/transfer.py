@@ -198,7 +198,7 @@ def transfer_robots(paths: Sequence[str | Path], num: int, steps: int = 100,
                     on_progress: Callable[[int, int], None] | None = None) -> TransferReport:
     """Each gait file replayed on the robustness check's ``num`` robots
     (:func:`~edagait_jax.robots.check_robots`, check seed ``seed``, default the file's
-    ``objective.check_seed``) in MuJoCo and in Drake at the matched contact: each robot's
+    ``check.seed``) in MuJoCo and in Drake at the matched contact: each robot's
     Drake plant built from its perturbed ``MjModel``, its servo filters and pushes as the
     native replay applies them. The shares that walk all ``steps``, each with its 95 % Wilson
     interval (:func:`edagait_jax.robust.wilson_interval`), and the robots the engines agree on.
@@ -207,7 +207,7 @@ def transfer_robots(paths: Sequence[str | Path], num: int, steps: int = 100,
     from edagait_jax.robust import wilson_interval
 
     loaded = [_load(p) for p in paths]
-    seeds = {int(cfg.objective.check_seed if seed is None else seed) for _, cfg in loaded}
+    seeds = {int(cfg.check.seed if seed is None else seed) for _, cfg in loaded}
     if len(seeds) != 1:
         raise RunError("the gait files have different check seeds; give one with --seed")
     check_seed = seeds.pop()
