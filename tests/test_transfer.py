@@ -67,12 +67,33 @@ def matched():
     return nominal_contact(SPEC, TIMING)
 
 
-def test_drakes_rigid_body_model_is_mujocos(drake):
+def _rotated(model, seed: int = 0):
+    """A copy of ``model`` whose bodies sit rotated in their parents (``body_quat``) and whose
+    inertias are unequal and rotated (``body_inertia``, ``body_iquat``): frames the builder
+    must carry over, which the biped's own model (all identity) does not exercise."""
+    rng = np.random.default_rng(seed)
+    m = copy.copy(model)
+    for b in range(1, m.nbody):
+        for field in ("body_quat", "body_iquat"):
+            q = rng.normal(size=4)
+            getattr(m, field)[b] = q / np.linalg.norm(q)
+        m.body_inertia[b] *= rng.uniform(0.5, 1.5, 3)
+    # The compiler's shortcuts (a body whose inertial frame is its own frame, a "simple" body
+    # or dof) no longer hold: off, MuJoCo takes the general path for every body.
+    m.body_sameframe[:] = 0
+    m.body_simple[:] = 0
+    m.dof_simplenum[:] = 0
+    return m
+
+
+@pytest.mark.parametrize("rotated", [False, True], ids=["model", "rotated frames"])
+def test_drakes_rigid_body_model_is_mujocos(drake, rotated):
     """The rigid-body dynamics of the plant built from the MjModel are MuJoCo's: the mass
     matrix (armature included, as Drake's reflected rotor inertia) and the bias forces
     (Coriolis, centrifugal and gravity: MuJoCo's qfrc_bias = C(q, v) v - tau_g(q)) at random
-    states, to round-off."""
-    model = load_model(SPEC)
+    states, to round-off; on the biped's model and on a copy with rotated body frames and
+    rotated, unequal inertias."""
+    model = _rotated(load_model(SPEC)) if rotated else load_model(SPEC)
     plant = drake.build_plant(model, drake.DrakeContact(1e4, 1.0))
     d = mujoco.MjData(model)
     for qpos, qvel, _ in _random_states(model, 5):
