@@ -68,9 +68,10 @@ def matched():
 
 
 def _rotated(model, seed: int = 0):
-    """A copy of ``model`` whose bodies sit rotated in their parents (``body_quat``) and whose
-    inertias are unequal and rotated (``body_inertia``, ``body_iquat``): frames the builder
-    must carry over, which the biped's own model (all identity) does not exercise."""
+    """A copy of ``model`` whose bodies sit rotated in their parents (``body_quat``), whose
+    inertias are unequal and rotated (``body_inertia``, ``body_iquat``) and whose hinges are
+    off the body origins (``jnt_pos``): frames the builder must carry over, which the biped's
+    own model (all identity, anchors at the origins) does not exercise."""
     rng = np.random.default_rng(seed)
     m = copy.copy(model)
     for b in range(1, m.nbody):
@@ -78,6 +79,7 @@ def _rotated(model, seed: int = 0):
             q = rng.normal(size=4)
             getattr(m, field)[b] = q / np.linalg.norm(q)
         m.body_inertia[b] *= rng.uniform(0.5, 1.5, 3)
+    m.jnt_pos[3:] = rng.uniform(-0.02, 0.02, (m.njnt - 3, 3))  # hinges off the body origins
     # The compiler's shortcuts (a body whose inertial frame is its own frame, a "simple" body
     # or dof) no longer hold: off, MuJoCo takes the general path for every body.
     m.body_sameframe[:] = 0
