@@ -64,6 +64,7 @@ def _replays(cfg, steps: int, contact):
 
 
 def _load(path) -> tuple[np.ndarray, Any]:
+    """``(decision [D], config)`` of a gait file; :class:`RunError` naming it if unreadable."""
     decision, cfg, _, _ = load_gait(Path(path))
     return decision, cfg
 
@@ -98,7 +99,8 @@ class TransferReport:
         ``stiffness_scale``, ``stiffness``, ``dissipation``, ``friction``, ``timestep``; on
         robots ``robots``, ``walked``, ``share``, ``ci95`` instead of the steps and distance)
         and, on robots, ``agree`` (robots on which both engines walk or both fall).
-      robots, seed: on robots, how many and the check seed of their draw.
+      robots: on robots, how many (0 otherwise).
+      seed: on robots, the check seed of their draw (0 otherwise).
     """
 
     kind: str
