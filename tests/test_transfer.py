@@ -190,6 +190,18 @@ def test_the_calibration_measures_the_robot_at_rest_carrying_its_weight(matched)
     assert other.dissipation == pytest.approx(matched.dissipation, rel=0.01)
 
 
+def test_the_committed_calibration_is_the_librarys(matched):
+    """docs/data/contact_calibration.json (experiments/contact_calibration.py's output, the
+    numbers of docs/transfer.md) holds the stiffness and dissipation the library computes now
+    (to 1e-9): a change of the model or of MuJoCo that moves them fails here."""
+    import json
+
+    doc = json.loads((REPO / "docs" / "data" / "contact_calibration.json").read_text())
+    assert doc["stiffness"] == pytest.approx(matched.stiffness, rel=1e-9)
+    assert doc["dissipation"] == pytest.approx(matched.dissipation, rel=1e-9)
+    np.testing.assert_allclose(doc["mujoco_penetration_m"], matched.penetration, rtol=1e-9)
+
+
 def test_the_matched_contact_sinks_drake_as_deep_as_mujoco(drake, matched):
     """The calibration's law: Drake standing with the matched stiffness sinks as deep on
     average as MuJoCo (mean penetration within 3 %; the 4x stiffer contact a quarter of it,
