@@ -363,3 +363,21 @@ def test_transfer_on_the_checks_robots_gives_both_shares_with_wilson_intervals(d
         assert r["robots"] == 3 and 0 <= r["walked"] <= 3
         assert r["ci95"] == pytest.approx(list(wilson_interval(r["walked"], 3)))
     assert 0 <= gait["agree"] <= 3
+
+
+def test_a_robot_on_a_stiffer_mujoco_floor_gets_a_stiffer_drake_floor(drake, matched):
+    """The contact perturbation (MuJoCo's floor f times as stiff: the standing robot sinks 1/f
+    as deep) reaches Drake: the plant of a robot at f = 4 gets about 4x the matched stiffness
+    (its own matched value, to 2 %), the robot at f = 1 exactly the matched contact; a heavier
+    robot (masses 1.2x, the floor unchanged) keeps the floor's stiffness, exactly."""
+    from edagait_jax import robots as rb
+
+    replay = drake.DrakeReplay(SPEC, TIMING, 1, contact=drake.DrakeContact(
+        matched.stiffness, matched.dissipation))
+    robots = rb.zero(3).replace(contact_stiffness=np.array([1.0, 4.0, 1.0]),
+                                mass_scale=np.array([[1.0] * 7, [1.0] * 7, [1.2] * 7]))
+    replay(nominal_decision(SPEC, TIMING)[None], robots)
+    (_, p1), (_, p4), (_, heavy) = replay.native.plants()
+    assert p1.contact == replay.contact and heavy.contact == replay.contact
+    assert p4.contact.stiffness == pytest.approx(4 * matched.stiffness, rel=0.02)
+    assert p4.contact.dissipation != matched.dissipation

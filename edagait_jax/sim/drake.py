@@ -33,6 +33,7 @@ import contextlib
 import importlib.util
 import logging
 import math
+from collections.abc import Callable
 from typing import NamedTuple
 
 import mujoco
@@ -215,6 +216,7 @@ class DrakePlant:
       body_com: ``[nbody, 3]``: each body's centre of mass in its frame (where MuJoCo applies
         ``xfrc_applied``).
       timestep: Drake's time step (s).
+      contact: the plant's :class:`DrakeContact`.
     """
 
     def __init__(self, model: mujoco.MjModel, contact: DrakeContact):
@@ -239,6 +241,7 @@ class DrakePlant:
 
         contact = contact.validated()
         _check_supported(model)
+        self.contact = contact
         self.timestep = float(model.opt.timestep) / contact.substeps
         builder = DiagramBuilder()
         plant, scene_graph = AddMultibodyPlantSceneGraph(builder, self.timestep)
@@ -449,6 +452,8 @@ class DrakeRollout:
     Args:
       native: the native rollout whose model and state layout these rollouts take.
       contact: Drake's contact and time stepping.
+      contact_of: optionally ``contact_of(model) -> DrakeContact``, the contact of each model's
+        plant (default: ``contact`` for every model).
 
     One plant per distinct ``MjModel`` (e.g. each perturbed robot), built on first use and kept
     while the model is (at most ``cache`` of them). The rollouts run one after another on one
@@ -456,11 +461,13 @@ class DrakeRollout:
     threaded rollouts).
     """
 
-    def __init__(self, native, contact: DrakeContact, cache: int = 256):
+    def __init__(self, native, contact: DrakeContact, cache: int = 256,
+                 contact_of: Callable[[mujoco.MjModel], DrakeContact] | None = None):
         require_drake()
         self.native = native
         self.model = native.model
         self.contact = contact.validated()
+        self.contact_of = contact_of or (lambda model: self.contact)
         self.dt = float(self.model.opt.timestep)
         self._plants: dict[int, tuple[mujoco.MjModel, DrakePlant]] = {}
         self._cache = cache
@@ -476,7 +483,7 @@ class DrakeRollout:
         if key not in self._plants:
             if len(self._plants) >= self._cache:
                 self._plants.pop(next(iter(self._plants)))
-            self._plants[key] = (model, build_plant(model, self.contact))
+            self._plants[key] = (model, build_plant(model, self.contact_of(model)))
         return self._plants[key][1]
 
     def plants(self) -> list[tuple[mujoco.MjModel, DrakePlant]]:
@@ -539,6 +546,13 @@ class DrakeReplay(Replay):
     servo filters and pushes of robots, fall test, steps walked and distance, each rollout
     simulated by the Drake plant of its ``MjModel`` (:class:`DrakeRollout`).
 
+    A robot whose MuJoCo contact differs from the model's (the ``contact`` perturbation:
+    another ``solref`` / ``solimp`` of the colliding geoms) gets its own Drake contact: the
+    stiffness and dissipation times the ratio of its matched values to the model's
+    (:func:`~edagait_jax.sim.contact_match.matched_contact` on both, the nominal gait's
+    standing pose), so a floor f times as stiff in MuJoCo is about f times as stiff in Drake.
+    The other perturbations leave the floor as it is (a heavier robot stands on the same floor).
+
     Args:
       spec: the robot (its model is compiled once, and rebuilt in Drake per robot).
       gait: the gait timing.
@@ -553,5 +567,28 @@ class DrakeReplay(Replay):
                  height_ratio: float = 0.7, max_pitch: float = math.pi / 4):
         super().__init__(spec, gait, num_steps, height_ratio=height_ratio,
                          max_pitch=max_pitch, num_threads=1)
-        self.native = DrakeRollout(self.native, contact)
+        self.native = DrakeRollout(self.native, contact, contact_of=self.contact_of)
         self.contact = self.native.contact
+
+    def contact_of(self, model: mujoco.MjModel) -> DrakeContact:
+        """The Drake contact of ``model``: :attr:`contact`, or for a model of another MuJoCo
+        contact than the spec's, :attr:`contact` scaled by its matched values' ratio."""
+        if not _contact_differs(self.model, model):
+            return self.contact
+        from edagait_jax.biped.gait import nominal_decision
+        from edagait_jax.sim.contact_match import matched_contact, nominal_contact
+
+        base = nominal_contact(self.spec, self.gait)
+        targets, qpos, _ = self.cycle(nominal_decision(self.spec, self.gait))
+        mine = matched_contact(model, qpos, targets[0])
+        return self.contact._replace(
+            stiffness=self.contact.stiffness * mine.stiffness / base.stiffness,
+            dissipation=self.contact.dissipation * mine.dissipation / base.dissipation)
+
+
+def _contact_differs(base: mujoco.MjModel, model: mujoco.MjModel) -> bool:
+    """Whether the colliding geoms of ``model`` have other contact parameters (``solref``,
+    ``solimp``, ``margin``) than ``base``'s."""
+    g = np.flatnonzero((base.geom_contype != 0) | (base.geom_conaffinity != 0))
+    return any(not np.array_equal(getattr(base, f)[g], getattr(model, f)[g])
+               for f in ("geom_solref", "geom_solimp", "geom_margin"))
