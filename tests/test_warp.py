@@ -6,10 +6,12 @@ biped's hand count (4 contact spheres on the floor, one contact each; 4 pyramida
 contact of condim 3, one row per limited joint); without warp-lang, asking for Warp says what to
 install. MuJoCo Warp's FFI needs JAX's 64-bit integers (an int64 scalar of the model, see
 :mod:`edagait_jax.sim.precision`): the scope ``x64_scope(precision, "warp")`` enables them and
-restores JAX's flag afterwards, even on an error, and the Warp path builds and calls its
-evaluation inside it (checked without warp-lang: ``_put_warp`` replaced by MJX-JAX's float32
-model, and ``mjx.step`` recording the flag it is traced with) while the process keeps JAX's
-default dtypes and the metrics stay float32. With warp-lang (Warp's CPU backend here): the same
+restores JAX's flag afterwards, even on an error, and ``default_dtypes_scope("warp")`` turns
+them off again; the Warp path puts its model outside both, traces its physics (every
+``mjx.step``) in the first and the code around it in the second, and calls its evaluation in
+the first (checked without warp-lang: ``_put_warp`` replaced by MJX-JAX's float32 model, and
+``mjx.step`` recording the flag it is traced with), while the process keeps JAX's default
+dtypes and the metrics stay float32. With warp-lang (Warp's CPU backend here): the same
 gaits give native MuJoCo's metrics to float32 rounding (both simulate one MJCF model with the
 same solver settings), two evaluations are bit-identical, a batched-model (robust) evaluation
 gives every robot native MuJoCo's metrics on that robot, and the traced Warp evaluation holds
@@ -77,10 +79,16 @@ def test_the_warp_scope_enables_64_bit_types_and_restores_the_flag():
     with pytest.raises(RuntimeError, match="inside"), P.x64_scope("auto", "warp"):
         raise RuntimeError("inside")
     assert jax.config.jax_enable_x64 == GLOBAL_X64
-    if not GLOBAL_X64:  # a Warp rollout traced outside the scope says which scope it needs
-        with pytest.raises(PrecisionError, match=r"x64_scope\(precision, 'warp'\)"):
-            P.require_x64("highest", "warp")
-    P.require_x64("highest")  # float32 MJX-JAX needs nothing
+    # the code around Warp's physics: default dtypes again inside the call's scope
+    with P.x64_scope("highest", "warp"), P.default_dtypes_scope("warp"):
+        assert not jax.config.jax_enable_x64
+        assert jnp.asarray(np.zeros(2)).dtype == jnp.float32
+        with P.x64_scope("highest", "warp"):  # Warp's physics, inside that
+            assert jax.config.jax_enable_x64
+        assert not jax.config.jax_enable_x64
+    with P.default_dtypes_scope("jax"):  # a no-op for MJX-JAX
+        assert jax.config.jax_enable_x64 == GLOBAL_X64
+    assert jax.config.jax_enable_x64 == GLOBAL_X64
 
 
 def _float_dtypes(tree) -> set[str]:
@@ -103,8 +111,18 @@ def test_the_warp_path_traces_and_calls_in_the_x64_scope(monkeypatch):
         m = mjx.put_model(mjm, device=device)
         return m, mjx.make_data(m, device=device)
 
-    traced = []
+    traced, glue = [], []
     step = mjx.step
+    controls = sim_mjx.make_controls_fn
+
+    def recording_controls(spec, gait):  # the servo targets: traced around the physics
+        fn = controls(spec, gait)
+
+        def recorded(decision):
+            glue.append(bool(jax.config.jax_enable_x64))
+            return fn(decision)
+
+        return recorded
 
     def recording_step(m, d):
         traced.append(bool(jax.config.jax_enable_x64))
@@ -114,6 +132,7 @@ def test_the_warp_path_traces_and_calls_in_the_x64_scope(monkeypatch):
 
     monkeypatch.setattr(sim_mjx, "_put_warp", fake_put_warp)
     monkeypatch.setattr(sim_mjx.mjx, "step", recording_step)
+    monkeypatch.setattr(sim_mjx, "make_controls_fn", recording_controls)
     nat = BipedProblem(gait=GAIT, backend="mujoco")
     ref = nat.ensure_reference()
     warp = BipedProblem(spec=WARP_SPEC, gait=GAIT, backend="mjx", reference=ref, chunk_size=4)
@@ -123,7 +142,8 @@ def test_the_warp_path_traces_and_calls_in_the_x64_scope(monkeypatch):
     x = np.tile(np.asarray(nat.nominal(), np.float32), (2, 1))
     traced.clear()
     m = warp.raw_metrics(x)
-    assert traced and all(traced)  # the evaluation program: traced in the scope
+    assert traced and all(traced)  # the evaluation's physics: traced with 64-bit types
+    assert glue and not any(glue)  # the code around it: JAX's default dtypes
     assert jax.config.jax_enable_x64 == GLOBAL_X64
     jax_highest = BipedProblem(gait=GAIT, backend="mjx", reference=ref, chunk_size=4,
                                precision="highest")
@@ -186,17 +206,19 @@ def test_warp_repeats_bit_for_bit(problems):
 
 def test_warp_evaluation_is_float32_and_leaves_jax_flag_alone(problems):
     """No environment variable: Warp's evaluation runs with JAX's flag as the process has it,
-    enables 64-bit types only inside its call, and its traced program holds no float64."""
+    enables 64-bit types only inside its call, and its traced program holds no float64 (the
+    numpy constants of the objective would be float64 in x64 mode, were it traced there)."""
     _, warp, x = problems
     m = warp.raw_metrics(x)
     assert jax.config.jax_enable_x64 == GLOBAL_X64
     assert _float_dtypes(m) <= {"float32"}
     sim = warp.simulator
     assert _float_dtypes(sim.simulate(x)) == {"float32"}
-    fn = jax.vmap(lambda d: warp.gait_metrics(d, sim.trajectory(d)))
-    with P.x64_scope(sim.precision, "warp"):
-        jaxpr = str(jax.make_jaxpr(fn)(jnp.asarray(x)))
+    program = sim._programs[warp.gait_metrics]  # the jitted program raw_metrics ran
+    with P.x64_scope(sim.precision, "warp"):  # as MjxSimulator calls it
+        jaxpr = str(jax.make_jaxpr(program)((jnp.asarray(x)[None],)))  # one chunk
     assert "f64" not in jaxpr
+    assert "i64" in jaxpr  # Warp's FFI scalars
     assert jax.config.jax_enable_x64 == GLOBAL_X64
 
 

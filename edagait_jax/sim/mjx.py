@@ -9,10 +9,10 @@ Memory grows with S, not with the number of physics steps, which keeps large pop
 Precision (:mod:`edagait_jax.sim.precision`): the rollout is traced under the matmul precision
 of its ``precision`` option (``"highest"`` by default); ``"float64"`` puts the model and data in
 double precision and must be called under ``jax.enable_x64(True)``. MuJoCo Warp
-(``spec.mjx_impl = "warp"``) is float32 but must be traced and called under
-``jax.enable_x64(True)`` too, for the int64 scalars of its FFI; :class:`MjxSimulator` scopes
-both to its evaluation call (``precision.x64_scope(precision, impl)``), and the rest of the
-program keeps JAX's default dtypes.
+(``spec.mjx_impl = "warp"``) is float32, but its FFI needs 64-bit integers: its physics (the
+scan of ``MjxParts.advance``) is traced with 64-bit types and the code around it with JAX's
+default dtypes, inside a call that :class:`MjxSimulator` makes under ``jax.enable_x64(True)``
+(:mod:`edagait_jax.sim.precision`); the rest of the program keeps JAX's default dtypes.
 """
 
 from __future__ import annotations
@@ -220,9 +220,9 @@ def _put_warp(mjm, device, worlds: int):
     ``worlds`` rollouts (:func:`warp_capacity`), with :func:`_warp_warnings`.
 
     Called with JAX's default dtypes (outside :func:`~edagait_jax.sim.precision.x64_scope`), so
-    the arrays are float32 and int32 as MuJoCo Warp's kernels take them; only the tracing and
-    calling of the rollout need 64-bit types (the int64 scalars of Warp's FFI, which are not
-    arrays of the model)."""
+    the arrays are float32 and int32 as MuJoCo Warp's kernels take them; only the tracing of
+    Warp's physics needs 64-bit types (the int64 scalars of its FFI, which are not arrays of
+    the model)."""
     from mujoco.mjx._src import io as mjx_io  # only to say why warp-lang is missing
 
     if not getattr(mjx_io.mjxw, "WARP_INSTALLED", False):
@@ -311,11 +311,18 @@ def make_mjx_parts(spec: BipedSpec, gait: GaitConfig, precision: str = "highest"
                                     unroll=SCAN_UNROLL)
         return d2, rec
 
-    def advance(d, ctrl, model=None, push=None):
+    def scan(d, ctrl, model=None, push=None):
         if model is None and push is None:
             return jax.lax.scan(interval, d, ctrl)
         model = m if model is None else model
         return jax.lax.scan(lambda d, c: interval(d, c, model, push), d, ctrl)
+
+    def advance(d, ctrl, model=None, push=None):
+        # Warp: its FFI's int64 scalars need 64-bit types while the scan is traced and batched
+        # (MuJoCo Warp's step is a custom_vmap rule, traced when the scan is vmapped), also
+        # inside the default-dtypes scope of the code around it (precision.default_dtypes_scope)
+        with P.x64_scope(precision, spec.mjx_impl) if warp else contextlib.nullcontext():
+            return scan(d, ctrl, model, push)
 
     leaves0, treedef = jax.tree.flatten(d0)
     with P.x64_scope(precision, spec.mjx_impl):  # float64, or Warp's int64 FFI scalars
@@ -381,16 +388,17 @@ def make_mjx_rollout(spec: BipedSpec, gait: GaitConfig, precision: str = "highes
       spec, gait: the robot and the gait timing.
       precision: one of :data:`~edagait_jax.sim.precision.PRECISIONS`. The rollout's ops are
         traced under its matmul precision; with ``"float64"`` the model and data are float64 and
-        the rollout must be traced and called under ``jax.enable_x64(True)``, and so must a
-        MuJoCo Warp rollout (float32; ``precision.x64_scope(precision, "warp")``).
+        the rollout must be traced and called under ``jax.enable_x64(True)``. A MuJoCo Warp
+        rollout (float32) enables 64-bit types around its physics itself.
       worlds: with ``spec.mjx_impl = "warp"``, the most rollouts of one vmapped batch
         (:func:`make_mjx_parts`).
     """
     parts = make_mjx_parts(spec, gait, precision, worlds)
 
     def rollout(decision) -> Samples:
-        P.require_x64(precision, spec.mjx_impl)
-        with P.matmul_scope(precision):  # scoped to the ops traced here
+        P.require_x64(precision)
+        # Warp: float32 around its physics (parts.advance re-enables 64-bit types for its FFI)
+        with P.matmul_scope(precision), P.default_dtypes_scope(spec.mjx_impl):
             d, ctrl = parts.start(decision)
             _, records = parts.advance(d, ctrl)
             return samples_from_records(records)
@@ -409,8 +417,8 @@ def make_mjx_model_rollout(spec: BipedSpec, gait: GaitConfig, precision: str = "
     parts = make_mjx_parts(spec, gait, precision, worlds)
 
     def rollout(decision, fields) -> Samples:
-        P.require_x64(precision, spec.mjx_impl)
-        with P.matmul_scope(precision):
+        P.require_x64(precision)
+        with P.matmul_scope(precision), P.default_dtypes_scope(spec.mjx_impl):
             d, ctrl = parts.start(decision, fields)
             push = (tuple(fields[k] for k in PUSH_FIELDS) if "push_force" in fields
                     else None)
@@ -441,10 +449,10 @@ class MjxSimulator(Simulator):
 
     MuJoCo Warp (``spec.mjx_impl = "warp"``): its buffers are sized for ``chunk_size`` rollouts
     a batch (which must therefore be an int) and it runs on one device (``shard`` is ignored).
-    Its programs are traced and called under ``jax.enable_x64(True)``, which MuJoCo Warp's FFI
-    needs for its int64 scalars (:mod:`edagait_jax.sim.precision`), scoped to the call as for
-    float64: no environment variable is needed, ``jax_enable_x64`` is as it was afterwards, and
-    the evaluation stays float32 (model, data, decisions and robot fields enter as float32).
+    Its programs are called under ``jax.enable_x64(True)``, which MuJoCo Warp's FFI needs for
+    its int64 scalars, scoped to the call as for float64, and traced in float32 but for Warp's
+    physics (:mod:`edagait_jax.sim.precision`): no environment variable is needed,
+    ``jax_enable_x64`` is as it was afterwards, and the evaluation holds no float64 value.
 
     Padding: P gaits are padded (copies of the last gait, results dropped) to a whole number of
     chunks, each chunk a multiple of the device count and at least as large as the largest chunk
@@ -472,13 +480,25 @@ class MjxSimulator(Simulator):
         # decision [D] -> Samples
         self.rollout = make_mjx_rollout(spec, gait, self.precision, self.worlds)
         self._to_traj = make_trajectory_fn(spec, load_model(spec))
-        self.trajectory = lambda d: self._to_traj(self.rollout(d))  # decision [D] -> Trajectory
+        self.trajectory = self._glue(lambda d: self._to_traj(self.rollout(d)))  # [D] -> Trajectory
         self._model_rollout = None  # make_mjx_model_rollout, built on first use
         self._base_model = None  # the native model the robots' fields are read off
         self._robots = None  # (robots, fields, {P: tiled fields on device}) of the last set
         self.chunk = 0  # the largest chunk compiled so far
         # One jitted program over the chunks per function (the rollout, or a per_gait function).
         self._programs: dict[Callable, Callable] = {}
+
+    def _glue(self, fn):
+        """``fn`` traced with JAX's default dtypes around Warp's physics
+        (:func:`~edagait_jax.sim.precision.default_dtypes_scope`); ``fn`` itself otherwise."""
+        if self.spec.mjx_impl != "warp":
+            return fn
+
+        def glued(*args):
+            with P.default_dtypes_scope("warp"):
+                return fn(*args)
+
+        return glued
 
     def traced_trajectory(self):
         return self.trajectory
@@ -547,7 +567,7 @@ class MjxSimulator(Simulator):
 
     def _program(self, key, make_per_decision):
         if key not in self._programs:
-            batched = jax.vmap(make_per_decision())
+            batched = jax.vmap(self._glue(make_per_decision()))  # Warp: float32 per gait
             kwargs = {}
             if jax.process_count() > 1:  # gather the few kB of metrics onto every host
                 mesh = jax.sharding.Mesh(np.asarray(self.devices), ("pop",))

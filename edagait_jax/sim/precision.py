@@ -18,21 +18,24 @@ The matmul scope is entered inside the traced function (:func:`matmul_scope`): i
 precision of the operations traced in it and nothing else (a ``with`` around a traced body
 affects what is traced within, and the config value is restored on exit).
 
-MuJoCo Warp (``BipedSpec.mjx_impl = "warp"``) simulates in float32 whatever the option, but its FFI
-needs JAX's 64-bit *integers*: every MuJoCo Warp call passes the model's static scalars as operands
-of ``jax.ffi.ffi_call``, and some do not fit an int32 (the sensor-type bitmasks
+MuJoCo Warp (``BipedSpec.mjx_impl = "warp"``) simulates in float32 whatever the option, but its
+FFI needs JAX's 64-bit *integers*: every MuJoCo Warp call passes the model's static scalars as
+operands of ``jax.ffi.ffi_call``, and some do not fit an int32 (the sensor-type bitmasks
 ``sensor_plain_types`` / ``sensor_maybe_plain_types``: the biped's actuator-force and contact
-sensors, ``mjSENS_ACTUATORFRC`` = 15 and ``mjSENS_CONTACT`` = 42, make 2^15 + 2^42 = 4398046543872).
-With ``jax_enable_x64`` off, JAX makes each such Python int an int32 and raises ``OverflowError:
-Python int 4398046543872 too large to convert to int32`` (mujoco-mjx 4.2.0, warp-lang 1.20.0). So a
-Warp evaluation is traced and called under ``jax.enable_x64(True)`` too (:func:`x64_scope` with
-``impl="warp"``), with the same scope as float64: the evaluation call, and ``jax_enable_x64`` as it
-was afterwards. Its numerics stay float32: the model and data are put on the device outside the
-scope (float32, as MuJoCo Warp requires), the decisions and robot fields enter as float32 arrays,
-and the rollout, trajectory and eq. 12 keep those dtypes (``tests/test_warp.py`` checks that the
-traced evaluation holds no float64 value). The scope cannot be narrower: MuJoCo Warp's step is a
-``jax.custom_batching`` rule, traced when the evaluation's ``vmap`` is, not where ``mjx.step`` is
-called.
+sensors, ``mjSENS_ACTUATORFRC`` = 15 and ``mjSENS_CONTACT`` = 42, make 2^15 + 2^42 =
+4398046543872). With ``jax_enable_x64`` off, JAX makes each such Python int an int32 and raises
+``OverflowError: Python int 4398046543872 too large to convert to int32`` (mujoco-mjx 4.2.0,
+warp-lang 1.20.0). So the Warp evaluation is called under ``jax.enable_x64(True)``, as the
+float64 one is (:func:`x64_scope` with ``impl="warp"``; ``jax_enable_x64`` is as it was
+afterwards), and only the Warp physics is traced with 64-bit types: the scan of
+``MjxParts.advance`` re-enters :func:`x64_scope` (MuJoCo Warp's step is a
+``jax.custom_batching`` rule, traced when that scan is vmapped, so the scope is the scan, not
+the ``mjx.step`` call), while the code around it (servo targets, records, trajectory, eq. 12) is
+traced inside :func:`default_dtypes_scope`, with 64-bit types off again. Without that, the numpy
+constants of that code (joint limits, spline matrices, link masses) would be float64 in x64
+mode and promote it to float64. The model and data are put on the device outside the scopes
+(float32, as MuJoCo Warp requires). The traced Warp evaluation holds no float64 value
+(``tests/test_warp.py``): its numerics are float32 MJX-JAX's, with Warp's physics.
 
 The native backend simulates in float64 C code and ignores the option. The servo-target spline
 (shared by both backends) always runs at ``"highest"``: two tiny matmuls, so that the gait a
@@ -89,12 +92,16 @@ def matmul_scope(precision: str):
     return jax.default_matmul_precision(matmul_precision(precision))
 
 
-def _enable_x64():
+def _x64(flag: bool):
     # jax.enable_x64 (a config context manager) on jax >= 0.4.3x; jax.experimental before.
     ctx = getattr(jax, "enable_x64", None)
     if ctx is None:  # pragma: no cover - older jax
         from jax.experimental import enable_x64 as ctx
-    return ctx(True)
+    return ctx(flag)
+
+
+def _enable_x64():
+    return _x64(True)
 
 
 def needs_x64(precision: str, impl: str = "jax") -> bool:
@@ -115,23 +122,25 @@ def x64_scope(precision: str, impl: str = "jax"):
     return contextlib.nullcontext()
 
 
+def default_dtypes_scope(impl: str = "jax"):
+    """Context for tracing the JAX code around MuJoCo Warp's physics (``impl="warp"``) inside
+    the x64 scope of its call: 64-bit types off again, so that the servo targets, records,
+    trajectory and eq. 12 are traced with JAX's default dtypes (float32) as they are for
+    float32 MJX-JAX, instead of promoting to float64 wherever they meet a numpy constant. The
+    Warp physics (``MjxParts.advance``) re-enters :func:`x64_scope` for its FFI. A no-op for
+    the JAX implementation (its float64 evaluation is float64 throughout)."""
+    return _x64(False) if impl == "warp" else contextlib.nullcontext()
+
+
 def x64_enabled() -> bool:
     return bool(jax.config.jax_enable_x64)
 
 
-def require_x64(precision: str, impl: str = "jax") -> None:
-    """Raise at trace time when a rollout that needs 64-bit types (:func:`needs_x64`) is traced
-    with them disabled."""
-    if x64_enabled() or not needs_x64(precision, impl):
-        return
-    if impl == "warp":
+def require_x64(precision: str) -> None:
+    """Raise at trace time when a float64 rollout is traced with 64-bit types disabled. (A
+    MuJoCo Warp rollout needs no such check: its physics enables 64-bit types itself.)"""
+    if precision == "float64" and not x64_enabled():
         raise PrecisionError(
-            "spec.mjx_impl='warp': the MJX rollout must be traced and called under "
-            "jax.enable_x64(True) (MuJoCo Warp's FFI passes int64 scalars; its numerics stay "
-            "float32). BipedProblem.evaluate / raw_metrics do this; wrap your own jit of "
-            "trajectory_fn() or metrics_fn() in "
-            "edagait_jax.sim.precision.x64_scope(precision, 'warp')")
-    raise PrecisionError(
-        "precision='float64': the MJX rollout must be traced and called under "
-        "jax.enable_x64(True) (BipedProblem.evaluate / raw_metrics do this; wrap your own "
-        "jit of trajectory_fn() or metrics_fn() in edagait_jax.sim.precision.x64_scope)")
+            "precision='float64': the MJX rollout must be traced and called under "
+            "jax.enable_x64(True) (BipedProblem.evaluate / raw_metrics do this; wrap your own "
+            "jit of trajectory_fn() or metrics_fn() in edagait_jax.sim.precision.x64_scope)")
