@@ -94,6 +94,12 @@ class ConfirmedObjective:
                                                c.certify_level)
         return self._replay
 
+    def certify(self, decision) -> dict | None:
+        """The certificate of one gait (:meth:`CertifiedReplay.certify`) where this objective
+        certifies (``confirm.min_robustness`` > 0), else None."""
+        replay = self.replay
+        return replay.certify(decision) if isinstance(replay, CertifiedReplay) else None
+
     def __call__(self, x, best_so_far=None):
         x = np.asarray(x)
         fitness, m = self.problem.evaluate(x)

@@ -11,6 +11,9 @@ Laws checked:
 * a run with --min-robustness hands over the certificate of its gait (best_gait.json,
   config.json, the last line) and resumes bit for bit after Ctrl-C (SIGINT to a real
   process); bad values are one line and exit 2;
+* a sweep under ``confirm.min_robustness`` hands over each run's gait as ``optimize`` does
+  (one hand-over, runs/handover.py): every run's best_gait.json and config.json hold the
+  certificate of its gait, the one ``optimize`` with that run's seed hands over;
 * in the study of docs/results.md section 10 (docs/data/robust_front/front.csv), every gait
   certified at R walks on at least a share R minus its 95 % interval's width of the 1,000
   held-out robots (the promise the certificate makes, checked on robots it never met).
@@ -126,6 +129,29 @@ def test_a_run_hands_over_its_certificate_and_resumes_bit_for_bit_after_ctrl_c(t
     strip = lambda lines: [",".join(v for i, v in enumerate(r.split(",")) if i != drop)
                            for r in lines]
     assert strip(rows[0]) == strip(rows[1])
+
+
+def test_a_sweep_certifies_each_runs_gait_as_optimize_does(tmp_path):
+    common = ["--backend", "mujoco", "--generations", "3", "--check", "0", "--no-progress",
+              "--set", "gait.num_steps=1", "--set", "confirm.replay_steps=20",
+              "--set", "confirm.min_robustness=0.6"]
+    assert main(["sweep", *common, "--populations", "8", "--learning-rates", "0.01",
+                 "--seeds", "0,1", "--out", str(tmp_path / "sweep")]) == 0
+    runs = sorted((tmp_path / "sweep" / "runs").iterdir())
+    assert len(runs) == 2
+    for run in runs:
+        c = json.loads((run / "best_gait.json").read_text())["certificate"]
+        assert c["min_robustness"] == 0.6 and 0 <= c["walks"] <= c["robots"]
+        assert c["certified"] == (c["lower_bound"] >= 0.6)
+        summary = json.loads((run / "config.json").read_text())["summary"]
+        assert summary["certificate"] == {k: v for k, v in c.items() if k != "note"}
+    seed0 = next(r for r in runs if r.name.endswith("seed0"))
+    assert main(["optimize", *common, "--population", "8", "--selected", "4", "--seed", "0",
+                 "--no-figures", "--out", str(tmp_path / "alone")]) == 0
+    alone = json.loads((tmp_path / "alone" / "best_gait.json").read_text())
+    swept = json.loads((seed0 / "best_gait.json").read_text())
+    assert swept["decision"] == alone["decision"]
+    assert swept["certificate"] == alone["certificate"]
 
 
 @pytest.mark.parametrize("value, why", [("1.5", "strictly between 0 and 1"),

@@ -22,7 +22,7 @@ from edagait_jax import plots
 from edagait_jax.biped.gait import DECISION_NAMES
 from edagait_jax.cli import build_parser, main
 from edagait_jax.objective.bands import INFEASIBLE
-from edagait_jax.runs import driver
+from edagait_jax.runs import driver, handover
 from edagait_jax.runs.files import METRICS_COLUMNS, read_csv
 
 P = 8
@@ -380,7 +380,7 @@ def test_interrupted_after_the_loop_leaves_its_best_gait(tmp_path, monkeypatch, 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(driver, "check_gaits", interrupted)
+    monkeypatch.setattr(handover, "check_gaits", interrupted)
     run = tmp_path / "after"
     capsys.readouterr()
     assert main(["optimize", *TINY, "--generations", "2", "--out", str(run), "--no-figures",

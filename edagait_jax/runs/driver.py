@@ -14,7 +14,6 @@ from edagait_jax.config import RunConfig
 from edagait_jax.objective.bands import Band, classify
 from edagait_jax.progress import optional_phase
 from edagait_jax.runs.build import (
-    check_gaits,
     check_robust,
     evaluate_gaits,
     host_objective,
@@ -49,6 +48,7 @@ from edagait_jax.runs.gaitfile import (
     gait_document,
     write_gait,
 )
+from edagait_jax.runs.handover import hand_over
 
 # ----------------------------------------------------------------------------------------------
 # One run, start to finish.
@@ -361,30 +361,13 @@ def _run(cfg: RunConfig, run_dir: Path, where: dict, *, prob, resume: bool, prog
     best = np.asarray(result.state.best_solution, np.float64)
     # Until best_gait.json is written below, an interruption writes this gait as the best so far.
     where["best"] = (best, float(np.asarray(result.state.best_fitness)))
-    where["stage"] = "the long replay of the best gait"
-    steps = cfg.confirm.replay_steps
-    _say(progress, (f"replaying the best and the nominal gait for {steps} steps in plain MuJoCo"
-                    if steps > 0 else "evaluating the best and the nominal gait")
-         + f"; writing {GAIT_FILE}")
-    with _phase(progress, "long replay"):
-        best_m, nom_m = evaluate_gaits(prob, np.stack([best, nominal]), steps)
-    certificate = None
-    if cfg.confirm.min_robustness > 0:
-        where["stage"] = "the certificate of the best gait"
-        _say(progress, f"certifying the best gait (>= {cfg.confirm.min_robustness:g} of "
-                       f"perturbed robots, its own robots)")
-        with _phase(progress, "certificate"):
-            certificate = objective.replay.certify(best)
-        _say(progress, certificate_line(certificate))
-    check = None
-    if cfg.check.robots > 0:
-        where["stage"] = "the robustness check"
-        c = cfg.check
-        _say(progress, f"robustness check: replaying the best gait on {c.robots} fresh "
-                       f"perturbed robots for {c.steps} steps (--no-check skips it)")
-        with _phase(progress, "robustness check", "replays") as report:
-            check = check_gaits(prob, best[None], c, on_progress=report)[0]
-        _say(progress, f"robustness: {check_line(check)}, {check['wall_s']:.1f} s")
+    done = hand_over(cfg, prob, objective, best[None], nominal,
+                     say=lambda text: _say(progress, text),
+                     phase=lambda desc, unit="items": _phase(progress, desc, unit),
+                     on_stage=lambda stage: where.__setitem__("stage", stage),
+                     writing=GAIT_FILE)
+    (best_m,), nom_m = done.metrics, done.nominal
+    (certificate,), (check,) = done.certificates, done.checks
     doc = gait_document(cfg, best, metrics=best_m, nominal_metrics=nom_m,
                         reference=prob.reference, source=str(run_dir), degrees=degrees,
                         robustness=check, certificate=certificate)

@@ -38,8 +38,6 @@ import edagait_jax
 from edagait_jax.config import RunConfig
 from edagait_jax.progress import Progress, optional_phase
 from edagait_jax.runs.build import (
-    check_gaits,
-    evaluate_gaits,
     host_objective,
     make_problem,
     strategy_from_config,
@@ -60,6 +58,7 @@ from edagait_jax.runs.files import (
     write_csv,
 )
 from edagait_jax.runs.gaitfile import gait_document, write_gait
+from edagait_jax.runs.handover import hand_over
 
 __all__ = ["SWEEP_COLUMNS", "SWEEP_DOC", "SWEEP_FILE", "SWEEP_FORMAT", "SWEEP_RUNS_DIR",
            "RunError", "SweepProgress", "check_grid", "check_sweep_dir", "format_table",
@@ -274,9 +273,10 @@ def run_sweep(base: RunConfig, populations: Sequence[int], learning_rates: Seque
         def report(generation, best, meter=meter):
             meter.update({"generation": generation, "best_so_far": best})
 
+        objective = host_objective(prob, base)
         t0 = time.perf_counter()
         try:
-            states, _ = vmapped_runs(host_objective(prob, base), strategy,
+            states, _ = vmapped_runs(objective, strategy,
                                      [c.eda.seed for c in group],
                                      [c.eda.learning_rate for c in group], nominal,
                                      group[0].eda.sigma0, group[0].eda.generations,
@@ -287,19 +287,17 @@ def run_sweep(base: RunConfig, populations: Sequence[int], learning_rates: Seque
                 meter.close()
         wall = time.perf_counter() - t0
         best = np.asarray(states.best_solution)
-        with optional_phase(progress_stream, "long replays", interval_s=progress_interval_s):
-            *scored, nominal_m = evaluate_gaits(prob, np.concatenate([best, nominal[None]]),
-                                              base.confirm.replay_steps)
-        if progress is not None and base.check.robots > 0:
-            progress(f"  robustness check of {len(group)} gait{'s' * (len(group) > 1)} on "
-                     f"{base.check.robots} fresh perturbed robots")
-        with optional_phase(progress_stream, "robustness check", "replays",
-                            interval_s=progress_interval_s) as report:
-            checks = check_gaits(prob, best, base.check, on_progress=report)
+        done = hand_over(
+            base, prob, objective, best, nominal,
+            say=(lambda text: progress(f"  {text}")) if progress is not None else print_nothing,
+            phase=lambda desc, unit="items": optional_phase(progress_stream, desc, unit,
+                                                            interval_s=progress_interval_s))
+        scored, nominal_m, checks = done.metrics, done.nominal, done.checks
         for i, (cfg, m) in enumerate(zip(group, scored, strict=True)):
             name = run_name(cfg.eda.population, cfg.eda.learning_rate, cfg.eda.seed)
             _write_run(out / SWEEP_RUNS_DIR / name, cfg, prob, best[i], m, nominal_m,
-                       records[i], wall, len(group), command, checks[i])
+                       records[i], wall, len(group), command, checks[i],
+                       done.certificates[i])
             c = checks[i] or {"share": float("nan"), "interval": [float("nan")] * 2}
             evals = cfg.eda.generations * cfg.eda.population
             row = dict(population=cfg.eda.population, selected=cfg.eda.selected,
@@ -329,17 +327,24 @@ def run_sweep(base: RunConfig, populations: Sequence[int], learning_rates: Seque
     return rows
 
 
+def print_nothing(text: str) -> None:
+    """The sweep's line of a hand-over step without ``progress``: nothing."""
+    del text
+
+
 def _write_run(run_dir: Path, cfg: RunConfig, prob, best: np.ndarray, metrics: dict,
                nominal_metrics: dict, records: list[dict], wall: float, shared_by: int,
-               command: list[str] | None, check: dict | None = None) -> None:
-    """One sweep run's directory: model.xml, metrics.csv, best_gait.json, config.json."""
+               command: list[str] | None, check: dict | None = None,
+               certificate: dict | None = None) -> None:
+    """One sweep run's directory: model.xml, metrics.csv, best_gait.json (with its check and,
+    under ``confirm.min_robustness``, its certificate), config.json."""
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / MODEL_FILE).write_text(prob.mjcf)
     write_csv(run_dir / METRICS_FILE, METRICS_COLUMNS, [record_to_row(r) for r in records])
     write_gait(run_dir / GAIT_FILE,
                gait_document(cfg, np.asarray(best, np.float64), metrics=metrics,
                              nominal_metrics=nominal_metrics, reference=prob.reference,
-                             source=str(run_dir), robustness=check))
+                             source=str(run_dir), robustness=check, certificate=certificate))
     note = ("this run was one of the runs_in_program runs vmapped together in one program: "
             "wall_time_s and the elapsed_s of metrics.csv are that program's wall time, "
             "shared by its runs" if shared_by > 1 else
@@ -351,7 +356,9 @@ def _write_run(run_dir: Path, cfg: RunConfig, prob, best: np.ndarray, metrics: d
                         "summary": {"best_cost": metrics["cost"],
                                     "nominal_cost": nominal_metrics["cost"],
                                     "replay_steps_walked": metrics.get("replay_steps_walked"),
-                                    "robustness": check}})
+                                    "robustness": check,
+                                    **({"certificate": certificate}
+                                       if certificate is not None else {})}})
 
 
 def format_table(rows: list[dict], columns) -> str:
