@@ -88,7 +88,7 @@ def _check_batch(problem, x):
     assert np.all(f[feasible] <= FEASIBLE_CAP)
     assert np.all(f[~feasible] >= INFEASIBLE)
     # The EDA's ranking puts every feasible gait before every infeasible one.
-    order, _, _ = eda._rank(jnp.asarray(f))
+    order, _, _ = eda.rank(jnp.asarray(f))
     ranked = feasible[np.asarray(order)]
     assert not np.any(ranked[1:] & ~ranked[:-1]), ranked
     return f, metrics

@@ -50,7 +50,6 @@ from edagait_jax.eda._base import (
     TellFn,
     rank,
 )
-from edagait_jax.eda._base import rank as _rank  # noqa: F401  (the former private name)
 from edagait_jax.eda._emna import EMNAState, emna
 from edagait_jax.eda._evosax import EvosaxState, evosax_strategy
 from edagait_jax.eda._pbilc import pbilc, pbilc_target, pbilc_update_mean, pbilc_update_std

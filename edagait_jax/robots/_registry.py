@@ -5,11 +5,12 @@ their defaults, how a set of M robots draws it, its identity (the plain model), 
 
 * ``"model"``: it changes the ``MjModel`` (``apply(model, row)``, in place) and so the
   ``mjx.Model`` fields it names in ``mjx_fields``, read off the changed native model, so that MJX's
-  robots are native MuJoCo's value for value (:func:`edagait_jax.robots.mjx_fields`);
+  robots are native MuJoCo's value for value (:func:`edagait_jax.robots.model_fields`);
 * ``"servo"``: it changes the servo targets the joints see (``filter(targets [M, N, nu], values,
   dt)``), natively and, through ``mjx_values``, as per-joint fields of MJX's servo filter
   (:func:`edagait_jax.sim.mjx.servo_filter`);
-* ``"push"``: it pushes the torso (the rollout's external forces, :mod:`edagait_jax.robots._push`).
+* ``"push"``: it pushes the torso (the rollout's external forces,
+  :func:`edagait_jax.robots.push_schedule` and :func:`edagait_jax.robots.push_xfrc`).
 
 :data:`REGISTRY` holds them in order. The built-in eight draw from one random stream in that
 order (the order they have always been drawn in, so a seed gives the robots it always gave); a

@@ -72,8 +72,7 @@ class NativeRollout:
         self.num_threads = num_threads or default_threads()
         self.datas = [mujoco.MjData(self.model) for _ in range(self.num_threads)]
         # A thread pool kept for this instance's life (mujoco.rollout.Rollout): the same
-        # rollouts, bit for bit, as a pool made per call, 5-18 % faster on the 2-core CPU
-        # (experiments/bench_native_rollout.py, docs/benchmarks.md).
+        # rollouts, bit for bit, as a pool made per call, and cheaper (docs/benchmarks.md).
         self._pool = mj_rollout.Rollout(nthread=self.num_threads)
         weakref.finalize(self, self._pool.close)
         self.nstate = mujoco.mj_stateSize(self.model, STATE_SPEC)
