@@ -35,6 +35,21 @@ def test_mann_whitney_and_wilson():
     assert stats.wilson_interval is robust.wilson_interval  # one implementation
 
 
+@pytest.mark.parametrize("k, n", [(0, 10), (1, 10), (5, 10), (10, 10), (3, 7), (970, 1000),
+                                  (993, 1000), (1000, 1000), (1, 1)])
+def test_the_wilson_interval_is_scipys(k, n):
+    """The law: the Wilson score interval at z = 1.96 (95 %), as scipy's binomial test computes
+    it independently (``binomtest(k, n).proportion_ci(0.95, method="wilson")``, whose z is
+    ``norm.ppf(0.975)``, 1.95996...: hence 1e-4, not round-off), and the hand value of n = 10,
+    k = 5: ``0.5 -+ 1.96 sqrt(0.025 + 0.0096) / 1.384`` = (0.2366, 0.7634)."""
+    from scipy.stats import binomtest
+
+    ci = binomtest(k, n).proportion_ci(0.95, method="wilson")
+    assert robust.wilson_interval(k, n) == pytest.approx((ci.low, ci.high), abs=1e-4)
+    if (k, n) == (5, 10):
+        assert robust.wilson_interval(k, n) == pytest.approx((0.2366, 0.7634), abs=1e-4)
+
+
 def test_markdown_table():
     assert stats.markdown_table(["a", "b"], [[1, "x"]], "lr") == ["| a | b |", "|---|---:|",
                                                                   "| 1 | x |"]
