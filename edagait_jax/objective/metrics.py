@@ -29,6 +29,7 @@ from edagait_jax.objective.zmp import (
     zmp_series,
 )
 from edagait_jax.sim.controls import clip_decision, sample_times
+from edagait_jax.sim.falls import fallen
 from edagait_jax.sim.trajectory import Trajectory
 
 # The violation measures that add up to ``violation`` (each >= 0; 0 = satisfied).
@@ -43,15 +44,12 @@ METRIC_NAMES = (
 def make_fallen_fn(objective: ObjectiveConfig):
     """``down(torso_height [S], torso_pitch [S], h0 []) -> bool [S]``: the fall test of each
     sample (the hip axis below ``fall_height_ratio`` of its start height ``h0``, the torso
-    pitched beyond ``fall_pitch``, or a non-finite state), shared by the metrics and the
-    segmented evaluation (:mod:`edagait_jax.sim.segmented`)."""
+    pitched beyond ``fall_pitch``, or a non-finite state: :func:`edagait_jax.sim.falls.fallen`,
+    the long replay's test too), shared by the metrics and the segmented evaluation
+    (:mod:`edagait_jax.sim.segmented`)."""
     ratio, pitch = objective.fall_height_ratio, objective.fall_pitch
-
-    def down(torso_height, torso_pitch, h0):
-        return ((torso_height < ratio * h0) | (jnp.abs(torso_pitch) > pitch)
-                | ~jnp.isfinite(torso_height))
-
-    return down
+    return lambda torso_height, torso_pitch, h0: fallen(torso_height, torso_pitch, h0, ratio,
+                                                        pitch, jnp)
 
 
 def make_metrics_fn(spec: BipedSpec, gait: GaitConfig, objective: ObjectiveConfig):

@@ -26,6 +26,7 @@ from edagait_jax.biped.gait import GaitConfig
 from edagait_jax.biped.spec import BipedSpec
 from edagait_jax.robots import Robots, perturbed_model, push_xfrc, servo_targets
 from edagait_jax.sim.controls import make_cycle_fn
+from edagait_jax.sim.falls import fallen
 from edagait_jax.sim.native import CONTROL_XFRC, NativeRollout, stable_steps
 
 __all__ = ["Replay", "ReplayResult", "long_replay", "make_cycle_fn"]
@@ -193,9 +194,8 @@ class Replay:
         first recorded step is control step ``t0 + 1``; ``z0 [R]`` the start hip heights)."""
         qpos = self.native.qpos_of(state)
         with np.errstate(invalid="ignore"):
-            return (stable_steps(state, t0, self.dt)
-                    & (qpos[:, :, 1] > self.height_ratio * z0[:, None])
-                    & (np.abs(qpos[:, :, 2]) < self.max_pitch))
+            return stable_steps(state, t0, self.dt) & ~fallen(
+                qpos[:, :, 1], qpos[:, :, 2], z0[:, None], self.height_ratio, self.max_pitch)
 
     def _judge(self, state, state0) -> ReplayResult:
         """Steps walked, distance and success of whole rollouts ``state [R, n, nstate]`` from
