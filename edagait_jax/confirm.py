@@ -81,16 +81,17 @@ class ConfirmedObjective:
             from edagait_jax.sim.replay import long_replay
 
             c, r, physics = self.config, self.robust, self.problem.objective
+            ranges = r.ranges if c.train_ranges else Perturbations()
             self._replay = long_replay(self.problem.spec, self.problem.gait, c.replay_steps,
                                        physics.fall_height_ratio, physics.fall_pitch)
             if c.robots > 0:
                 from edagait_jax.robots import confirm_robots
 
                 self._replay = RobotsReplay(self._replay, confirm_robots(
-                    self.problem.spec, c.robots, r.seed, r.ranges))
+                    self.problem.spec, c.robots, r.seed, ranges))
             if c.min_robustness > 0:
                 self._replay = CertifiedReplay(self._replay, self.problem.spec,
-                                               c.min_robustness, r.seed, r.ranges,
+                                               c.min_robustness, r.seed, ranges,
                                                c.certify_level)
         return self._replay
 

@@ -92,8 +92,11 @@ class ConfirmConfig:
       w_replay: the weight of the ``replay`` violation (a replayed gait that falls at step k
         gets ``INFEASIBLE + w_replay (1 - k / replay_steps)``), >= 0.
       robots: the robust confirmation: a would-be best gait must also walk the replay on each
-        of this many perturbed robots (drawn once from the robust section's seed and ranges,
-        a stream of their own), >= 0.
+        of this many perturbed robots (drawn once from the robust section's seed, a stream of
+        their own), >= 0.
+      train_ranges: the confirmation's and certification's robots are drawn from the robust
+        section's ranges (True, the default) or from the default ranges (False: train on a
+        wider box or under pushes, confirm on the box the check measures).
       min_robustness: the chance-constrained confirmation (``--min-robustness``;
         :class:`~edagait_jax.confirm.CertifiedReplay`): in (0, 1), a would-be best gait must
         be certified, on fresh perturbed robots of its own, to walk on at least this share of
@@ -112,9 +115,13 @@ class ConfirmConfig:
     min_robustness: float = 0.0
     certify_level: float = 0.95
     certify_attempts: int = 2
+    train_ranges: bool = True
 
     def __post_init__(self):
         _int_at_least("ConfirmConfig", "replay_steps", self.replay_steps, 0)
+        if not isinstance(self.train_ranges, bool):
+            raise ValueError(f"ConfirmConfig.train_ranges must be true or false, got "
+                             f"{self.train_ranges!r}")
         for name in ("batch", "rounds", "certify_attempts"):
             _int_at_least("ConfirmConfig", name, getattr(self, name), 1)
         _int_at_least("ConfirmConfig", "robots", self.robots, 0)

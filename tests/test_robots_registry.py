@@ -11,7 +11,8 @@ Laws checked:
 * the toy matters: raising the damping changes the metrics against the same robots without it;
 * the toy is trainable from the command line with no other edit: ``--set
   robust.ranges.toy_damping=...`` draws the training, confirmation and certification robots of
-  ``edagait optimize`` from it, and the run's ``config.json`` records the range.
+  ``edagait optimize`` from it (the confirmation's from the default ranges with
+  ``confirm.train_ranges = false``), and the run's ``config.json`` records the range.
 """
 
 import csv
@@ -102,6 +103,11 @@ def test_the_toy_is_trainable_with_set(toy, tmp_path):
         assert drawn.shape == (2, 6) and np.all((drawn > 0) & (drawn < 0.3))
     with pytest.raises(ConfigError, match="toy_damping"):
         preset("paper").with_overrides({"robust.ranges.toy_dampng": "0.3"})
+    # confirm.train_ranges = false: train on the range, confirm on the default ranges
+    apart = cfg.with_overrides({"confirm.train_ranges": "false"})
+    obj = search_objective(runs.make_problem(apart), apart.robust, apart.confirm)
+    assert np.all(obj.problem.robots.extra_damping > 0)
+    assert np.all(obj.replay.robots.extra_damping == 0)
 
     def optimize(name, damping):
         out = tmp_path / name
