@@ -227,6 +227,51 @@ def robots_needed(share: float, level: float = 0.95, failures: int = 0) -> int:
     return n
 
 
+def certify_probability(share: float, first: int, second: int) -> float:
+    """The exact probability that the two-look certificate of :class:`CertifiedReplay` (certify
+    after ``first`` robots if every one walked, else after ``second`` if exactly one fell;
+    reject at a second fall) certifies a gait that walks on each robot independently with
+    probability ``share``: ``share**first + first * (1 - share) * share**(second - 1)``
+    (every one of the first walks; or one of the first falls and every other robot up to the
+    second walks). It rises with ``share``, so its value at R bounds it for every share below."""
+    p = float(share)
+    return p ** first + first * (1.0 - p) * p ** (second - 1)
+
+
+def _robots_for(share: float, look_level: float, failures: int) -> int:
+    """:func:`robots_needed` for 0 or 1 failures in closed form: the fewest n with
+    P(at most ``failures`` of n fall | share) <= 1 - look_level (the exact binomial test, which
+    the Clopper-Pearson bound inverts)."""
+    alpha = 1.0 - look_level
+    if failures == 0:
+        return max(1, int(np.ceil(np.log(alpha) / np.log(share) - 1e-12)))
+    n = _robots_for(share, look_level, 0) + 1
+    while share ** n + n * (1.0 - share) * share ** (n - 1) > alpha:
+        n += 1
+    return n
+
+
+def certificate_design(share: float, level: float = 0.95) -> tuple[int, int, float]:
+    """The two looks of the certificate that keeps ``level`` over both: ``(first, second,
+    look_level)``, each look a one-sided Clopper-Pearson test at ``look_level``, the smallest
+    level at or above ``level`` at which :func:`certify_probability` at ``share`` is at most
+    ``1 - level``.
+
+    Two looks at ``level`` each certify a gait whose share is exactly R with probability up to
+    about 1.5 (1 - level) (7.4 % at R = 0.98 and 95 %). Spending 1 - level equally over the two
+    looks (Bonferroni, ``look_level = 1 - (1 - level) / 2``) always keeps the level; this picks
+    the least conservative look level between the two by the exact probability, so a gait
+    that walks on every robot needs as few robots as the promise allows.
+    """
+    alpha = 1.0 - level
+    for look in np.linspace(level, 1.0 - alpha / 2.0, 201):
+        first = _robots_for(share, look, 0)
+        second = _robots_for(share, look, 1)
+        if certify_probability(share, first, second) <= alpha:
+            return first, second, float(look)
+    raise AssertionError("unreachable: the Bonferroni end keeps the level")
+
+
 class CertifiedReplay:
     """The chance-constrained confirmation (``confirm.min_robustness`` = R): a would-be best
     gait must walk the whole replay on the exact model (and on the screening robots of
@@ -235,9 +280,12 @@ class CertifiedReplay:
     (:func:`lower_bound`) must reach R.
 
     The certification is sequential: robots are replayed in small batches and it stops as soon
-    as the bound reaches R (certified; at least :func:`robots_needed` robots) or as soon as R is
-    out of reach even if every robot left walked (rejected, typically after a few falls), within
-    at most ``max_robots`` (the count on which one fall still certifies). Each gait meets robots
+    as the bound reaches R (certified; at least ``min_robots``, the count on which no fall
+    certifies) or as soon as R is out of reach even if every robot left walked (rejected,
+    typically after a few falls), within at most ``max_robots`` (the count on which one fall
+    still certifies). The two looks keep ``level`` together (:func:`certificate_design`): each
+    bound is taken at ``look_level``, so that a gait whose share is R or less is certified with
+    probability at most ``1 - level`` (:func:`certify_probability`). Each gait meets robots
     of its own, drawn from ``(seed, CERTIFY_STREAM, crc32 of its float32 bytes)``: the search
     cannot fit them, a resumed run draws the same, and the robustness check's robots (another
     stream) are never among them. They are drawn from ``ranges`` (the training ranges; default:
@@ -259,8 +307,7 @@ class CertifiedReplay:
         self.seed, self.ranges, self.batch = seed, ranges or Perturbations(), batch
         self.exact = first.exact if isinstance(first, RobotsReplay) else first
         self.num_steps = self.exact.num_steps
-        self.min_robots = robots_needed(share, level)
-        self.max_robots = robots_needed(share, level, failures=1)
+        self.min_robots, self.max_robots, self.look_level = certificate_design(share, level)
         self.num_certify_replays = 0  # a cost counter
 
     def robots(self, decision):
@@ -274,8 +321,9 @@ class CertifiedReplay:
                       (int(self.seed), CERTIFY_STREAM, int(tag)))
 
     def certify(self, decision) -> dict:
-        """The certificate of one gait: ``robots`` (tried), ``walks``, ``lower_bound``,
-        ``min_robustness`` (R), ``level``, ``certified``, ``seed``, ``fewest_steps``."""
+        """The certificate of one gait: ``robots`` (tried), ``walks``, ``lower_bound`` (at
+        ``look_level``), ``min_robustness`` (R), ``level`` (the promise over both looks),
+        ``look_level``, ``certified``, ``seed``, ``fewest_steps``."""
         x = np.asarray(decision, np.float64)[None]
         robots = self.robots(decision)
         tried = walked = 0
@@ -283,7 +331,7 @@ class CertifiedReplay:
         while True:
             # the fewest more robots that could certify, at most a batch
             need = self.min_robots
-            while lower_bound(walked + need - tried, need, self.level) < self.share:
+            while lower_bound(walked + need - tried, need, self.look_level) < self.share:
                 need += 1
             n = max(1, min(self.batch, need - tried, self.max_robots - tried))
             res = self.exact(x, robots.rows(np.arange(tried, tried + n)))
@@ -291,18 +339,18 @@ class CertifiedReplay:
             tried += n
             walked += int(np.sum(res.walks))
             fewest = min(fewest, int(np.min(res.steps_walked)))
-            bound = lower_bound(walked, tried, self.level)
+            bound = lower_bound(walked, tried, self.look_level)
             if bound >= self.share:
                 certified = True
                 break
             best_case = lower_bound(walked + self.max_robots - tried, self.max_robots,
-                                    self.level)
+                                    self.look_level)
             if tried >= self.max_robots or best_case < self.share:
                 certified = False
                 break
         return dict(robots=tried, walks=walked, lower_bound=bound, min_robustness=self.share,
-                    level=self.level, certified=certified, seed=int(self.seed),
-                    fewest_steps=fewest)
+                    level=self.level, look_level=self.look_level, certified=certified,
+                    seed=int(self.seed), fewest_steps=fewest)
 
     def __call__(self, decisions):
         from edagait_jax.sim.replay import ReplayResult

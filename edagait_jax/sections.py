@@ -100,9 +100,10 @@ class ConfirmConfig:
       min_robustness: the chance-constrained confirmation (``--min-robustness``;
         :class:`~edagait_jax.confirm.CertifiedReplay`): in (0, 1), a would-be best gait must
         be certified, on fresh perturbed robots of its own, to walk on at least this share of
-        robots (the one-sided ``certify_level`` Clopper-Pearson bound, tested sequentially);
+        robots (one-sided Clopper-Pearson bounds, tested sequentially in two looks);
         0: off. Needs ``replay_steps > 0``.
-      certify_level: the certificate's confidence, in [0.5, 1).
+      certify_level: the certificate's confidence over both of its looks, in [0.5, 1)
+        (:func:`~edagait_jax.confirm.certificate_design`).
       certify_attempts: the most candidates a generation the certification tries, cheapest
         first (the others are deferred), >= 1.
     """

@@ -7,6 +7,11 @@ Laws checked:
 * the test is sequential: a gait that walks on every robot is certified after exactly the
   fewest robots that can certify R; one fall moves that to the count on which one fall still
   certifies; a second fall rejects it at the end of the batch of 16 robots that holds it;
+* the certificate keeps its level over both looks: the exact probability of certifying a gait
+  whose share is R (or a little below) is at most 1 - level for R from 0.5 to 0.99 (the two
+  looks each at the level, as before, exceed it: 7 % at 95 %), and that probability is the
+  class's: summed over every outcome of the robots (R = 0.5, all 2^9 of them) and against a
+  Monte Carlo of the class on Bernoulli robots;
 * each gait meets robots of its own (another gait, other robots; the same gait, the same);
 * a run with --min-robustness hands over the certificate of its gait (best_gait.json,
   config.json, the last line) and resumes bit for bit after Ctrl-C (SIGINT to a real
@@ -33,7 +38,13 @@ from scipy.stats import binomtest
 from edagait_jax.biped.gait import GaitConfig
 from edagait_jax.biped.spec import BipedSpec
 from edagait_jax.cli import main
-from edagait_jax.confirm import CertifiedReplay, lower_bound, robots_needed
+from edagait_jax.confirm import (
+    CertifiedReplay,
+    certificate_design,
+    certify_probability,
+    lower_bound,
+    robots_needed,
+)
 from edagait_jax.sim.replay import ReplayResult
 
 
@@ -70,8 +81,8 @@ class _Scripted:
 
 
 @pytest.mark.parametrize("falls, tried, certified", [
-    ((), 149, True),  # every robot walks: certified at the fewest that can (149)
-    ((5,), 236, True),  # one fall: certified where one fall still certifies
+    ((), 170, True),  # every robot walks: certified at the fewest that can (170)
+    ((5,), 262, True),  # one fall: certified where one fall still certifies
     ((5, 40), 48, False),  # a second fall makes 98 % impossible: rejected after its batch
 ])
 def test_the_certification_is_sequential(falls, tried, certified):
@@ -80,15 +91,73 @@ def test_the_certification_is_sequential(falls, tried, certified):
     c = cert.certify(np.zeros(18))
     assert (c["robots"], c["certified"]) == (tried, certified) and replay.seen == tried
     assert c["walks"] == tried - len(falls)
-    assert c["lower_bound"] == pytest.approx(lower_bound(c["walks"], tried))
+    assert c["lower_bound"] == pytest.approx(lower_bound(c["walks"], tried, c["look_level"]))
     assert c["fewest_steps"] == (37 if falls else 100)
+    assert (cert.min_robots, cert.max_robots) == (170, 262) and c["level"] == 0.95
+
+
+@pytest.mark.parametrize("level", [0.95, 0.9])
+def test_the_certificate_keeps_its_level(level):
+    alpha = 1.0 - level
+    for share in (0.5, 0.8, 0.9, 0.95, 0.98, 0.99):
+        first, second, look = certificate_design(share, level)
+        assert level <= look <= 1.0 - alpha / 2.0
+        for p in (share, share - 0.005, share - 0.02):  # at R and a little below it
+            assert certify_probability(p, first, second) <= alpha + 1e-12, (share, p)
+        # each look a one-sided Clopper-Pearson test at look: the bound reaches R at first
+        # robots with none fallen and at second with one, not one robot earlier
+        assert lower_bound(first, first, look) >= share > lower_bound(first - 1, first - 1, look)
+        assert lower_bound(second - 1, second, look) >= share > lower_bound(
+            second - 2, second - 1, look)
+        if share >= 0.8:  # two looks each at the level, the former rule, break the promise
+            old = certify_probability(share, robots_needed(share, level),
+                                      robots_needed(share, level, failures=1))
+            assert old > 1.3 * alpha
+    # hand values: 98 % at 95 %: 0.98^n <= 1 - look first at n = 170 (0.98^169 = 0.0329)
+    assert certificate_design(0.98)[:2] == (170, 262)
+    assert certify_probability(0.98, 149, 236) == pytest.approx(0.0751, abs=5e-4)
+
+
+class _Bernoulli(_Scripted):
+    """A stand-in replay whose robots walk independently with probability ``share``."""
+
+    def __init__(self, share, rng):
+        super().__init__()
+        self.share, self.rng = share, rng
+
+    def __call__(self, x, robots=None):
+        if robots is None:
+            return ReplayResult(np.array([100]), np.zeros(1), np.array([True]))
+        walks = (self.rng.random(robots.num) < self.share)[None]
+        return ReplayResult(np.where(walks, 100, 37), np.zeros((1, robots.num)), walks)
+
+
+def test_the_certificates_probability_is_the_class_s():
+    # exact: every outcome of the 9 robots the R = 0.5 certificate can meet, each weighted by
+    # its probability at a share of 0.5, run through the class
+    cert = CertifiedReplay(_Scripted(), BipedSpec(), 0.5)
+    assert (cert.min_robots, cert.max_robots) == (5, 9)
+    total = 0.0
+    for code in range(2 ** 9):
+        falls = {i for i in range(9) if code >> i & 1}
+        cert.first = cert.exact = _Scripted(falls)
+        total += cert.certify(np.zeros(18))["certified"] * 0.5 ** 9
+    assert total == pytest.approx(certify_probability(0.5, 5, 9), rel=1e-12)
+    # Monte Carlo at R = 0.8 on robots of share 0.8 and 0.9 (binomial standard errors)
+    rng = np.random.default_rng(0)
+    for share in (0.8, 0.9):
+        cert = CertifiedReplay(_Bernoulli(share, rng), BipedSpec(), 0.8)
+        n = 3000
+        hits = sum(cert.certify(np.zeros(18))["certified"] for _ in range(n))
+        want = certify_probability(share, cert.min_robots, cert.max_robots)
+        assert abs(hits / n - want) < 4 * np.sqrt(want * (1 - want) / n), (share, hits / n, want)
 
 
 def test_each_gait_meets_robots_of_its_own():
     cert = CertifiedReplay(_Scripted(), BipedSpec(), 0.9)
     a, b = cert.robots(np.zeros(18)), cert.robots(np.full(18, 0.01))
     again = cert.robots(np.zeros(18))
-    assert a.num == b.num == cert.max_robots == robots_needed(0.9, failures=1)
+    assert a.num == b.num == cert.max_robots == certificate_design(0.9)[1]
     assert not np.array_equal(a.mass_scale, b.mass_scale)
     assert np.array_equal(a.mass_scale, again.mass_scale)
 
