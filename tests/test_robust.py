@@ -778,3 +778,51 @@ def test_mjx_agrees_with_native_on_stiffer_and_softer_contacts(mjx_robust):
     moved = np.abs(nat["torque"][:, off] - nat1["torque"][:, off])
     assert np.all(moved > 0.01 * nat1["torque"][:, off])
     assert np.all(np.abs(jx["torque"][:, off] - nat["torque"][:, off]) < 0.1 * moved)
+
+
+@pytest.mark.parametrize("backend", ["mujoco", "mjx"])
+def test_a_pushed_robots_zmp_is_its_centre_of_pressure(backend):
+    """Eq. 9 with the push's moment about the floor (objective/zmp.py): the nominal 4-step gait,
+    pushed by +4 N and -4 N on the torso's centre of mass for 0.4 s from 40 % of the rollout
+    (each backend's own push, in the robots' batched evaluation). In the simulation the floor's
+    normal forces are the only other external forces, so on every sample inside the push where
+    the feet carry load, the ZMP with the push's term must lie on their centre of pressure as an
+    unpushed robot's does (native MuJoCo within 1 mm, MJX within 5 mm, the tolerances of
+    tests/test_physics.py), while eq. 9 without the term misses it by ``F z_t / sum m (zdd +
+    g)``, centimetres here; an unpushed robot of the batch carries no force."""
+    import jax
+
+    from edagait_jax.objective.zmp import (
+        link_mass_inertia,
+        support_schedule,
+        zmp_series,
+    )
+    from edagait_jax.problem import sample_times
+
+    prob = BipedProblem(backend=backend)
+    masses, inertias = link_mass_inertia(prob.spec)
+    sched = support_schedule(prob.gait, sample_times(prob.spec, prob.gait))
+    single, right = np.asarray(sched.single), np.asarray(sched.stance_right)
+    r = prob.spec.contact_radius
+
+    def per_gait(d, traj):
+        with_term = zmp_series(masses, inertias, r, traj, single, right)
+        bare = zmp_series(masses, inertias, r, traj._replace(push_force=None), single, right)
+        force = traj.push_force if traj.push_force is not None else 0.0 * traj.time
+        return dict(zmp=with_term["zmp"], bare=bare["zmp"], cop=with_term["cop"],
+                    fz=with_term["fz"], force=force)
+
+    base = rb.zero(3).replace(push_force=np.array([4.0, -4.0, 0.0]), push_at=np.full(3, 0.4))
+    robots = rb.Robots(base.fields, push_duration=0.4)
+    out = jax.tree.map(np.asarray, prob.simulator.evaluate(prob.nominal()[None], per_gait,
+                                                           robots))
+    tol = 1e-3 if backend == "mujoco" else 5e-3
+    weight = float(np.sum(masses)) * 9.81
+    for j, f in enumerate((4.0, -4.0)):
+        pushed = (out["force"][0, j] == f) & (out["fz"][0, j] > 0.2 * weight)
+        assert pushed.sum() >= 6, pushed.sum()
+        gap = np.abs(out["zmp"][0, j] - out["cop"][0, j])[pushed]
+        assert np.max(gap) < tol, (backend, f, np.max(gap))
+        miss = np.abs(out["bare"][0, j] - out["cop"][0, j])[pushed]
+        assert np.median(miss) > 0.01, (backend, f, miss)
+    assert np.all(out["force"][0, 2] == 0.0)

@@ -8,7 +8,11 @@ their accelerations, and link rotations ``theta_i`` about +y with inertia ``I_i`
 
 (the moment balance about the y axis through the point (x_zmp, 0): the gravity-inertia wrench
 has no horizontal moment there). In simulation this point equals the centre of pressure of the
-floor's normal forces whenever the feet are the only contacts, which the tests check.
+floor's normal forces whenever the feet are the only contacts, which the tests check. An
+external horizontal force ``F`` on the torso's centre of mass (a push) at height ``z_t`` adds
+``F z_t`` to the numerator: the floor then need not supply that part of ``sum m_i xdd_i``, and
+without the term the ZMP of a pushed robot misses its centre of pressure by
+``F z_t / sum m_i (zdd_i + g)`` (about 4 cm for 4 N on the 2 kg model).
 """
 
 from __future__ import annotations
@@ -33,16 +37,19 @@ def link_mass_inertia(spec: BipedSpec) -> tuple[np.ndarray, np.ndarray]:
     return (np.array([geo[k]["mass"] for k in kinds]), np.array([geo[k]["iyy"] for k in kinds]))
 
 
-def zmp_x(masses, inertias, com, com_acc, theta_acc, gravity: float = GRAVITY):
+def zmp_x(masses, inertias, com, com_acc, theta_acc, gravity: float = GRAVITY, push=None):
     """Eq. 9 for one sample: ``com [7, 2]``, ``com_acc [7, 2]``, ``theta_acc [7]`` -> (x, den).
 
     Returns the ZMP x and the denominator ``sum m_i (zdd_i + g)`` (the total vertical ground
-    reaction; near zero in flight, where the ZMP is undefined).
+    reaction; near zero in flight, where the ZMP is undefined). ``push``: the world-x force on
+    the torso's centre of mass (LINK_NAMES[0]) at this sample, if any (module docstring).
     """
     x, z = com[..., 0], com[..., 1]
     xdd, zdd = com_acc[..., 0], com_acc[..., 1]
     den = jnp.sum(masses * (zdd + gravity), axis=-1)
     num = jnp.sum(masses * (zdd + gravity) * x - masses * xdd * z - inertias * theta_acc, axis=-1)
+    if push is not None:
+        num = num + push * z[..., LINK_NAMES.index("torso")]
     safe = jnp.where(jnp.abs(den) > 1e-6, den, 1e-6)
     return num / safe, den
 
@@ -117,8 +124,12 @@ def zmp_series(masses, inertias, radius: float, traj, single, stance_right) -> d
     ``stance_right [S]``: the phase schedule at its sample times (:func:`support_schedule`).
     The same numbers the metrics are computed from and Fig. 6 draws.
     """
-    zmp, den = jax.vmap(lambda c, a, th: zmp_x(masses, inertias, c, a, th))(
-        traj.com, traj.com_acc, traj.theta_acc)
+    if getattr(traj, "push_force", None) is None:
+        zmp, den = jax.vmap(lambda c, a, th: zmp_x(masses, inertias, c, a, th))(
+            traj.com, traj.com_acc, traj.theta_acc)
+    else:  # a pushed robot: the push's moment about the floor (module docstring)
+        zmp, den = jax.vmap(lambda c, a, th, f: zmp_x(masses, inertias, c, a, th, push=f))(
+            traj.com, traj.com_acc, traj.theta_acc, traj.push_force)
     cop, fz = centre_of_pressure(traj.contact_force, traj.contact_pos)
     lo, hi = jax.vmap(lambda p, s, sr: stable_region(p, radius, s, sr))(
         traj.foot_points, single, stance_right)

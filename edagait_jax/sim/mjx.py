@@ -33,7 +33,7 @@ from edagait_jax.robots import Robots, model_fields
 from edagait_jax.sim import precision as P
 from edagait_jax.sim.base import Simulator, pad_rows
 from edagait_jax.sim.controls import control_times, make_controls_fn
-from edagait_jax.sim.trajectory import Samples, make_trajectory_fn
+from edagait_jax.sim.trajectory import Samples, make_trajectory_fn, with_push
 
 __all__ = ["DEFAULT_WARP_WORLDS", "PUSH_FIELDS", "SERVO_FIELDS", "MjxParts",
            "MjxSimulator", "control_times", "make_controls_fn", "make_mjx_model_rollout",
@@ -559,8 +559,11 @@ class MjxSimulator(Simulator):
 
         def make():
             def one(d, *values):
-                smp = rollout(d, dict(zip(names, values, strict=True)))
-                return per_gait(d, self._to_traj(smp))
+                fields = dict(zip(names, values, strict=True))
+                traj = self._to_traj(rollout(d, fields))
+                if "push_force" in fields:  # the push enters eq. 9 (objective/zmp.py)
+                    traj = with_push(traj, *(fields[k] for k in PUSH_FIELDS))
+                return per_gait(d, traj)
             return one
 
         return self._batched((decisions, *(fields[k] for k in names)), (per_gait, names), make)

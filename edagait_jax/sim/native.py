@@ -30,10 +30,16 @@ from mujoco import rollout as mj_rollout
 from edagait_jax.biped.gait import GaitConfig
 from edagait_jax.biped.model import load_model
 from edagait_jax.biped.spec import BipedSpec
-from edagait_jax.robots import Robots, perturbed_model, push_xfrc, servo_targets
+from edagait_jax.robots import (
+    Robots,
+    perturbed_model,
+    push_schedule,
+    push_xfrc,
+    servo_targets,
+)
 from edagait_jax.sim.base import Simulator, pad_rows
 from edagait_jax.sim.controls import make_controls_fn
-from edagait_jax.sim.trajectory import Samples, Trajectory, make_trajectory_fn
+from edagait_jax.sim.trajectory import Samples, Trajectory, make_trajectory_fn, with_push
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 # The control vector of a rollout with external forces: ctrl, then every body's xfrc_applied
@@ -265,5 +271,8 @@ class NativeSimulator(Simulator):
                                models=models * p,
                                xfrc=None if xfrc is None else np.tile(xfrc, (p, 1, 1)))
         traj = self._to_trajectory(samples)
+        if xfrc is not None:  # the push enters eq. 9 (objective/zmp.py)
+            start, stop, force = push_schedule(robots, ctrl.shape[1], self.spec.timestep)
+            traj = with_push(traj, *(np.tile(v, p) for v in (start, stop, force)))
         out = self._program(per_gait)(jnp.asarray(np.repeat(x, k, 0)), traj)
         return jax.tree.map(lambda v: np.asarray(v).reshape((p, k) + v.shape[1:]), out)

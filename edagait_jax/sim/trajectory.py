@@ -54,6 +54,19 @@ class Trajectory(NamedTuple):
     torso_height: jax.Array  # [S] hip-axis height
     torso_pitch: jax.Array  # [S]
     unstable: jax.Array  # [] bool
+    # [S] world-x external force on the torso's centre of mass over the step from each sample
+    # (N): a robot's push (with_push); None for a rollout that no one pushed
+    push_force: jax.Array | None = None
+
+
+def with_push(traj: Trajectory, start, stop, force) -> Trajectory:
+    """``traj`` with the push it was simulated under: ``force`` on the torso over the steps
+    whose start time lies in ``(start, stop)`` (:func:`edagait_jax.robots.push_schedule`, the
+    rule both backends apply), read at the sample times. ``traj`` may carry leading batch axes;
+    ``start, stop, force`` then carry the same axes (one value a rollout)."""
+    t = traj.time
+    start, stop, force = (jnp.asarray(v, t.dtype)[..., None] for v in (start, stop, force))
+    return traj._replace(push_force=jnp.where((t > start) & (t < stop), force, 0.0))
 
 
 def make_trajectory_fn(spec: BipedSpec, model: mujoco.MjModel):
