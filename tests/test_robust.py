@@ -826,3 +826,40 @@ def test_a_pushed_robots_zmp_is_its_centre_of_pressure(backend):
         miss = np.abs(out["bare"][0, j] - out["cop"][0, j])[pushed]
         assert np.median(miss) > 0.01, (backend, f, miss)
     assert np.all(out["force"][0, 2] == 0.0)
+
+
+def test_zc_on_a_pushed_robot_can_leave_out_the_push_and_its_recovery():
+    """objective.zc_push_recovery = r: on a pushed robot eq. 11 is not asked from the push's
+    first sample to r seconds after its last (hand-checked masks); the default (None) asks it
+    on every sample; bad values are refused. On the robust preset's seed-0 gait under 4 N
+    pushes (64 robots, the 4-step objective), leaving out the rest of the rollout after a push
+    makes the gait as feasible as without pushes, where eq. 11 on every sample rules it out on
+    a third or more of them (the fall constraint still applies: none of them falls)."""
+    import jax.numpy as jnp
+
+    from edagait_jax.objective.cost import ObjectiveConfig
+    from edagait_jax.objective.metrics import _pushed_or_recovering
+    from edagait_jax.runs.build import make_problem
+    from edagait_jax.runs.gaitfile import load_gait
+
+    t = jnp.arange(10) * 0.05
+    f = jnp.zeros(10).at[3:5].set(4.0)  # pushed on the samples at 0.15 and 0.2 s
+    np.testing.assert_array_equal(_pushed_or_recovering(t, f, 0.0),
+                                  [0, 0, 0, 1, 1, 0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(_pushed_or_recovering(t, f, 0.1),
+                                  [0, 0, 0, 1, 1, 1, 1, 0, 0, 0])
+    assert not np.any(_pushed_or_recovering(t, 0.0 * f, 1.0))
+    for bad in (-0.1, math.inf, math.nan):
+        with pytest.raises(ValueError, match="zc_push_recovery"):
+            ObjectiveConfig(zc_push_recovery=bad)
+    x, cfg, ref, _ = load_gait(
+        "docs/data/robust_front/runs/robust_300_xeon_s0/best_gait.json")
+    pushed = rb.sample(SPEC, rb.Perturbations(push=4.0), 64, (0, 7, 1))
+    share = {}
+    for r in (None, 10.0):
+        c = cfg.with_overrides({"objective.zc_push_recovery": r})
+        prob = make_problem(c, reference=ref, backend="mujoco")
+        m = prob.simulator.evaluate(np.asarray(x, np.float32)[None], prob.gait_metrics, pushed)
+        share[r] = float(np.mean(np.asarray(m["violation"][0]) == 0))
+        assert not np.any(np.asarray(m["fall"][0]) > 0)
+    assert share[None] < 0.7 and share[10.0] > 0.95, share

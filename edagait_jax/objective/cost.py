@@ -46,6 +46,13 @@ class ObjectiveConfig:
     # "contact"``) or the one the phase schedule plans (``"schedule"``).
     zc_margin: float = 0.0
     zc_support: str = "contact"
+    # ZC on a pushed robot (robust.ranges.push > 0): None asks eq. 11 on every sample; a number
+    # r >= 0 leaves out the samples while the push acts and r seconds after it. Eq. 11 is the
+    # undisturbed gait's criterion: a push drives the centre of pressure (the ZMP with the
+    # push's term, zmp.py) to the foot's edge, the foot rolls and the robot recovers, and
+    # "feasible on every training robot" would then ask a gait never to roll a foot under a
+    # push, which 4 N pushes make infeasible for most gaits. Falls still count.
+    zc_push_recovery: float | None = None
     # Falls: hip height below this fraction of its start height, or |torso pitch| above this.
     fall_height_ratio: float = 0.7
     fall_pitch: float = math.pi / 4
@@ -94,6 +101,10 @@ class ObjectiveConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"ObjectiveConfig.{name} must be a finite number >= 0, got {v}")
+        r = self.zc_push_recovery
+        if r is not None and not (isinstance(r, (int, float)) and math.isfinite(r) and r >= 0):
+            raise ValueError("ObjectiveConfig.zc_push_recovery must be None or a finite number "
+                             f">= 0 (s), got {r!r}")
         if self.zc_support not in ZC_SUPPORTS:
             raise ValueError(f"ObjectiveConfig.zc_support must be one of {ZC_SUPPORTS}, got "
                              f"{self.zc_support!r}")

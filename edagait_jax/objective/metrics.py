@@ -52,6 +52,15 @@ def make_fallen_fn(objective: ObjectiveConfig):
                                                         pitch, jnp)
 
 
+def _pushed_or_recovering(time, push_force, recovery: float):
+    """``[S]`` True on the samples a push acts on and ``recovery`` seconds after its last one
+    (``ObjectiveConfig.zc_push_recovery``)."""
+    on = push_force != 0
+    last = jnp.max(jnp.where(on, time, -jnp.inf))
+    first = jnp.min(jnp.where(on, time, jnp.inf))
+    return (time >= first) & (time <= last + recovery)
+
+
 def make_metrics_fn(spec: BipedSpec, gait: GaitConfig, objective: ObjectiveConfig):
     """``metrics(decision [D], traj: Trajectory) -> dict[str, scalar]`` for one gait.
 
@@ -97,6 +106,9 @@ def make_metrics_fn(spec: BipedSpec, gait: GaitConfig, objective: ObjectiveConfi
                 traj.foot_points, traj.contact_found)
         else:  # the support the phase schedule plans
             s_lo, s_hi, s_ok = lo, hi, jnp.ones_like(single)
+        if o.zc_push_recovery is not None and traj.push_force is not None:
+            s_ok = s_ok & ~_pushed_or_recovering(traj.time, traj.push_force,
+                                                 o.zc_push_recovery)
         zc = C.zc_violation(zmp, s_lo, s_hi, s_ok, o.zc_margin)
         scuff = C.scuff_share(traj.contact_found, swing_left, mid_swing)
         down = fall_test(traj.torso_height, traj.torso_pitch, traj.torso_height[0])
