@@ -255,3 +255,17 @@ def test_the_studys_certified_gaits_walk_on_held_out_robots():
         level, share = float(r["design"][2:]), float(r["share"])
         width = float(r["ci_hi"]) - float(r["ci_lo"])
         assert int(r["robots"]) == 1000 and share >= level - width, r
+
+
+def test_the_certificate_line_says_the_level_the_look_level_and_what_to_try():
+    from edagait_jax.runs.gaitfile import certificate_line
+
+    c = dict(min_robustness=0.98, level=0.95, look_level=0.9676, walks=170, robots=170,
+             lower_bound=0.9801, certified=True)
+    line = certificate_line(c)
+    assert line.startswith("certified to walk on >= 98 % of perturbed robots at 95 %")
+    assert "170 of 170" in line and "each look at 96.8 %" in line and "try" not in line
+    failed = certificate_line({**c, "walks": 40, "robots": 48, "lower_bound": 0.76,
+                               "certified": False})
+    assert failed.startswith("NOT certified") and "lower bound 76.0 %" in failed
+    assert "--min-robustness" in failed and "--preset robust" in failed

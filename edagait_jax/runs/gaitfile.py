@@ -256,12 +256,19 @@ def check_line(c: dict | None) -> str:
 
 def certificate_line(c: dict | None) -> str:
     """One phrase for a certificate (:meth:`edagait_jax.confirm.CertifiedReplay.certify`):
-    ``certified to walk on >= 98 % of perturbed robots: 160 of 160 fresh robots walked,
-    one-sided 95 % lower bound 98.1 %``."""
+    ``certified to walk on >= 98 % of perturbed robots at 95 %: 170 of 170 fresh robots
+    walked, lower bound 98.0 % (each look at 96.8 %)``; a gait not certified gets what to try.
+    A certificate written before ``look_level`` existed reads its bound at ``level``."""
     if not c:
         return "not certified"
-    head = (f"certified to walk on >= {100 * c['min_robustness']:.4g} % of perturbed robots"
+    r, level = 100 * c["min_robustness"], 100 * c["level"]
+    look = 100 * c.get("look_level", c["level"])
+    head = (f"certified to walk on >= {r:.4g} % of perturbed robots at {level:.4g} %"
             if c["certified"] else
-            f"NOT certified to walk on >= {100 * c['min_robustness']:.4g} % of perturbed robots")
-    return (f"{head}: {c['walks']} of {c['robots']} fresh robots walked, one-sided "
-            f"{100 * c['level']:.4g} % lower bound {100 * c['lower_bound']:.1f} %")
+            f"NOT certified to walk on >= {r:.4g} % of perturbed robots at {level:.4g} %")
+    line = (f"{head}: {c['walks']} of {c['robots']} fresh robots walked, lower bound "
+            f"{100 * c['lower_bound']:.1f} % (each look at {look:.3g} %)")
+    if not c["certified"]:
+        line += ("; to certify, ask for less (--min-robustness), or search over robots "
+                 "(--preset robust) for 98 % and more")
+    return line
