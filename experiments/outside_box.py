@@ -56,6 +56,9 @@ CONDITIONS = {
     "wide": (WIDE, 2718),
     "push": (dict(push=4.0), 3141),
 }
+#: The goals of a gait that walks outside its box (shares in per cent, the cost at most).
+GOALS = dict(check=99.0, wide=98.0, push=97.0, drake=99.0, drake4x=95.0)
+GOAL_COST = 0.28
 FIELDS = ("design", "gait", "cost", *(f"{c}_{k}" for c in (*CONDITIONS, "drake", "drake4x")
                                       for k in ("share", "lo", "hi")), "robots", "wall_s")
 
@@ -173,7 +176,10 @@ def _report(rows: list[dict], out: Path) -> str:
             mine = [r for r in rows if r["design"] == d]
             ax.scatter([100 * r[f"{c}_share"] for r in mine], [r["cost"] for r in mine],
                        label=d, s=18)
-        ax.set_title(c)
+        if c in GOALS:  # the goal: right of the dotted line, below the dashed one
+            ax.axvline(GOALS[c], color="0.5", ls=":", lw=1)
+        ax.axhline(GOAL_COST, color="0.5", ls="--", lw=1)
+        ax.set_title(f"{c} (goal >= {GOALS[c]:g} %)" if c in GOALS else c)
         ax.set_xlabel("walks on (% of robots)")
     np.atleast_1d(axes)[0].set_ylabel("exact-model cost (eq. 12)")
     np.atleast_1d(axes)[-1].legend(fontsize=7)

@@ -2,7 +2,6 @@
 progress, the choice of host or jitted objective, the printed result."""
 
 import io
-import os
 import warnings
 from pathlib import Path
 
@@ -368,8 +367,6 @@ def test_readme_checkpointed_snippet_runs_twice_in_a_row(tmp_path, monkeypatch, 
     assert "run_dir: runs/api" in printed[1]
 
 
-@pytest.mark.skipif(os.environ.get("EDAGAIT_MJX_TESTS") != "1",
-                    reason="MJX compile is ~40 s on CPU; set EDAGAIT_MJX_TESTS=1")
 def test_readme_python_api_on_mjx():
     """The same call on MJX: the problem is traced into the jitted step (no fallback
     warning), its normalization reference computed before the trace."""

@@ -671,10 +671,12 @@ def test_cli_ctrl_c_then_resume(tmp_path, capsys):
 # Resource limits: chunked MJX evaluation (opt-in: the MJX CPU compile costs ~20-30 s a shape).
 
 
-@pytest.mark.skipif(os.environ.get("EDAGAIT_MJX_TESTS") != "1",
-                    reason="MJX compile is ~1 min on CPU; set EDAGAIT_MJX_TESTS=1")
 def test_chunked_mjx_equals_unchunked():
-    """P = 5 evaluated in chunks of 2 (three lax.map steps, one padded) equals one vmap."""
+    """P = 5 evaluated in chunks of 2 (three lax.map steps, one padded) equals one vmap up to
+    float32 rounding: XLA vectorizes a batch of 2 and one of 5 differently (1 ulp of one
+    fitness measured on the 2-core CPU), which a falling gait's rollout amplifies in its
+    metrics (70 % in one ZMP deviation), not in its rank; so the same feasibility, fitness to
+    1e-6, the absurd gait's fitness exactly, and the metrics of the feasible gaits to 1e-5."""
     from edagait_jax.biped.gait import GaitConfig
     from edagait_jax.problem import BipedProblem
 
@@ -682,10 +684,16 @@ def test_chunked_mjx_equals_unchunked():
     whole = BipedProblem(backend="mjx", gait=gait, chunk_size=None, reference=(1.0, 1.0))
     chunked = BipedProblem(backend="mjx", gait=gait, chunk_size=2, reference=(1.0, 1.0))
     rng = np.random.default_rng(0)
-    x = (whole.nominal() + rng.normal(0, 0.05, (5, 18))).astype(np.float32)
+    x = (whole.nominal() + rng.normal(0, 0.01, (5, 18))).astype(np.float32)
     x[3] = np.nan  # an absurd gait in the middle of a chunk
     fa, ma = whole.evaluate(x)
     fb, mb = chunked.evaluate(x)
-    np.testing.assert_array_equal(np.asarray(fa), np.asarray(fb))
+    np.testing.assert_allclose(np.asarray(fa), np.asarray(fb), rtol=1e-6)
+    assert np.asarray(fa)[3] == np.asarray(fb)[3]
+    np.testing.assert_array_equal(np.asarray(ma["violation"]) > 0,
+                                  np.asarray(mb["violation"]) > 0)
+    ok = np.asarray(ma["violation"]) == 0
+    assert ok.sum() >= 2, ok
     for k in ma:
-        np.testing.assert_array_equal(np.asarray(ma[k]), np.asarray(mb[k]), err_msg=k)
+        np.testing.assert_allclose(np.asarray(ma[k])[ok], np.asarray(mb[k])[ok], rtol=1e-5,
+                                   atol=1e-7, err_msg=k)

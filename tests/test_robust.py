@@ -19,7 +19,6 @@ rests on.
 """
 
 import math
-import os
 
 import numpy as np
 import pytest
@@ -483,8 +482,6 @@ def test_mjx_batched_models_match_each_model_alone(mjx_robust):
                                                atol=1e-7, err_msg=f"{k}, gait {a}, robot {i}")
 
 
-@pytest.mark.skipif(os.environ.get("EDAGAIT_MJX_TESTS") != "1",
-                    reason="two more MJX compiles (~25 s on CPU); set EDAGAIT_MJX_TESTS=1")
 def test_mjx_zero_perturbation_is_the_plain_mjx_evaluation(mjx_robust):
     """The identity robot on MJX's batched model = the plain MJX evaluation (the model fields
     are program inputs there, constants here: equal to float rounding)."""
