@@ -69,6 +69,7 @@ def simulate_dense(cfg, decision: np.ndarray):
 def zmp_series(cfg, traj) -> dict[str, np.ndarray]:
     """ZMP x (eq. 9), stable region (eq. 11), desired ZMP and CoP at every sample of ``traj``:
     :func:`edagait_jax.objective.zmp.zmp_series`, the series the metrics are computed from."""
+    import jax
     import jax.numpy as jnp
 
     from edagait_jax.objective import zmp as Z
@@ -76,7 +77,7 @@ def zmp_series(cfg, traj) -> dict[str, np.ndarray]:
     masses, inertias = (jnp.asarray(a, jnp.float32) for a in Z.link_mass_inertia(cfg.spec))
     times = np.asarray(traj.time, np.float64)
     sched = Z.support_schedule(cfg.gait, times)
-    t = type(traj)(*(jnp.asarray(a) for a in traj))
+    t = jax.tree.map(jnp.asarray, traj)  # a None push_force stays None
     z = {k: np.asarray(v) for k, v in Z.zmp_series(
         masses, inertias, cfg.spec.contact_radius, t, jnp.asarray(sched.single),
         jnp.asarray(sched.stance_right)).items()}

@@ -179,10 +179,11 @@ BEFORE_EXACT_RISK = "37cf4cd^"
 def test_fingerprint_against_a_revision_runs_its_package_and_this_trees():
     """``fingerprint.py --against REV`` runs the same runs on this machine with REV's package
     and with the working tree's and names each hash that moved: against the code before the
-    exact risk, the robust preset's search (its strategy state, distribution and metrics) moved
-    and nothing else did; the fixed-robot run with pushes has not moved a bit since (the
-    restructuring of the robust path changed none of its results). The two sides run on the
-    same machine with the same dependencies, so this holds on any machine."""
+    exact risk, the robust preset's search (its strategy state, distribution and metrics)
+    moved, and the fixed-robot run with pushes moved too, by eq. 9's push moment (the only
+    change to it since: the restructuring of the robust path moved none of its results). The
+    two sides run on the same machine with the same dependencies, so this holds on any
+    machine."""
     import os
     import shutil
     import subprocess
@@ -202,6 +203,8 @@ def test_fingerprint_against_a_revision_runs_its_package_and_this_trees():
     last = out.stdout.strip().splitlines()[-1]
     assert out.returncode == 1 and last.startswith("DIFFERENT: "), (last, out.stderr[-2000:])
     moved = last.removeprefix("DIFFERENT: ").split(", ")
-    assert {m.split(".")[0] for m in moved} == {"native_robust_preset"}, moved
+    assert {m.split(".")[0] for m in moved} == {"native_robust_preset",
+                                                 "native_robust_fixed_push"}, moved
     assert "native_robust_preset.checkpoint_state" in moved
+    assert "native_robust_fixed_push.checkpoint_state" in moved
     assert "with the package of" in out.stderr
