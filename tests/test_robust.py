@@ -458,7 +458,7 @@ def test_mjx_batched_models_match_each_model_alone(mjx_robust):
     from edagait_jax.sim import precision as P
     from edagait_jax.sim.controls import control_times
     from edagait_jax.sim.mjx import make_mjx_parts, samples_from_records
-    from edagait_jax.sim.trajectory import make_trajectory_fn
+    from edagait_jax.sim.trajectory import make_trajectory_fn, with_push
 
     prob, x, ps, _, batched = mjx_robust
     parts = make_mjx_parts(SPEC, prob.gait, "float64")
@@ -467,16 +467,17 @@ def test_mjx_batched_models_match_each_model_alone(mjx_robust):
     with P.x64_scope("float64"):
         run = jax.jit(lambda model, d, ctrl, push: parts.advance(d, ctrl, model, push)[1])
         to_traj = make_trajectory_fn(SPEC, base)
-        score = jax.jit(lambda a, smp: prob.gait_metrics(a, to_traj(smp)))
+        score = jax.jit(lambda a, smp, push: prob.gait_metrics(
+            a, with_push(to_traj(smp), *push)))  # eq. 9 with the robot's push
         for i in range(ps.num):
             model = mjx.put_model(rb.perturbed_model(base, ps, i))
             for a in range(x.shape[0]):
                 d, ctrl = parts.start(jnp.asarray(x[a]))
                 c = rb.servo_targets(np.asarray(ctrl).reshape(-1, ctrl.shape[-1]), ps.row(i),
                                      SPEC.timestep)[0].reshape(ctrl.shape)
-                smp = samples_from_records(run(model, d, jnp.asarray(c),
-                                               tuple(float(v[i]) for v in push)))
-                alone = score(jnp.asarray(x[a]), smp)
+                push_i = tuple(float(v[i]) for v in push)
+                smp = samples_from_records(run(model, d, jnp.asarray(c), push_i))
+                alone = score(jnp.asarray(x[a]), smp, push_i)
                 for k in ("zmp_dev", "torque", "violation", "distance"):
                     np.testing.assert_allclose(batched[k][a, i], float(alone[k]), rtol=1e-5,
                                                atol=1e-7, err_msg=f"{k}, gait {a}, robot {i}")

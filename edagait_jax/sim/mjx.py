@@ -33,6 +33,7 @@ from edagait_jax.robots import Robots, model_fields
 from edagait_jax.sim import precision as P
 from edagait_jax.sim.base import Simulator, pad_rows
 from edagait_jax.sim.controls import control_times, make_controls_fn
+from edagait_jax.sim.servo import servo_filter
 from edagait_jax.sim.trajectory import Samples, make_trajectory_fn, with_push
 
 __all__ = ["DEFAULT_WARP_WORLDS", "PUSH_FIELDS", "SERVO_FIELDS", "MjxParts",
@@ -61,26 +62,6 @@ def with_fields(m, fields: dict):
     if "gravity" in fields:
         kw["opt"] = m.opt.replace(gravity=jnp.asarray(fields["gravity"], m.opt.gravity.dtype))
     return m.replace(**kw)
-
-
-def servo_filter(ctrl, lag_a, backlash):
-    """Servo targets ``ctrl [N, nu]`` as a lagging servo with gear play delivers them: first
-    ``y_k = a u_k + (1 - a) y_{k-1}`` from ``y_0 = u_0`` (``a = lag_a [nu]``; 1 leaves the
-    targets as they are, exactly), then the play operator ``z_k = clip(z_{k-1}, y_k - b/2,
-    y_k + b/2)`` (``b = backlash [nu]``; 0: exactly ``y``). The same recurrences as
-    :func:`edagait_jax.robots.servo_targets` (scipy's ``lfilter``), as one ``lax.scan``."""
-    a = jnp.asarray(lag_a, ctrl.dtype)
-    c = -(a - 1)  # lfilter's -a1, as scipy forms it
-    h = jnp.asarray(backlash, ctrl.dtype) / 2
-
-    def body(carry, u):
-        y, z = carry
-        y = a * u + c * y
-        z = jnp.where(h > 0, jnp.minimum(jnp.maximum(z, y - h), y + h), y)
-        return (y, z), z
-
-    _, out = jax.lax.scan(body, (ctrl[0], ctrl[0]), ctrl[1:])
-    return jnp.concatenate([ctrl[:1], out])
 
 
 class MjxParts(NamedTuple):
