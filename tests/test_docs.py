@@ -127,3 +127,46 @@ def test_reproduction_block_lives_in_the_docs():
     script = (ROOT / "experiments" / "reproduce_paper.py").read_text()
     assert start in script and end in script and '"reproduction.md"' in script
     assert start not in (ROOT / "README.md").read_text()
+
+
+def _resolve(dotted: str):
+    """The object a dotted ``edagait_jax...`` name names: the longest importable module of its
+    prefix, then attributes. None when that module needs an optional package that is absent
+    (Drake, MuJoCo Warp). Raises AttributeError or ModuleNotFoundError for a name that is not."""
+    parts = dotted.split(".")
+    for i in range(len(parts), 0, -1):
+        name = ".".join(parts[:i])
+        try:
+            obj = importlib.import_module(name)
+        except ModuleNotFoundError as e:
+            if e.name and not e.name.startswith("edagait_jax"):
+                return None  # an optional dependency of that module
+            continue
+        break
+    for p in parts[i:]:
+        obj = getattr(obj, p)
+    return obj
+
+
+def test_every_dotted_name_the_docs_and_the_code_mention_exists():
+    """No reference to a name that does not exist: every ``edagait_jax.a.b`` written in the
+    docs, the README, the package's docstrings and comments, and the experiments resolves to a
+    module or an attribute (a renamed or removed function fails here with the files that still
+    name it)."""
+    import re
+
+    pattern = re.compile(r"(?<![\w.])(edagait_jax(?:\.\w+)+)")
+    files = [*DOCS.rglob("*.md"), ROOT / "README.md", *(ROOT / "edagait_jax").rglob("*.py"),
+             *(ROOT / "experiments").rglob("*.py")]
+    named: dict[str, set[str]] = {}
+    for f in files:
+        for m in pattern.finditer(f.read_text()):
+            named.setdefault(m.group(1), set()).add(str(f.relative_to(ROOT)))
+    assert len(named) > 100  # the pattern finds the references
+    missing = {}
+    for name, where in sorted(named.items()):
+        try:
+            _resolve(name)
+        except (AttributeError, ModuleNotFoundError):
+            missing[name] = sorted(where)
+    assert not missing, missing
