@@ -1,4 +1,4 @@
-# Shared by gpu_round23.sh and gpu_round30.sh of this folder (sourced): runs of `edagait
+# Shared by mjx_vs_native.sh and mjx_settings.sh of this folder (sourced): runs of `edagait
 # optimize --preset robust`, each its wall time. Needs ED (the command line), G (extra optimize
 # arguments, e.g. the SMALL=1 sizes) and R (the runs folder) set by the caller.
 opt() {  # opt BACKEND SEED [NAME ARGS...]: one robust-preset run (with ARGS), its wall time in

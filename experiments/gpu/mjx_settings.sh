@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# GPU calls of issue 30, at most ~9.5 minutes each, on one card:
+# MJX-JAX settings against MJX as shipped and native MuJoCo, and the robust preset on a
+# card, at most ~9.5 minutes a call:
 #
-#     OUT=/path/to/results bash experiments/gpu/gpu_round30.sh table    # MJX tuned, one table
-#     OUT=/path/to/results bash experiments/gpu/gpu_round30.sh robust   # the robust preset
+#     OUT=/path/to/results bash experiments/gpu/mjx_settings.sh table    # MJX tuned, one table
+#     OUT=/path/to/results bash experiments/gpu/mjx_settings.sh robust   # the robust preset
 #
 # table:  experiments/gpu/impl_table.py, one process per setting, every row with its agreement
 #         with native MuJoCo (400 gaits): MJX-JAX as shipped (with native MuJoCo on this host's
@@ -17,7 +18,7 @@
 #         (seed 0). Every gait is checked on the 1,000 robots afterwards, on any CPU.
 # SMALL=1: tiny sizes, a smoke test on a CPU.
 set -u -o pipefail
-OUT=${OUT:-runs/gpu_round30}
+OUT=${OUT:-runs/mjx_settings}
 mkdir -p "$OUT"
 PY=${PYTHON:-python3}
 TOTAL=${TOTAL_BUDGET:-555}

@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
-# GPU calls of issue 23 (the GPU where the work is), at most ~9.5 minutes each:
+# MJX against native MuJoCo on one card, at most ~9.5 minutes a call (the parts below):
 #
-#     OUT=/path/to/results bash experiments/gpu/gpu_round23.sh robust_a   # first call
-#     OUT=/path/to/results bash experiments/gpu/gpu_round23.sh robust_b   # second call
-#     OUT=/path/to/results bash experiments/gpu/gpu_round23.sh table      # third call (Warp)
+#     OUT=/path/to/results bash experiments/gpu/mjx_vs_native.sh robust_a   # first call
+#     OUT=/path/to/results bash experiments/gpu/mjx_vs_native.sh robust_b   # second call
+#     OUT=/path/to/results bash experiments/gpu/mjx_vs_native.sh table      # third call (Warp)
 #
 # robust_a: the robust fitness on MJX against native MuJoCo (400 gaits x 16 robots, the GPU
 #           default precision: experiments/gpu/robust_gpu.py --parts agreement).
@@ -25,7 +25,7 @@
 # Every run folder is packed into $OUT/runs_<part>.tgz (a call brings back 8 files at most).
 # SMALL=1: tiny sizes, a smoke test on a CPU.
 set -u -o pipefail
-OUT=${OUT:-runs/gpu_round23}
+OUT=${OUT:-runs/mjx_vs_native}
 mkdir -p "$OUT"
 PY=${PYTHON:-python3}
 TOTAL=${TOTAL_BUDGET:-555}
@@ -77,7 +77,7 @@ ensure_warp() {  # warp-lang into the first folder of PYTHONPATH, from what the 
             tar xJf "$w/rest.tar.xz" -C "$site" &&
             xz -dc -T4 "$w/warp.so.xz" > "$site/warp/bin/warp.so" 2>&1 | tee -a "$LOG"
     else  # the whole wheel in three parts
-        local W=/tmp/warp_lang-1.19.0-py3-none-manylinux_2_28_x86_64.whl
+        local W=/tmp/warp_lang-1.20.0-py3-none-manylinux_2_28_x86_64.whl
         cat /tmp/wparts/part0 /tmp/wparts/part1 /tmp/wparts/part2 > "$W" 2>/dev/null &&
             $PY -m pip install -q --no-index --no-deps --no-compile --no-cache-dir \
                 --target "${PYTHONPATH%%:*}" "$W" 2>&1 | tee -a "$LOG"
