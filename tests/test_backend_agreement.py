@@ -3,10 +3,11 @@
 * ``agreement`` (one MJX compile for the module, about 30 s on 2 cores): 80 gaits from
   N(nominal, 0.02 rad), 2 walking steps, evaluated natively and by MJX (precision "highest")
   twice, through :func:`edagait_jax.agreement.backend_agreement` (the code of
-  experiments/backend_agreement.py). Measured on the 2-core CPU: feasibility agreement 0.99,
-  Spearman of the fitness 0.94, of the raw eq. 12 cost over the 42 jointly feasible gaits 0.60,
-  Q-best overlap (20 of 40) mean 0.875 and worst 0.80, same best gait, the two MJX calls bit-
-  identical. The thresholds sit below those figures by the sampling noise of 80 gaits.
+  experiments/diagnostics/backend_agreement.py). Measured on the 2-core CPU: feasibility
+  agreement 0.99, Spearman of the fitness 0.94, of the raw eq. 12 cost over the 42 jointly
+  feasible gaits 0.60, Q-best overlap (20 of 40) mean 0.875 and worst 0.80, same best gait, the
+  two MJX calls bit-identical. The thresholds sit below those figures by the sampling noise of
+  80 gaits.
 * The precision is scoped: the lowered MJX rollout carries ``precision = [HIGHEST, HIGHEST]``
   (or DEFAULT) on its dot_generals, float64 shows up as f64 tensors, and JAX's global
   ``jax_default_matmul_precision`` / ``jax_enable_x64`` are the same before and after (lowering

@@ -117,14 +117,14 @@ def test_every_raw_data_page_is_linked_from_a_page():
 
 
 def test_reproduction_block_lives_in_the_docs():
-    """experiments/reproduce_paper.py rewrites the block between these markers of
+    """experiments/studies/reproduce_paper.py rewrites the block between these markers of
     docs/reproduction.md; the README holds none (it links to the page)."""
-    start = "<!-- reproduction:start (written by experiments/reproduce_paper.py) -->"
+    start = "<!-- reproduction:start (written by experiments/studies/reproduce_paper.py) -->"
     end = "<!-- reproduction:end -->"
     page = (DOCS / "reproduction.md").read_text()
     assert page.count(start) == 1 and page.count(end) == 1
     assert page.index(start) < page.index(end)
-    script = (ROOT / "experiments" / "reproduce_paper.py").read_text()
+    script = (ROOT / "experiments" / "studies" / "reproduce_paper.py").read_text()
     assert start in script and end in script and '"reproduction.md"' in script
     assert start not in (ROOT / "README.md").read_text()
 

@@ -15,24 +15,32 @@ import numpy as np
 import pytest
 
 EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
+# experiments/ by kind: the studies behind docs/results.md, microbenchmarks, diagnostics, the
+# repository's tools (gpu/ holds the GPU calls and the scripts only they use)
+KINDS = ("studies", "bench", "diagnostics", "tools")
+SCRIPTS = {p.stem: p for kind in KINDS for p in (EXPERIMENTS / kind).glob("*.py")}
 
 
 def _main(name):
-    spec = importlib.util.spec_from_file_location(f"_exp_{name}", EXPERIMENTS / f"{name}.py")
+    spec = importlib.util.spec_from_file_location(f"_exp_{name}", SCRIPTS[name])
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod.main
 
 
 def test_the_scripts_import_the_package_and_name_what_they_make():
-    """No script puts a folder on sys.path (they import the installed package and
-    edagait_jax.stats, their shared helpers); each one's --help (its argparse epilog) names the
-    docs figure or table it makes. experiments/fingerprint.py, a structure check, makes none."""
-    for path in sorted(EXPERIMENTS.glob("*.py")):
+    """experiments/ holds no loose script, only its kinds and gpu/; no script puts a folder on
+    sys.path (they import the installed package and edagait_jax.stats, their shared helpers);
+    each study's, benchmark's and diagnostic's --help (its argparse epilog) names the docs
+    figure or table it makes (the tools, fingerprint.py and draw_model.py, make none)."""
+    assert not list(EXPERIMENTS.glob("*.py"))
+    assert {p.name for p in EXPERIMENTS.iterdir() if p.is_dir()} >= {*KINDS, "gpu"}
+    assert len(SCRIPTS) >= 25
+    for name, path in sorted(SCRIPTS.items()):
         text = path.read_text()
-        assert "sys.path" not in text, path.name
-        if path.name != "fingerprint.py":
-            assert "Makes " in text and "docs/" in text, path.name
+        assert "sys.path" not in text, name
+        if path.parent.name != "tools":
+            assert "Makes " in text and "docs/" in text, name
 
 
 def _rows(path):
@@ -196,7 +204,7 @@ def test_fingerprint_against_a_revision_runs_its_package_and_this_trees():
                            f"{BEFORE_EXACT_RISK}^{{commit}}"], capture_output=True)
     if have.returncode:
         pytest.skip(f"no commit {BEFORE_EXACT_RISK} here (a shallow clone)")
-    out = subprocess.run([sys.executable, str(EXPERIMENTS / "fingerprint.py"), "--against",
+    out = subprocess.run([sys.executable, str(SCRIPTS["fingerprint"]), "--against",
                           BEFORE_EXACT_RISK, "--only",
                           "native_robust_preset,native_robust_fixed_push"],
                          capture_output=True, text=True, env=dict(os.environ), timeout=600)

@@ -161,7 +161,7 @@ def test_backends_agree_on_the_nominal_and_on_ranking(both):
 
     Over NUM_PERTURBED = 160 gaits from N(nominal, 0.02 rad), both backends normalized by the
     native nominal gait (edagait_jax.agreement, the statistics of
-    experiments/backend_agreement.py):
+    experiments/diagnostics/backend_agreement.py):
 
     * feasibility agreement >= 0.9: the feasible / infeasible verdicts mostly coincide;
     * Spearman of the fitness (eq. 12 with the feasibility-first rule) over all gaits >= 0.85;

@@ -191,7 +191,7 @@ def test_the_calibration_measures_the_robot_at_rest_carrying_its_weight(matched)
 
 
 def test_the_committed_calibration_is_the_librarys(matched):
-    """docs/data/contact_calibration.json (experiments/contact_calibration.py's output, the
+    """docs/data/contact_calibration.json (experiments/studies/contact_calibration.py's output, the
     numbers of docs/transfer.md) holds the stiffness and dissipation the library computes now
     (to 1e-9): a change of the model or of MuJoCo that moves them fails here."""
     import json

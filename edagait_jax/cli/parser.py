@@ -452,7 +452,7 @@ def _add_benchmark(sub) -> None:
                     "evaluations/s, seconds per generation, EDA update time, compile time, peak "
                     "device memory. Prints a table; writes bench_throughput.csv and a log-log "
                     "plot into --out. Also checks that the nominal gait still walks 10 steps at "
-                    "each solver setting. (Same as experiments/bench_throughput.py.)",
+                    "each solver setting. (Same as experiments/bench/bench_throughput.py.)",
         epilog="examples:\n  edagait benchmark --preset quick\n"
                "  edagait benchmark --preset gpu --solvers Newton2/4 CG2/4 --out runs/bench_gpu\n",
     )

@@ -18,8 +18,8 @@ where the effective masses are the ones a gait meets (:func:`matched_contact`):
    (central difference). Hunt-Crossley's total force ``sum k x_i (1 + d xdot)`` has
    ``dF/dxdot = d k sum x_i``, so ``d = c / (k sum x_i)``.
 
-``experiments/contact_calibration.py`` runs the procedure, checks that Drake standing with the
-matched values sinks as deep as MuJoCo, and writes ``docs/data/contact_calibration.json``;
+``experiments/studies/contact_calibration.py`` runs the procedure, checks that Drake standing
+with the matched values sinks as deep as MuJoCo, and writes ``docs/data/contact_calibration.json``;
 docs/transfer.md has the numbers.
 """
 

@@ -27,7 +27,7 @@ What the results are:
   it is not the lockstep cost. Gaits that fall in the last segment are simulated to the end.
 
 The lockstep :class:`~edagait_jax.sim.mjx.MjxSimulator` stays the default; this pays where many
-gaits fall early (measured: ``experiments/gpu_speed.py``, docs/benchmarks.md). One device, no
+gaits fall early (measured: ``experiments/bench/gpu_speed.py``, docs/benchmarks.md). One device, no
 sharding; populations larger than ``chunk_size`` are simulated ``chunk_size`` at a time.
 """
 

@@ -46,13 +46,13 @@ if [ "$WHAT" = robust ]; then
 fi
 if [ "$WHAT" = speed ]; then
     if [ "$SMALL" = 1 ]; then S=(--small); else S=(); fi
-    block segmented_wide 250 env XLA_FLAGS= $PY experiments/gpu_speed.py --out "$OUT" \
+    block segmented_wide 250 env XLA_FLAGS= $PY experiments/bench/gpu_speed.py --out "$OUT" \
         "${S[@]}" --parts segmented --sigmas 0.05 0.1 0.2 --generations 4
     block physics_highest_no_limits 150 env XLA_FLAGS= EDAGAIT_TEST_PRECISION=highest \
         EDAGAIT_TEST_JOINT_LIMITS=0 $PY -m pytest -q -p no:cacheprovider tests/test_physics.py \
         > >(tee "$OUT/physics_highest_no_limits_pytest.txt")
     for i in 1 2; do
-        block "determinism_process_$i" 60 env XLA_FLAGS= $PY experiments/gpu_speed.py \
+        block "determinism_process_$i" 60 env XLA_FLAGS= $PY experiments/bench/gpu_speed.py \
             --out "$OUT" "${S[@]}" --parts determinism --repeats 1 --no-det-profile \
             --no-scatter-check --sums fixed --tag "process_$i"
     done
@@ -76,7 +76,7 @@ if [ "$WHAT" = all ]; then  # one call for both, when only one can be had (~9 mi
         "${ED[*]} robustness $OUT/robust_best_mjx/best_gait.json --num $N --seed 12345 \
         --json > $OUT/robustness_mjx.json && head -c 400 $OUT/robustness_mjx.json"
     block robust_gpu 120 env XLA_FLAGS= $PY experiments/gpu/robust_gpu.py --out "$OUT" "${R[@]}"
-    block segmented_wide 200 env XLA_FLAGS= $PY experiments/gpu_speed.py --out "$OUT" \
+    block segmented_wide 200 env XLA_FLAGS= $PY experiments/bench/gpu_speed.py --out "$OUT" \
         "${S[@]}" --parts segmented --sigmas 0.1 0.2 --generations 4
     block physics_highest_no_limits 150 env XLA_FLAGS= EDAGAIT_TEST_PRECISION=highest \
         EDAGAIT_TEST_JOINT_LIMITS=0 $PY -m pytest -q -p no:cacheprovider tests/test_physics.py \

@@ -10,7 +10,7 @@
 #    the 3-repeat check at the default flags;
 # 2. the variants float64 (baseline), highest, and highest without joint-limit rows, each with
 #    its agreement with native MuJoCo;
-# 3. experiments/population_sweep.py on MJX (fixed generations and fixed budget) and on native
+# 3. experiments/studies/population_sweep.py on MJX (fixed generations and fixed budget) and on native
 #    MuJoCo on the host's threads at the same budget.
 # Environment: NO_CMDBUF=0 skips the profile without command buffers, HIGHEST=1 adds the
 # highest-only variant, MJX_SWEEP_S / NATIVE_SWEEP_S set the sweep blocks' budgets.
@@ -30,17 +30,17 @@ EXTRA=()
 { nvidia-smi --query-gpu=name,driver_version --format=csv,noheader 2>/dev/null
   echo "CPU threads: $(nproc)"; $PY -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"; } 2>&1 | tee -a "$LOG"
 if [ "$WHAT" != sweep ]; then
-block profile 50 env XLA_FLAGS= $PY experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" \
+block profile 50 env XLA_FLAGS= $PY experiments/bench/gpu_speed.py --out "$OUT" "${EXTRA[@]}" \
     --parts profile --sums scatter --tag default_flags
-block default_flags_repeat 45 env XLA_FLAGS= $PY experiments/gpu_speed.py --out "$OUT" \
+block default_flags_repeat 45 env XLA_FLAGS= $PY experiments/bench/gpu_speed.py --out "$OUT" \
     "${EXTRA[@]}" --parts determinism --repeats 3 --no-det-profile --sums scatter --tag default_flags
-block static_segment_sum 75 env XLA_FLAGS= $PY experiments/gpu_speed.py --out "$OUT" \
+block static_segment_sum 75 env XLA_FLAGS= $PY experiments/bench/gpu_speed.py --out "$OUT" \
     "${EXTRA[@]}" --parts determinism --repeats 3 --sums fixed --tag static_segment_sum
 [ "${NO_CMDBUF:-1}" = 1 ] && block profile_no_command_buffer 50 env XLA_FLAGS=--xla_gpu_enable_command_buffer= $PY \
-    experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" --parts profile --sums scatter --tag no_command_buffer
+    experiments/bench/gpu_speed.py --out "$OUT" "${EXTRA[@]}" --parts profile --sums scatter --tag no_command_buffer
 block deterministic_ops 80 env XLA_FLAGS=--xla_gpu_deterministic_ops=true $PY \
-    experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" --parts determinism --sums scatter --tag deterministic_ops
-block variants 110 env XLA_FLAGS= $PY experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" \
+    experiments/bench/gpu_speed.py --out "$OUT" "${EXTRA[@]}" --parts determinism --sums scatter --tag deterministic_ops
+block variants 110 env XLA_FLAGS= $PY experiments/bench/gpu_speed.py --out "$OUT" "${EXTRA[@]}" \
     --parts native variants --variants baseline ${HIGHEST:+"highest (float32)"} \
     "highest + no joint-limit rows"
 fi
@@ -48,9 +48,9 @@ if [ "$WHAT" != speed ]; then
 if [ "$SMALL" = 1 ]; then PS=(--quick); NPS=(--quick); else
     PS=(--populations 1024,8192,65536 --generations 10 --budget 65536 --learning-rate 0.5)
     NPS=(--populations 1024 --generations 10 --budget 65536 --learning-rate 0.5); fi
-block population_sweep_mjx ${MJX_SWEEP_S:-180} env XLA_FLAGS= $PY experiments/population_sweep.py --backend mjx \
+block population_sweep_mjx ${MJX_SWEEP_S:-180} env XLA_FLAGS= $PY experiments/studies/population_sweep.py --backend mjx \
     "${PS[@]}" --time-limit $(( ${MJX_SWEEP_S:-180} - 30 )) --out "$OUT/population_sweep_mjx"
-block population_sweep_native ${NATIVE_SWEEP_S:-90} env XLA_FLAGS= $PY experiments/population_sweep.py \
+block population_sweep_native ${NATIVE_SWEEP_S:-90} env XLA_FLAGS= $PY experiments/studies/population_sweep.py \
     --backend mujoco "${NPS[@]}" --time-limit $(( ${NATIVE_SWEEP_S:-90} - 40 )) --out "$OUT/population_sweep_native"
 fi
 echo "## done in $(( $(date +%s) - START )) s" | tee -a "$LOG"

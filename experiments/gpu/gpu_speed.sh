@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# All GPU speed measurements of experiments/gpu_speed.py in one call of at most ~9.5 minutes:
+# All GPU speed measurements of experiments/bench/gpu_speed.py in one call of at most ~9.5 minutes:
 #
 #     OUT=/path/to/results bash experiments/gpu/gpu_speed.sh      # SMALL=1: a CPU smoke test
 #
@@ -21,11 +21,11 @@ EXTRA=()
 . "$(dirname "$0")/_blocks.sh"
 { nvidia-smi --query-gpu=name,driver_version --format=csv,noheader 2>/dev/null
   echo "CPU threads: $(nproc)"; $PY -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"; } 2>&1 | tee -a "$LOG"
-block main 330 env XLA_FLAGS= $PY experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" \
+block main 330 env XLA_FLAGS= $PY experiments/bench/gpu_speed.py --out "$OUT" "${EXTRA[@]}" \
     --parts profile native variants segmented --generations 3 --sums scatter \
     --variants baseline "highest (float32)" "no joint-limit rows"
 block deterministic_ops 100 env XLA_FLAGS=--xla_gpu_deterministic_ops=true $PY \
-    experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" --parts determinism --sums scatter --tag deterministic_ops
+    experiments/bench/gpu_speed.py --out "$OUT" "${EXTRA[@]}" --parts determinism --sums scatter --tag deterministic_ops
 # 3. First and second start of one optimize run with a fresh compilation cache directory.
 CACHE_HOME=$(mktemp -d /tmp/xdg.XXXXXX)
 P_CACHE=4096; [ "${SMALL:-0}" = 1 ] && P_CACHE=16
@@ -37,6 +37,6 @@ done
 grep -h "start_. wall" "$LOG" > "$OUT/cache_start.txt" 2>/dev/null
 du -sh "$CACHE_HOME" >> "$OUT/cache_start.txt" 2>/dev/null
 block exclude_nondeterministic 60 env XLA_FLAGS=--xla_gpu_exclude_nondeterministic_ops=true $PY \
-    experiments/gpu_speed.py --out "$OUT" "${EXTRA[@]}" --parts determinism --no-det-profile --sums scatter \
+    experiments/bench/gpu_speed.py --out "$OUT" "${EXTRA[@]}" --parts determinism --no-det-profile --sums scatter \
     --tag exclude_nondeterministic_ops
 echo "## done in $(( $(date +%s) - START )) s" | tee -a "$LOG"

@@ -94,18 +94,18 @@ fi
 
 # 2. Agreement with native MuJoCo (repeat 2: also the in-process determinism check) -----------
 if want agreement; then
-block agreement 80 env XLA_FLAGS="$BASE_FLAGS" $PY experiments/backend_agreement.py \
+block agreement 80 env XLA_FLAGS="$BASE_FLAGS" $PY experiments/diagnostics/backend_agreement.py \
     --num-gaits $N --sigma 0.02 --steps $STEPS --precision highest default float64 --repeat 2
 grep -h '^{' "$WORK/agreement.out" >> "$OUT/agreement.jsonl" 2>/dev/null
 fi
 
 # 3. Determinism -----------------------------------------------------------------------------
 if want determinism; then
-block agreement_det 35 env XLA_FLAGS="$BASE_FLAGS" $PY experiments/backend_agreement.py \
+block agreement_det 35 env XLA_FLAGS="$BASE_FLAGS" $PY experiments/diagnostics/backend_agreement.py \
     --num-gaits $N --sigma 0.02 --steps $STEPS --precision highest --repeat 2 --deterministic
 grep -h '^{' "$WORK/agreement_det.out" >> "$OUT/agreement.jsonl" 2>/dev/null
 
-block probe 30 env XLA_FLAGS="$BASE_FLAGS" $PY experiments/determinism_probe.py \
+block probe 30 env XLA_FLAGS="$BASE_FLAGS" $PY experiments/diagnostics/determinism_probe.py \
     --population $PROBE_P --repeat 3 --out "$WORK/probe"
 cat "$WORK"/probe/probe_*.json 2>/dev/null | $PY -c \
     "import json,sys; print(json.dumps(json.loads(sys.stdin.read())))" >> "$OUT/probe.jsonl" \

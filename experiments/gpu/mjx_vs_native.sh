@@ -19,7 +19,7 @@
 # robust_warp: after `single` on the same machine: Warp's table row, then robust_run and the
 #           16-thread native run of seed 0 (robust_b without the side-by-side seeds).
 # mini:     the agreement around the robust gait and MJX-JAX as shipped (~5 minutes).
-# study:    experiments/baselines_gait.py --backend mjx --batch (issue 23 item 5).
+# study:    experiments/studies/baselines_gait.py --backend mjx --batch (issue 23 item 5).
 # Warp comes in two parts (.wa/xa with `single`, .wb/xb with robust_warp: a tar of the wheel's
 # files without warp-clang.so, warp.so xz-compressed) or in three (the wheel, split).
 # Every run folder is packed into $OUT/runs_<part>.tgz (a call brings back 8 files at most).
@@ -113,9 +113,9 @@ if [ "$WHAT" = table ] || [ "$WHAT" = single ]; then
 fi
 if [ "$WHAT" = study ]; then  # the gait study (7 methods x 30 seeds, 4,000 evaluations) on MJX,
     # every method's seeds in one program; compared with the native study by
-    # experiments/study_agreement.py afterwards
+    # experiments/diagnostics/study_agreement.py afterwards
     SQ=""; [ "$SMALL" = 1 ] && SQ="--quick"
-    block study 400 $PY experiments/baselines_gait.py --backend mjx --batch --check-num 0 \
+    block study 400 $PY experiments/studies/baselines_gait.py --backend mjx --batch --check-num 0 \
         --out "$R/study" $SQ
     pack study
 fi

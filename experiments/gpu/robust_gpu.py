@@ -31,9 +31,9 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parents[1]))  # the repository root: edagait_jax
-sys.path.insert(0, str(HERE.parent))  # experiments/: gpu_speed.py
+sys.path.insert(0, str(HERE.parent / "bench"))  # experiments/bench/: gpu_speed.py
 
-import gpu_speed  # noqa: E402  (experiments/gpu_speed.py: its log and step count)
+import gpu_speed  # noqa: E402  (experiments/bench/gpu_speed.py: its log and step count)
 
 from edagait_jax import BipedProblem, robust  # noqa: E402
 from edagait_jax import robots as rb  # noqa: E402

@@ -4,8 +4,8 @@ One process, one device; every figure of a part is taken in this process, agains
 of the same process. Run from the repository root (``experiments/gpu/gpu_speed.sh`` runs all parts,
 the deterministic-ops ones in processes of their own, within one time budget):
 
-    python experiments/gpu_speed.py --out OUT --parts profile native variants segmented
-    XLA_FLAGS=--xla_gpu_deterministic_ops=true python experiments/gpu_speed.py --out OUT \\
+    python experiments/bench/gpu_speed.py --out OUT --parts profile native variants segmented
+    XLA_FLAGS=--xla_gpu_deterministic_ops=true python experiments/bench/gpu_speed.py --out OUT \\
         --parts determinism --tag deterministic_ops
 
 Parts (results appended to OUT/speed.jsonl as they come, tables to OUT/*.md):

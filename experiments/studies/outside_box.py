@@ -1,10 +1,10 @@
 """Gaits outside the box they were trained in: held-out robustness inside and outside the
 default ranges, under pushes, and in a second engine, against the exact-model cost.
 
-    python experiments/outside_box.py --out runs/outside \\
+    python experiments/studies/outside_box.py --out runs/outside \\
         robust=docs/data/robust_front/runs/robust_300_xeon_s*/best_gait.json
-    python experiments/outside_box.py --out runs/outside --report-only     # table and figure
-    python experiments/outside_box.py --quick --out /tmp/ob nominal=nominal  # a smoke test
+    python experiments/studies/outside_box.py --out runs/outside --report-only    # table and figure
+    python experiments/studies/outside_box.py --quick --out /tmp/ob nominal=nominal  # a smoke test
 
 Each argument is ``DESIGN=GAIT_FILE`` (a shell glob of gait files gives one row a file; the
 design names the rows' group); ``nominal`` is the nominal IK gait. Every gait meets the same

@@ -2,7 +2,8 @@
 stdout) to a pipe, as with ``2> file``, each line is timed as it arrives, and the largest gap
 between two lines (the start and the end counting as lines) is printed with the lines around it.
 
-    python experiments/progress_gaps.py -- edagait sweep --seeds 0,1 --generations 200 \\
+    python experiments/diagnostics/progress_gaps.py -- edagait sweep --seeds 0,1 \\
+        --generations 200 \\
         --out /tmp/sweep --overwrite
 
 Prints the wall time, the number of lines, the largest gap and the five largest, and writes

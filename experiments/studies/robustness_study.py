@@ -1,9 +1,9 @@
 """Gaits under fresh perturbed physics: success rate, cost spread, the price of robustness.
 
-    python experiments/robustness_study.py --out runs/robustness --num 1000 \\
+    python experiments/studies/robustness_study.py --out runs/robustness --num 1000 \\
         nominal runs/reproduce_paper/best_gait.json runs/best/best_gait.json \\
         runs/robust8/best_gait.json
-    python experiments/robustness_study.py --quick --out /tmp/rs nominal     # a smoke test
+    python experiments/studies/robustness_study.py --quick --out /tmp/rs nominal     # a smoke test
 
 Every gait (``nominal`` is the nominal IK gait of the paper preset; any other argument a gait
 file) meets the same ``--num`` robots drawn from :class:`edagait_jax.robots.Perturbations` with

@@ -8,10 +8,10 @@ Combinations whose population ``P * D * 4`` bytes exceed ``--max-bytes`` are ski
 
 Usage::
 
-    python experiments/bench_eda.py            # P in 10..1e6, D in 10, 100, 1000
-    python experiments/bench_eda.py --quick    # P <= 1e5, fewer repeats
-    python experiments/bench_eda.py --out DIR  # CSV in DIR/bench_eda.csv
-    python experiments/bench_eda.py --strategy umda   # any name of eda.STRATEGY_INFO
+    python experiments/bench/bench_eda.py            # P in 10..1e6, D in 10, 100, 1000
+    python experiments/bench/bench_eda.py --quick    # P <= 1e5, fewer repeats
+    python experiments/bench/bench_eda.py --out DIR  # CSV in DIR/bench_eda.csv
+    python experiments/bench/bench_eda.py --strategy umda   # any name of eda.STRATEGY_INFO
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ A check of the implementations where figures are known (CMA-ES solves the 10-D s
 in about 1,500-2,000 evaluations at its default population, the 10-D Rosenbrock in about 6,000-
 7,000), and a first look at how PBILc at the paper's alpha compares with its relatives:
 
-    python experiments/baselines_functions.py --out runs/baselines_functions
+    python experiments/studies/baselines_functions.py --out runs/baselines_functions
 
 Every method: the same start (mean 3 in every coordinate, sigma0 2), population P = 20 (Q = 10
 where a method selects), G generations (budget P * G evaluations), 30 seeds vmapped in one

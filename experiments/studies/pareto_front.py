@@ -1,9 +1,9 @@
 """Stability against energy: the front of ZMP deviation against torque as beta_f sweeps [0, 1].
 
-    python experiments/pareto_front.py --out runs/pareto_front           # ~9 min on 2 cores
-    python experiments/pareto_front.py --alpha 0.01 --seeds 1 --generations 200 \\
+    python experiments/studies/pareto_front.py --out runs/pareto_front           # ~9 min on 2 cores
+    python experiments/studies/pareto_front.py --alpha 0.01 --seeds 1 --generations 200 \\
         --out runs/pareto_front_paper        # the paper preset, one seed (docs section 2)
-    python experiments/pareto_front.py --quick --out /tmp/pf             # a smoke test
+    python experiments/studies/pareto_front.py --quick --out /tmp/pf             # a smoke test
 
 For each beta_f in ``--betas`` values evenly in [0, 1] (eq. 12 with beta_g = 1 - beta_f),
 ``--seeds`` PBILc runs (P = 40, Q = 20, ``--alpha``, ``--generations``, from the nominal gait)

@@ -1,8 +1,8 @@
 """The cost-robustness front: what each --min-robustness R hands over, over seeds.
 
-    python experiments/robust_front.py --out runs/front                       # the study
-    python experiments/robust_front.py --out runs/front --jobs 8 --threads 2 --pin  # 16 cores
-    python experiments/robust_front.py --out runs/front --report-only         # table, figure
+    python experiments/studies/robust_front.py --out runs/front                       # the study
+    python experiments/studies/robust_front.py --out runs/front --jobs 8 --threads 2 --pin  # 16c
+    python experiments/studies/robust_front.py --out runs/front --report-only        # table, figure
 
 Every run is ``edagait optimize`` (a process of its own, so runs go side by side) of one
 *design* at one seed, its gait checked on the same held-out robots (the robustness check's

@@ -1,7 +1,7 @@
 """The native rollout APIs of mujoco, side by side on the robust objective's two workloads.
 
-    python experiments/bench_native_rollout.py             # the table on this machine
-    python experiments/bench_native_rollout.py --reps 3    # fewer repetitions
+    python experiments/bench/bench_native_rollout.py             # the table on this machine
+    python experiments/bench/bench_native_rollout.py --reps 3    # fewer repetitions
 
 ``edagait_jax.sim.native.NativeRollout.run`` calls ``mujoco.rollout.rollout(...,
 persistent_pool=False)``: a thread pool made and joined per call. mujoco 4.x also has a pool

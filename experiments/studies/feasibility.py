@@ -1,8 +1,8 @@
 """Feasible share of gaits sampled around the nominal, overall and per constraint.
 
-    python experiments/feasibility.py                      # before/after table, 2,000 gaits a sigma
-    python experiments/feasibility.py --sensitivity        # plus each tolerance at x0.5 and x2
-    python experiments/feasibility.py --num-gaits 200 --out runs/feasibility
+    python experiments/studies/feasibility.py              # before/after table, 2,000 gaits a sigma
+    python experiments/studies/feasibility.py --sensitivity     # plus each tolerance at x0.5 and x2
+    python experiments/studies/feasibility.py --num-gaits 200 --out runs/feasibility
 
 Gaits are drawn from N(nominal, sigma^2) for sigma in ``--sigmas`` (seeded) and evaluated with the
 native backend (4 steps, the default gait). "before" is the objective as it was up to version

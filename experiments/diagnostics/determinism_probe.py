@@ -1,6 +1,7 @@
 """Which stage of one MJX step is not repeatable on this device?
 
-    python experiments/determinism_probe.py --population 32768 --repeat 3 --out runs/probe
+    python experiments/diagnostics/determinism_probe.py --population 32768 --repeat 3 \
+        --out runs/probe
 
 Builds P initial states of perturbed gaits (both feet on the floor: contacts, joint limits and
 the servo torques all active), applies one jitted, vmapped ``mjx.step`` (at --precision) to the

@@ -1,7 +1,8 @@
-"""Do two runs of the gait study (experiments/baselines_gait.py) say the same? E.g. MJX on a GPU
-against native MuJoCo on the CPU:
+"""Do two runs of the gait study (experiments/studies/baselines_gait.py) say the same? E.g.
+MJX on a GPU against native MuJoCo on the CPU:
 
-    python experiments/study_agreement.py runs/bg_native runs/bg_gpu [--out agreement.md]
+    python experiments/diagnostics/study_agreement.py runs/bg_native runs/bg_gpu \
+        [--out agreement.md]
 
 Per method in both: the median [IQR] of the final best cost of each study's seeds, the two-sided
 Mann-Whitney U p-value between the two sets of final costs (a small p: the backends disagree on
@@ -22,7 +23,8 @@ from scipy.stats import spearmanr
 from edagait_jax.stats import mann_whitney, markdown_table, median_iqr_text
 
 MAKES = ("the agreement table that docs/gpu.md describes (its 'Studies: many runs in one "
-         "program'): a GPU study of experiments/baselines_gait.py against the native one of "
+         "program'): a GPU study of experiments/studies/baselines_gait.py against the native "
+         "one of "
          "docs/data/baselines_gait_4k/ (one H200's: "
          "docs/data/h200_baselines_gait_4k_mjx/agreement_with_native.md)")
 
@@ -30,7 +32,7 @@ MAKES = ("the agreement table that docs/gpu.md describes (its 'Studies: many run
 def _methods() -> dict:
     """baselines_gait.py's METHODS (slug -> label, ...; in its order), read from the script
     beside this one."""
-    path = Path(__file__).resolve().with_name("baselines_gait.py")
+    path = Path(__file__).resolve().parents[1] / "studies" / "baselines_gait.py"
     spec = importlib.util.spec_from_file_location("_baselines_gait", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
@@ -43,7 +45,8 @@ METHODS = _methods()
 def load(study: Path) -> dict[str, dict]:
     """``{slug: npz contents}`` of the methods a study finished, in baselines_gait.py's order."""
     if not (study / "curves").is_dir():
-        raise SystemExit(f"{study}: no curves/ folder (not an experiments/baselines_gait.py out)")
+        raise SystemExit(f"{study}: no curves/ folder (not an "
+                         "experiments/studies/baselines_gait.py out)")
     return {slug: dict(np.load(study / "curves" / f"{slug}.npz")) for slug in METHODS
             if (study / "curves" / f"{slug}.npz").exists()}
 

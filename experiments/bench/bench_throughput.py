@@ -2,9 +2,9 @@
 
 The same front end as ``edagait benchmark`` (this script forwards its arguments to it):
 
-    python experiments/bench_throughput.py --preset cpu          # 2-core CPU: P up to 4096
-    python experiments/bench_throughput.py --preset gpu          # one GPU: P up to 65536
-    python experiments/bench_throughput.py --populations 64,1024 --backends mujoco
+    python experiments/bench/bench_throughput.py --preset cpu          # 2-core CPU: P up to 4096
+    python experiments/bench/bench_throughput.py --preset gpu          # one GPU: P up to 65536
+    python experiments/bench/bench_throughput.py --populations 64,1024 --backends mujoco
 
 Prints a table, writes bench_throughput.csv, physics_checks.csv and bench_throughput.png under
 --out (default runs/bench). See docs/benchmarks.md for committed figures.

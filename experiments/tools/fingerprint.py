@@ -1,10 +1,10 @@
 """Fingerprint of fixed-seed runs on each backend: did a change alter any result bit?
 
-    python experiments/fingerprint.py                      # prints one JSON line
-    python experiments/fingerprint.py --check FILE.json    # exit 1 if anything differs
-    python experiments/fingerprint.py --against HEAD       # this tree against a commit's code
-    python experiments/fingerprint.py --only native,native_robust_preset   # a subset
-    python experiments/fingerprint.py --skip-mjx           # the native runs only
+    python experiments/tools/fingerprint.py                      # prints one JSON line
+    python experiments/tools/fingerprint.py --check FILE.json    # exit 1 if anything differs
+    python experiments/tools/fingerprint.py --against HEAD       # this tree against a commit's code
+    python experiments/tools/fingerprint.py --only native,native_robust_preset   # a subset
+    python experiments/tools/fingerprint.py --skip-mjx           # the native runs only
 
 Runs ``edagait optimize`` through the CLI code path (seed 0, a checkpoint every 5 generations),
 one run per key of :data:`RUNS`, and hashes (sha256) what each run leaves: ``metrics.csv``
@@ -64,7 +64,7 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 _PACKAGE_ENV = "EDAGAIT_FINGERPRINT_PACKAGE"  # --against's child: where its package must be
 
 _NATIVE_ROBUST = ["--backend", "mujoco", "--generations", "3", "--check", "4",

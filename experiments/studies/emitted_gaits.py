@@ -1,8 +1,8 @@
 """Do the gaits the optimizer hands over keep walking? A long plain-MuJoCo replay of each seed's
 ``best_gait.json``.
 
-    python experiments/emitted_gaits.py --seeds 20 --generations 200 --out runs/emitted-200
-    python experiments/emitted_gaits.py --seeds 20 --generations 20 --out runs/emitted-20
+    python experiments/studies/emitted_gaits.py --seeds 20 --generations 200 --out runs/emitted-200
+    python experiments/studies/emitted_gaits.py --seeds 20 --generations 20 --out runs/emitted-20
 
 For each seed, ``edagait optimize`` (the paper preset unless ``--preset``) writes a run; then
 ``best_gait.json`` is replayed on its ``model.xml`` with nothing but ``mujoco`` (no edagait
@@ -12,7 +12,7 @@ Prints one line per seed and the share of seeds whose emitted gait walks ``--rep
 steps; writes ``emitted.csv`` and ``emitted.json`` under ``--out``.
 
 Only the command line and plain MuJoCo are used, so the same script measures any version of the
-package (``PYTHONPATH=/path/to/old/checkout python experiments/emitted_gaits.py ...``).
+package (``PYTHONPATH=/path/to/old/checkout python experiments/studies/emitted_gaits.py ...``).
 """
 
 from __future__ import annotations

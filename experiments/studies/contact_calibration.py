@@ -1,6 +1,6 @@
 """The Drake contact matched to MuJoCo's, measured on the robot standing, and checked.
 
-    python experiments/contact_calibration.py --out docs/data/contact_calibration.json
+    python experiments/studies/contact_calibration.py --out docs/data/contact_calibration.json
 
 1. The procedure of edagait_jax.sim.contact_match (the library's default contact of
    ``edagait transfer``): the robot in the nominal gait's initial state, its first servo targets
@@ -125,7 +125,8 @@ def main(argv: list[str] | None = None) -> dict:
                              lowest_at_s=float((z_dk.argmin() + 1) * model.opt.timestep)))
     best = min(drop, key=lambda r: r["rms_difference_m"])
     result = dict(
-        command="python experiments/contact_calibration.py " + " ".join(argv or sys.argv[1:]),
+        command=("python experiments/studies/contact_calibration.py "
+                 + " ".join(argv or sys.argv[1:])),
         machine=f"{platform.processor() or platform.machine()}, {platform.platform()}",
         stiffness=k, dissipation=dis, mujoco_damping=match.damping,
         mujoco_penetration_m=match.penetration.tolist(), mujoco_force_n=match.force.tolist(),

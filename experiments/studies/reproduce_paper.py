@@ -17,8 +17,8 @@ sigma_0).
 
 Usage::
 
-    python experiments/reproduce_paper.py                    # a few minutes on a 2-core CPU
-    python experiments/reproduce_paper.py --generations 50 --seeds 0 --out runs/quick_paper
+    python experiments/studies/reproduce_paper.py                    # a few minutes on a 2-core CPU
+    python experiments/studies/reproduce_paper.py --generations 50 --seeds 0 --out runs/quick_paper
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ from edagait_jax.cli import main as edagait
 from edagait_jax.plots import FIGURE_FILES
 from edagait_jax.stats import mann_whitney, markdown_table, median_iqr_text
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 FIGS = tuple(FIGURE_FILES.values())  # the figure names, defined once in edagait_jax.plots
 MAKES = ("docs/reproduction.md: the table docs/reproduction_table.md, the figures "
          f"docs/figures/ ({', '.join(FIGS)}), docs/data/pbilc_vs_random.json and the "
@@ -62,7 +62,7 @@ def table(run: Path) -> str:
         f"{e['seed']}, {cfg['backend']} backend on {cfg['device']}; "
         f"{int(rows[-1]['evaluations'])} evaluations in {float(rows[-1]['elapsed_s']):.1f} s. "
         f"Each evaluation simulates {steps} steps. Produced by `python "
-        "experiments/reproduce_paper.py` (edagait " + cfg["edagait_version"] + ").",
+        "experiments/studies/reproduce_paper.py` (edagait " + cfg["edagait_version"] + ").",
         "",
     ]
     replay = cfg["config"]["objective"].get("replay_steps", 100)
@@ -167,7 +167,7 @@ def compare(num_seeds: int, generations: int | None) -> tuple[str, dict]:
     return "\n".join(lines), data
 
 
-BLOCK_START = "<!-- reproduction:start (written by experiments/reproduce_paper.py) -->"
+BLOCK_START = "<!-- reproduction:start (written by experiments/studies/reproduce_paper.py) -->"
 BLOCK_END = "<!-- reproduction:end -->"
 
 

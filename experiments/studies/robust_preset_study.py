@@ -1,10 +1,10 @@
 """Which robust optimization gives the lowest exact-model cost at high robustness?
 
-    python experiments/robust_preset_study.py --out runs/robust_preset \\
+    python experiments/studies/robust_preset_study.py --out runs/robust_preset \\
         --designs preset,fixed8,plain --seeds 0-9 --workers 1          # hours on 2 cores
-    python experiments/robust_preset_study.py --quick --out /tmp/rps   # a smoke test (~1 min)
+    python experiments/studies/robust_preset_study.py --quick --out /tmp/rps  # a smoke test, ~1 min
     # on a machine with many cores: 8 runs side by side, 2 rollout threads each
-    EDAGAIT_THREADS=2 python experiments/robust_preset_study.py --workers 8 ...
+    EDAGAIT_THREADS=2 python experiments/studies/robust_preset_study.py --workers 8 ...
 
 Each (design, seed) is one ``edagait optimize`` run (a subprocess, no figures, no video, no
 per-run check), then ``edagait robustness`` of its ``best_gait.json`` on the same ``--check-num``
@@ -41,7 +41,7 @@ import numpy as np
 
 from edagait_jax.stats import markdown_table, median_iqr_text, pyplot, save_figure
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MAKES = ("docs/results.md section 9 (a robust preset): its tables and "
          "docs/figures/robust_preset_front.png; data: docs/data/robust_preset/")
 

@@ -15,9 +15,9 @@ Writes ``OUT/population_sweep.png``: best cost against P and against wall time.
 
 Usage::
 
-    python experiments/population_sweep.py --quick --out /tmp/ps          # a smoke test
-    python experiments/population_sweep.py                                 # P 10..80, 40 gens
-    python experiments/population_sweep.py --backend mjx --learning-rate 0.5 \\
+    python experiments/studies/population_sweep.py --quick --out /tmp/ps          # a smoke test
+    python experiments/studies/population_sweep.py                               # P 10..80, 40 gens
+    python experiments/studies/population_sweep.py --backend mjx --learning-rate 0.5 \\
         --populations 1024,4096,16384,65536 --generations 20 --budget 131072    # on a GPU
 """
 
@@ -39,7 +39,7 @@ from edagait_jax.optimize import optimize
 from edagait_jax.runs.sweeps import format_table
 from edagait_jax.stats import pyplot, save_figure
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MAKES = ("docs/results.md section 5 (what P is worth on a GPU): "
          "docs/figures/h100_population_sweep.png (--replot of an MJX and a native sweep) and its "
          "table; data: docs/data/h100_population_sweep_mjx.csv and "

@@ -1,8 +1,8 @@
 """The strategies on the gait at equal evaluation budgets, from the same starting gait.
 
-    python experiments/baselines_gait.py --out runs/baselines_gait          # ~30 min on 2 cores
-    python experiments/baselines_gait.py --quick --out /tmp/bg              # a smoke test
-    python experiments/baselines_gait.py --backend mjx --batch --out runs/bg_gpu   # on a GPU
+    python experiments/studies/baselines_gait.py --out runs/baselines_gait      # ~30 min on 2 cores
+    python experiments/studies/baselines_gait.py --quick --out /tmp/bg              # a smoke test
+    python experiments/studies/baselines_gait.py --backend mjx --batch --out runs/bg_gpu  # on a GPU
 
 Every method starts from the nominal IK gait with the paper preset's sigma0 (0.02 rad in every
 key-pose angle), samples P = 40 gaits a generation for G generations (budget P * G evaluations of

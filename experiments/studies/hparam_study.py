@@ -1,7 +1,7 @@
 """Hyperparameter study of PBILc on the gait: alpha x Q/P, sigma0, and P at a fixed budget.
 
-    python experiments/hparam_study.py --out runs/hparam_study          # ~20 min on 2 cores
-    python experiments/hparam_study.py --quick --out /tmp/hs            # a smoke test
+    python experiments/studies/hparam_study.py --out runs/hparam_study          # ~20 min on 2 cores
+    python experiments/studies/hparam_study.py --quick --out /tmp/hs            # a smoke test
 
 Every run starts from the nominal gait (the paper preset otherwise: eq. 12 with beta_f 0.5, the
 feasibility-first rule, the long-replay confirmation) and spends the same budget of

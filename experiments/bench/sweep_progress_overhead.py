@@ -19,9 +19,9 @@ with progress and without and their ratio; written to ``OUT/sweep_progress_overh
 
 Usage::
 
-    python experiments/sweep_progress_overhead.py --quick --out /tmp/spo     # a smoke test
-    python experiments/sweep_progress_overhead.py --repeats 5                # ~2-min sweeps
-    python experiments/sweep_progress_overhead.py --mode bar --repeats 5     # the tqdm bar
+    python experiments/bench/sweep_progress_overhead.py --quick --out /tmp/spo     # a smoke test
+    python experiments/bench/sweep_progress_overhead.py --repeats 5                # ~2-min sweeps
+    python experiments/bench/sweep_progress_overhead.py --mode bar --repeats 5     # the tqdm bar
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ import threading
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 COLUMNS = ("repeat", "progress", "mode", "process_wall_s", "program_wall_s", "stderr_lines",
            "progress_lines", "longest_gap_s", "first_line_s")

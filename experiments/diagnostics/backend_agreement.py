@@ -1,6 +1,7 @@
 """Ranking agreement of MJX with native MuJoCo (and MJX's repeatability), at one precision.
 
-    python experiments/backend_agreement.py --num-gaits 400 --sigma 0.02 --precision highest \
+    python experiments/diagnostics/backend_agreement.py --num-gaits 400 --sigma 0.02 \
+        --precision highest \
         --repeat 2 --out runs/agreement
 
 Draws --num-gaits gaits from N(nominal, sigma) (seeded), evaluates them with native MuJoCo and

@@ -1,6 +1,6 @@
 """Draw the sagittal biped model with its dimensions, masses and angle conventions.
 
-    python experiments/draw_model.py [--out docs/figures/model.png]
+    python experiments/tools/draw_model.py [--out docs/figures/model.png]
 
 The drawing is computed from the model itself (BipedSpec -> planar forward kinematics, the same
 code the ZMP uses), in the nominal gait's first key pose.

@@ -1,6 +1,6 @@
 """The measured quantities the objective's tolerances are argued from (docs/objective.md).
 
-    python experiments/tolerance_basis.py            # the nominal gait, 10 steps, native MuJoCo
+    python experiments/diagnostics/tolerance_basis.py    # the nominal gait, 10 steps, native MuJoCo
 
 Simulates the nominal gait for 10 steps, sampling every control step, and prints:
 servo tracking error |q - q_target| (median, 90th, 99th percentile, max; per joint), contact
