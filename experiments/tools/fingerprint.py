@@ -33,7 +33,7 @@ The runs (the three ``mjx*`` ones on this machine's default device; ``--skip-mjx
   robots instead of 32 and a 4-robot check.
 * ``native_robust_fixed_push``: the paper preset with ``--robust 3`` (3 robots drawn once from
   ``robust_seed`` 6, the same every generation) and pushes of up to 3 N
-  (``objective.robust_push``), 2 confirmation robots (pushed too: the confirmation's
+  (``robust.ranges.push``), 2 confirmation robots (pushed too: the confirmation's
   whole-replay path) and a 4-robot check, 3 generations.
 * ``mjx_robust_preset``, ``mjx_robust_fixed_push``: the same two on MJX with 2 robots
   (``--robust 2``), P = 8, 2 generations, 1 step, 20-step replays, 2 confirmation robots and a
@@ -71,6 +71,8 @@ _NATIVE_ROBUST = ["--backend", "mujoco", "--generations", "3", "--check", "4",
                   "--set", "objective.zc_margin=0.02"]
 _MJX_ROBUST = ["--backend", "mjx", "--generations", "2", "--population", "8", "--check", "4",
                "--set", "gait.num_steps=1", "--set", "objective.replay_steps=20"]
+# The keys as every revision reads them (config.RENAMED_KEYS: robust.seed, robust.ranges.push,
+# confirm.robots today), so that --against an older commit runs the same runs.
 _FIXED_PUSH = ["--set", "objective.robust_seed=6", "--set", "objective.robust_push=3",
                "--set", "objective.confirm_robots=2"]
 
