@@ -1,5 +1,17 @@
-# Shared by gpu_speed.sh, gpu_followup.sh and gpu_checks.sh of this folder (sourced): timed
-# blocks within one call's budget. Needs TOTAL (seconds), START (date +%s) and LOG set by the caller.
+# Shared by the call scripts of this folder (sourced): the call's common variables
+# (call_start), timed blocks within one call's budget (block) and the log's machine header.
+call_start() {  # call_start NAME BUDGET DEFAULT_PART [PART]: OUT (default runs/NAME, made), PY
+    # ($PYTHON or python3), TOTAL ($TOTAL_BUDGET or BUDGET s), START, LOG, WHAT (PART or
+    # DEFAULT_PART) and SMALL (0 unless set)
+    OUT=${OUT:-runs/$1}
+    mkdir -p "$OUT"
+    PY=${PYTHON:-python3}
+    TOTAL=${TOTAL_BUDGET:-$2}
+    START=$(date +%s)
+    LOG="$OUT/log.txt"
+    WHAT=${4:-$3}
+    SMALL=${SMALL:-0}
+}
 left() { echo $(( TOTAL - ($(date +%s) - START) )); }
 block() {  # block NAME BUDGET CMD...: run CMD for at most BUDGET s (less if the call's is spent)
     local name=$1 budget=$2 remain; shift 2

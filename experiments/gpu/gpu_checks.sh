@@ -17,17 +17,9 @@
 # and the rest goes on.
 # Results: $OUT/log.txt, $OUT/robust_gpu.jsonl, $OUT/speed.jsonl, run folders, pytest output.
 set -u -o pipefail
-OUT=${OUT:-runs/gpu_checks}
-mkdir -p "$OUT"
-PY=${PYTHON:-python3}
-TOTAL=${TOTAL_BUDGET:-560}
-START=$(date +%s)
-LOG="$OUT/log.txt"
-WHAT=${1:-robust}
-SMALL=${SMALL:-0}
 . "$(dirname "$0")/_blocks.sh"
-{ nvidia-smi --query-gpu=name,driver_version --format=csv,noheader 2>/dev/null
-  echo "CPU threads: $(nproc)"; $PY -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"; } 2>&1 | tee -a "$LOG"
+call_start gpu_checks 560 robust "${1:-}"
+machine_header
 ED=("$PY" -m edagait_jax.cli)
 if [ "$WHAT" = robust ]; then
     if [ "$SMALL" = 1 ]; then R=(--small); G=(--population 8 --generations 2); N=20; else

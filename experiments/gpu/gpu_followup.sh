@@ -16,19 +16,11 @@
 # highest-only variant, MJX_SWEEP_S / NATIVE_SWEEP_S set the sweep blocks' budgets.
 # Results: $OUT/speed.jsonl, $OUT/profile_*.md, $OUT/population_sweep_{mjx,native}/, $OUT/log.txt.
 set -u -o pipefail
-OUT=${OUT:-runs/gpu_followup}
-mkdir -p "$OUT"
-PY=${PYTHON:-python3}
-TOTAL=${TOTAL_BUDGET:-540}
-START=$(date +%s)
-LOG="$OUT/log.txt"
-SMALL=${SMALL:-0}
-WHAT=${1:-all}
 EXTRA=()
-[ "$SMALL" = 1 ] && EXTRA=(--small)
+[ "${SMALL:-0}" = 1 ] && EXTRA=(--small)
 . "$(dirname "$0")/_blocks.sh"
-{ nvidia-smi --query-gpu=name,driver_version --format=csv,noheader 2>/dev/null
-  echo "CPU threads: $(nproc)"; $PY -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"; } 2>&1 | tee -a "$LOG"
+call_start gpu_followup 540 all "${1:-}"
+machine_header
 if [ "$WHAT" != sweep ]; then
 block profile 50 env XLA_FLAGS= $PY experiments/bench/gpu_speed.py --out "$OUT" "${EXTRA[@]}" \
     --parts profile --sums scatter --tag default_flags

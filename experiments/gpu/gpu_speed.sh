@@ -10,17 +10,11 @@
 # Results: $OUT/speed.jsonl (one JSON line per measurement, as they come), $OUT/profile_*.md,
 # $OUT/log.txt. Each block has a time budget (cut at TOTAL_BUDGET seconds in all, default 560).
 set -u -o pipefail
-OUT=${OUT:-runs/gpu_speed}
-mkdir -p "$OUT"
-PY=${PYTHON:-python3}
-TOTAL=${TOTAL_BUDGET:-560}
-START=$(date +%s)
-LOG="$OUT/log.txt"
 EXTRA=()
 [ "${SMALL:-0}" = 1 ] && EXTRA=(--small)
 . "$(dirname "$0")/_blocks.sh"
-{ nvidia-smi --query-gpu=name,driver_version --format=csv,noheader 2>/dev/null
-  echo "CPU threads: $(nproc)"; $PY -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"; } 2>&1 | tee -a "$LOG"
+call_start gpu_speed 560 - "${1:-}"
+machine_header
 block main 330 env XLA_FLAGS= $PY experiments/bench/gpu_speed.py --out "$OUT" "${EXTRA[@]}" \
     --parts profile native variants segmented --generations 3 --sums scatter \
     --variants baseline "highest (float32)" "no joint-limit rows"

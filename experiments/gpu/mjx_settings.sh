@@ -18,15 +18,8 @@
 #         (seed 0). Every gait is checked on the 1,000 robots afterwards, on any CPU.
 # SMALL=1: tiny sizes, a smoke test on a CPU.
 set -u -o pipefail
-OUT=${OUT:-runs/mjx_settings}
-mkdir -p "$OUT"
-PY=${PYTHON:-python3}
-TOTAL=${TOTAL_BUDGET:-555}
-START=$(date +%s)
-LOG="$OUT/log.txt"
-WHAT=${1:-table}
-SMALL=${SMALL:-0}
 . "$(dirname "$0")/_blocks.sh"
+call_start mjx_settings 555 table "${1:-}"
 machine_header
 IT="$PY experiments/gpu/impl_table.py --out $OUT"
 if [ "$SMALL" = 1 ]; then T="--small"; P="--populations 16,32"; else T=""; P="--populations 1024,32768"; fi

@@ -25,15 +25,8 @@
 # Every run folder is packed into $OUT/runs_<part>.tgz (a call brings back 8 files at most).
 # SMALL=1: tiny sizes, a smoke test on a CPU.
 set -u -o pipefail
-OUT=${OUT:-runs/mjx_vs_native}
-mkdir -p "$OUT"
-PY=${PYTHON:-python3}
-TOTAL=${TOTAL_BUDGET:-555}
-START=$(date +%s)
-LOG="$OUT/log.txt"
-WHAT=${1:-table}
-SMALL=${SMALL:-0}
 . "$(dirname "$0")/_blocks.sh"
+call_start mjx_vs_native 555 table "${1:-}"
 machine_header
 ED="$PY -m edagait_jax.cli"
 R="$OUT/runs"

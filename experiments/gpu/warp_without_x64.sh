@@ -18,16 +18,9 @@
 # SRC: the checkout to run (default: this one). SMALL=1: tiny sizes, a smoke test on a CPU.
 set -u -o pipefail
 unset JAX_ENABLE_X64
-OUT=${OUT:-runs/warp_without_x64}
-mkdir -p "$OUT"
-PY=${PYTHON:-python3}
-TOTAL=${TOTAL_BUDGET:-530}
-START=$(date +%s)
-LOG="$OUT/log.txt"
-WHAT=${1:-table}
-SMALL=${SMALL:-0}
 SRC=${SRC:-.}
 . "$(dirname "$0")/_blocks.sh"
+call_start warp_without_x64 530 table "${1:-}"
 machine_header
 IT="$PY $SRC/experiments/gpu/impl_table.py --out $OUT"
 if [ "$SMALL" = 1 ]; then T="--small"; P="--populations 16,32"; else T=""; P="--populations 1024,32768"; fi
